@@ -1,0 +1,209 @@
+"""As-rigid-as-possible morphing (Alexa, Cohen-Or & Levin 2000) with Warp kernels."""
+
+import warnings
+
+import numpy as np
+import warp as wp
+
+from .errors import InvertedFacesWarning
+from .kernels import face_setup, frame
+from .mesh_checks import check_anchor, check_pair, check_time, check_times
+from .runtime import resolve_device
+from .system import AnchoredSystem, assemble_matrix, unknown_indices
+from .topology import component_anchors, face_components
+
+SYSTEMS = ("reduced", "full")
+
+
+class ARAPMorph:
+    """As-rigid-as-possible interpolation between two conforming meshes.
+
+    Each face's affine map ``A = R S`` (with one extra vertex per face) is
+    interpolated as ``A(t) = R(t) ((1-t) I + t S)``, ``R(t)`` the rotation by
+    ``t * theta`` about ``R``'s axis; one sparse least-squares solve glues the
+    faces into a mesh. The system matrix is factorised once, here; a frame is
+    two kernel launches and one back-substitution.
+
+    Parameters
+    ----------
+    source, target : (n, 3) array_like, vertex positions (any length unit)
+    faces : (f, 3) array_like of int, shared by both meshes
+    anchor : int, vertex that moves on its linear path ``(1-t) p + t q``.
+        Every other connected component is anchored at its lowest vertex;
+        vertices no face uses follow their linear path.
+    device : str or None, Warp device for the per-face kernels ("cpu",
+        "cuda:0"; None: Warp's default). The solve runs on the CPU.
+    system : "reduced" (default, extra vertices eliminated, ``n x n``) or
+        "full" (the seed's literal ``(n + f) x (n + f)`` system); the
+        vertices agree to round-off.
+    area_weighted : bool, weight each face's term by its source area, so a
+        finer and a coarser tessellation of one shape morph alike.
+
+    Attributes
+    ----------
+    n_components : int, connected components that have faces
+    anchors : (c,) int array, the anchor vertex of each component
+    inverted_faces : (d,) int array, faces whose affine fit has det < 0
+    """
+
+    def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False):
+        self.source, self.target, self.faces = check_pair(source, target, faces)
+        n = self.source.shape[0]
+        self.anchor = check_anchor(anchor, n)
+        if system not in SYSTEMS:
+            raise ValueError(f"system must be one of {SYSTEMS}, got {system!r}")
+        self.system = system
+        self.device = resolve_device(device)
+        f = self.faces.shape[0]
+        rows = 3 if system == "reduced" else 4
+
+        d = self.device
+        source_wp = wp.array(self.source, dtype=wp.vec3d, device=d)
+        target_wp = wp.array(self.target, dtype=wp.vec3d, device=d)
+        faces_wp = wp.array(self.faces, dtype=wp.vec3i, device=d)
+
+        frame_inv = wp.empty(f, dtype=wp.mat33d, device=d)
+        affine = wp.empty(f, dtype=wp.mat33d, device=d)
+        wp.launch(face_setup.affine_fit_kernel, dim=f, inputs=[source_wp, target_wp, faces_wp],
+                  outputs=[frame_inv, affine], device=d)
+        self._axis = wp.empty(f, dtype=wp.vec3d, device=d)
+        self._angle = wp.empty(f, dtype=wp.float64, device=d)
+        self._stretch = wp.empty(f, dtype=wp.mat33d, device=d)
+        det = wp.empty(f, dtype=wp.float64, device=d)
+        wp.launch(face_setup.polar_decomposition_kernel, dim=f, inputs=[affine],
+                  outputs=[self._axis, self._angle, self._stretch, det], device=d)
+
+        weight = face_areas(self.source, self.faces) if area_weighted else np.ones(f)
+        weight_wp = wp.array(weight, dtype=wp.float64, device=d)
+        self._coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
+        self._stretched_coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
+        wp.launch(face_setup.coefficient_rows_kernel, dim=f,
+                  inputs=[frame_inv, self._stretch, weight_wp, int(rows == 3)],
+                  outputs=[self._coef, self._stretched_coef], device=d)
+
+        self.inverted_faces = np.flatnonzero(det.numpy() < 0.0)
+        if self.inverted_faces.size:
+            warnings.warn(
+                InvertedFacesWarning(
+                    f"{self.inverted_faces.size} face(s) turn inside out between source and target "
+                    f"(det A < 0), first: {self.inverted_faces[:10].tolist()}; the morph goes on"
+                ),
+                stacklevel=2,
+            )
+
+        labels, self.n_components = face_components(self.faces, n)
+        self.anchors = component_anchors(labels, self.n_components, self.anchor)
+        size = n + (f if rows == 4 else 0)
+        fixed = np.zeros(size, dtype=bool)
+        fixed[:n] = labels < 0
+        fixed[self.anchors] = True
+        unknowns = unknown_indices(self.faces, n, rows)
+        fixed_source = np.zeros((size, 3))
+        fixed_target = np.zeros((size, 3))
+        fixed_source[:n], fixed_target[:n] = self.source, self.target
+        self._system = AnchoredSystem(
+            assemble_matrix(self._coef.numpy(), unknowns, size), fixed, unknowns, fixed_source, fixed_target
+        )
+        s = self._system
+        self._slot_offsets = wp.array(s.slot_offsets, dtype=wp.int32, device=d)
+        self._slots = wp.array(s.slots, dtype=wp.int32, device=d)
+        self._anchor_rhs_source = wp.array(s.anchor_rhs_source, dtype=wp.vec3d, device=d)
+        self._anchor_rhs_target = wp.array(s.anchor_rhs_target, dtype=wp.vec3d, device=d)
+        cpu = "cpu"
+        self._solution_slot = wp.array(s.solution_slot[:n], dtype=wp.int32, device=cpu)
+        self._source_cpu = wp.array(self.source, dtype=wp.vec3d, device=cpu)
+        self._target_cpu = wp.array(self.target, dtype=wp.vec3d, device=cpu)
+        self._single = self._buffers(1)
+
+    # -- per-frame work ---------------------------------------------------
+
+    def _buffers(self, k):
+        """Arrays for k frames at once, made once and reused."""
+        d, cpu = self.device, "cpu"
+        f, rows = self._coef.shape
+        m = self._system.n_free
+        pinned = d.is_cuda
+        times_cpu = wp.empty(k, dtype=wp.float64, device=cpu, pinned=pinned)
+        bufs = {
+            "times": wp.empty(k, dtype=wp.float64, device=d) if pinned else times_cpu,
+            "times_cpu": times_cpu,
+            "contrib": wp.empty((k, f * rows), dtype=wp.vec3d, device=d),
+            "rhs": wp.empty((k, m), dtype=wp.vec3d, device=d),
+            "points": wp.empty((k, self.source.shape[0]), dtype=wp.vec3d, device=cpu),
+        }
+        bufs["rhs_cpu"] = wp.empty((k, m), dtype=wp.vec3d, device=cpu, pinned=True) if pinned else bufs["rhs"]
+        return bufs
+
+    def _frames(self, times, bufs):
+        """Frames for ``times`` (k,) float64 into ``bufs["points"]``."""
+        d = self.device
+        k = times.shape[0]
+        f, rows = self._coef.shape
+        bufs["times_cpu"].numpy()[:] = times
+        if d.is_cuda:
+            wp.copy(bufs["times"], bufs["times_cpu"])
+        wp.launch(frame.face_rhs_kernel, dim=(k, f),
+                  inputs=[bufs["times"], self._axis, self._angle, self._coef, self._stretched_coef],
+                  outputs=[bufs["contrib"]], device=d)
+        wp.launch(frame.gather_rhs_kernel, dim=(k, self._system.n_free),
+                  inputs=[bufs["times"], bufs["contrib"], self._slot_offsets, self._slots,
+                          self._anchor_rhs_source, self._anchor_rhs_target],
+                  outputs=[bufs["rhs"]], device=d)
+        if d.is_cuda:
+            wp.copy(bufs["rhs_cpu"], bufs["rhs"])
+            wp.synchronize_device(d)
+        self._system.factor.solve_permuted(bufs["rhs_cpu"])
+        wp.launch(frame.scatter_solution_kernel, dim=(k, self.source.shape[0]),
+                  inputs=[bufs["times_cpu"], bufs["rhs_cpu"], self._solution_slot,
+                          self._source_cpu, self._target_cpu],
+                  outputs=[bufs["points"]], device="cpu")
+        return bufs["points"].numpy()
+
+    def __call__(self, t):
+        """The frame at time ``t`` (finite; outside [0, 1] extrapolates).
+
+        Returns
+        -------
+        (n, 3) float64 numpy array, a new array
+        """
+        t = check_time(t)
+        return self._frames(np.array([t]), self._single)[0].copy()
+
+    def batch(self, ts):
+        """Frames for many times in one go: one launch over frames x faces,
+        one solve over all frames' columns.
+
+        Parameters
+        ----------
+        ts : (k,) array_like of finite floats
+
+        Returns
+        -------
+        (k, n, 3) float64 numpy array
+        """
+        times = check_times(ts)
+        if times.size == 0:
+            return np.empty((0,) + self.source.shape)
+        return self._frames(times, self._buffers(times.size)).copy()
+
+    def transforms(self, t):
+        """The interpolated per-face transforms ``A_j(t)``, shape (f, 3, 3)."""
+        t = check_time(t)
+        d = self.device
+        f = self.faces.shape[0]
+        out = wp.empty((1, f), dtype=wp.mat33d, device=d)
+        times = wp.array([t], dtype=wp.float64, device=d)
+        wp.launch(frame.interpolated_transforms_kernel, dim=(1, f),
+                  inputs=[times, self._axis, self._angle, self._stretch], outputs=[out], device=d)
+        return out.numpy()[0]
+
+    @property
+    def rotation_angles(self):
+        """Per-face rotation angle of the source-to-target map, radians, shape (f,)."""
+        return self._angle.numpy().copy()
+
+
+def face_areas(points, faces):
+    """Triangle areas, shape (f,), in the square of the points' unit."""
+    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
+    return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)

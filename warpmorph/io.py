@@ -1,0 +1,73 @@
+"""Reading and writing meshes with trimesh, vertex order kept."""
+
+import os
+
+import numpy as np
+import trimesh
+
+from .errors import MeshError
+from .mesh_checks import check_pair
+
+#: File extensions trimesh can read (OBJ, PLY, OFF, STL, GLB and more).
+READABLE = tuple(sorted(trimesh.available_formats()))
+
+
+def load_mesh(path):
+    """Vertices and faces of one mesh file, order as in the file.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (f, 3) int64
+
+    Raises
+    ------
+    MeshError if the file is missing, unreadable or holds no triangles.
+    """
+    path = os.fspath(path)
+    if not os.path.isfile(path):
+        raise MeshError(f"{path}: no such file")
+    try:
+        loaded = trimesh.load(path, process=False, force="mesh", maintain_order=True)
+    except Exception as exc:  # trimesh raises many types for bad files
+        raise MeshError(f"{path}: cannot read as a mesh ({type(exc).__name__}: {exc})") from None
+    vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
+    faces = np.asarray(getattr(loaded, "faces", np.empty((0, 3))), dtype=np.int64)
+    if vertices.size == 0 or faces.size == 0:
+        raise MeshError(f"{path}: holds no triangle mesh")
+    return vertices, faces
+
+
+def load_pair(source_path, target_path):
+    """Read two conforming meshes (same faces, same vertex order).
+
+    Returns
+    -------
+    source : (n, 3) float64
+    target : (n, 3) float64
+    faces : (f, 3) int32, from the source file
+
+    Raises
+    ------
+    MeshError naming the first difference when the files do not conform.
+    """
+    src, src_faces = load_mesh(source_path)
+    tgt, tgt_faces = load_mesh(target_path)
+    if src.shape[0] != tgt.shape[0]:
+        raise MeshError(
+            f"{source_path} has {src.shape[0]} vertices but {target_path} has {tgt.shape[0]}: "
+            "the meshes do not conform"
+        )
+    if src_faces.shape != tgt_faces.shape:
+        raise MeshError(
+            f"{source_path} has {src_faces.shape[0]} faces but {target_path} has {tgt_faces.shape[0]}: "
+            "the meshes do not conform"
+        )
+    differ = np.flatnonzero((src_faces != tgt_faces).any(axis=1))
+    if differ.size:
+        j = differ[0]
+        raise MeshError(
+            f"face {j} differs: {src_faces[j].tolist()} in {source_path}, {tgt_faces[j].tolist()} in "
+            f"{target_path} ({differ.size} faces differ): the meshes do not conform"
+        )
+    return check_pair(src, tgt, src_faces)

@@ -1,0 +1,141 @@
+"""Input checks: every problem is a :class:`MeshError` naming the offending
+vertices or faces."""
+
+import numpy as np
+
+from .errors import MeshError
+
+#: A face whose doubled area is below this fraction of its longest edge squared
+#: is degenerate (zero area or collinear corners); its frame cannot be inverted.
+DEGENERATE_AREA_RATIO = 1e-12
+
+_MAX_LISTED = 10
+
+
+def _listing(indices):
+    indices = np.asarray(indices).ravel()
+    shown = ", ".join(str(int(i)) for i in indices[:_MAX_LISTED])
+    more = f" and {len(indices) - _MAX_LISTED} more" if len(indices) > _MAX_LISTED else ""
+    return shown + more
+
+
+def check_points(points, name="points"):
+    """Vertex positions as an ``(n, 3)`` float64 array, finite.
+
+    Parameters
+    ----------
+    points : (n, 3) array_like of real numbers
+    name : str, used in error messages ("source", "target")
+    """
+    arr = np.asarray(points)
+    if arr.dtype == object or arr.dtype.kind not in "fiu":
+        raise MeshError(f"{name}: vertex coordinates must be real numbers, got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise MeshError(f"{name}: vertices must have shape (n, 3), got {arr.shape}")
+    arr = np.ascontiguousarray(arr, dtype=np.float64)
+    bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
+    if bad.size:
+        raise MeshError(f"{name}: NaN or infinite coordinates at vertex {_listing(bad)}")
+    return arr
+
+
+def check_faces(faces, n_vertices):
+    """Faces as an ``(f, 3)`` int32 array of valid, distinct vertex indices."""
+    arr = np.asarray(faces)
+    if arr.dtype == object or arr.dtype.kind not in "iu":
+        raise MeshError(f"faces must be an integer array, got dtype {arr.dtype}")
+    if arr.ndim != 2 or arr.shape[1] != 3:
+        raise MeshError(f"faces must have shape (f, 3) (triangles), got {arr.shape}")
+    if arr.shape[0] == 0:
+        raise MeshError("the mesh has no faces")
+    out_of_range = np.flatnonzero(((arr < 0) | (arr >= n_vertices)).any(axis=1))
+    if out_of_range.size:
+        j = out_of_range[0]
+        raise MeshError(
+            f"face {_listing(out_of_range)}: vertex index out of range [0, {n_vertices}) "
+            f"(face {j} is {arr[j].tolist()})"
+        )
+    arr = np.ascontiguousarray(arr, dtype=np.int32)
+    repeated = np.flatnonzero((arr[:, 0] == arr[:, 1]) | (arr[:, 1] == arr[:, 2]) | (arr[:, 0] == arr[:, 2]))
+    if repeated.size:
+        j = repeated[0]
+        raise MeshError(f"face {_listing(repeated)}: repeats a vertex (face {j} is {arr[j].tolist()})")
+    return arr
+
+
+def degenerate_faces(points, faces):
+    """Indices of faces with zero area or collinear corners, shape (d,)."""
+    a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
+    doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
+    longest_sq = np.max(
+        [np.einsum("ij,ij->i", e, e) for e in (b - a, c - b, a - c)], axis=0
+    )
+    return np.flatnonzero(~(doubled_area > DEGENERATE_AREA_RATIO * longest_sq))
+
+
+def check_pair(source, target, faces):
+    """Check a conforming pair and return it as float64, float64, int32 arrays.
+
+    Parameters
+    ----------
+    source, target : (n, 3) array_like, vertex positions
+    faces : (f, 3) array_like of int, shared by both meshes
+
+    Raises
+    ------
+    MeshError
+        for any problem, naming the faces or vertices concerned.
+    """
+    source = check_points(source, "source")
+    target = check_points(target, "target")
+    if source.shape != target.shape:
+        raise MeshError(
+            f"source has {source.shape[0]} vertices but target has {target.shape[0]}: "
+            "the meshes do not conform"
+        )
+    faces = check_faces(faces, source.shape[0])
+    for name, pts in (("source", source), ("target", target)):
+        bad = degenerate_faces(pts, faces)
+        if bad.size:
+            raise MeshError(f"{name}: zero-area or collinear face {_listing(bad)}")
+    return source, target, faces
+
+
+def check_anchor(anchor, n_vertices):
+    """A vertex index in range, as int."""
+    if isinstance(anchor, (bool, np.bool_)) or not isinstance(anchor, (int, np.integer)):
+        raise MeshError(f"anchor must be a vertex index (int), got {anchor!r}")
+    if not 0 <= anchor < n_vertices:
+        raise MeshError(f"anchor {anchor} is out of range [0, {n_vertices})")
+    return int(anchor)
+
+
+def check_times(ts):
+    """Times as a 1-D float64 array of finite numbers (ValueError otherwise)."""
+    arr = np.asarray(ts)
+    if arr.dtype == object or arr.dtype.kind not in "fiu":
+        raise ValueError(f"t must be real numbers, got dtype {arr.dtype}")
+    arr = np.atleast_1d(arr.astype(np.float64))
+    if arr.ndim != 1:
+        raise ValueError(f"t must be a number or a 1-D sequence of numbers, got shape {arr.shape}")
+    bad = np.flatnonzero(~np.isfinite(arr))
+    if bad.size:
+        raise ValueError(f"t must be finite, got {arr[bad[0]]} at position {bad[0]}")
+    return arr
+
+
+def check_time(t):
+    """One finite time as float (ValueError otherwise)."""
+    if isinstance(t, (bool, np.bool_)):
+        raise ValueError(f"t must be a real number, got {t!r}")
+    if np.ndim(t) != 0:
+        raise ValueError(f"t must be a single number, got shape {np.shape(t)}")
+    if np.iscomplexobj(t):
+        raise ValueError(f"t must be a real number, got {t!r}")
+    try:
+        value = float(t)
+    except (TypeError, ValueError):
+        raise ValueError(f"t must be a real number, got {t!r}") from None
+    if not np.isfinite(value):
+        raise ValueError(f"t must be finite, got {value}")
+    return value

@@ -1,0 +1,132 @@
+"""A plain numpy/scipy implementation of the same method, written apart from
+the kernels: the tests check the Warp path against it and the benchmarks time
+against it. Clarity over speed.
+
+It builds the seed's system literally: ``E(t) = sum_j ||A_j(t) - B_j||_F^2``
+with ``B_j = V_j P_j^-1``, ``V_j`` the frame of the unknown vertices (extra
+vertices included, or eliminated with ``system="reduced"``), as an explicit
+sparse matrix ``G`` with ``B = G u`` row by row, then ``H = G^T G``.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import connected_components
+from scipy.spatial.transform import Rotation
+
+from .mesh_checks import check_anchor, check_pair, check_time
+
+
+def extra_vertices(points, faces):
+    """``centroid + w * unit normal`` per face, ``w`` its mean edge length; (f, 3)."""
+    a, b, c = (points[faces[:, i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    w = (np.linalg.norm(b - a, axis=1) + np.linalg.norm(c - b, axis=1) + np.linalg.norm(a - c, axis=1)) / 3
+    return (a + b + c) / 3 + w[:, None] * normal
+
+
+def frames(points, faces):
+    """``[p_b - p_a, p_c - p_a, p_e - p_a]`` as columns, (f, 3, 3)."""
+    a, b, c = (points[faces[:, i]] for i in range(3))
+    e = extra_vertices(points, faces)
+    return np.stack([b - a, c - a, e - a], axis=2)
+
+
+def polar(affine):
+    """``A = R S``, R proper rotations and S symmetric, via SVD; (f,3,3) each."""
+    U, sigma, Vt = np.linalg.svd(affine)
+    flip = np.linalg.det(U @ Vt) < 0
+    U[flip, :, 2] *= -1  # numpy sorts singular values: the last is the smallest
+    sigma[flip, 2] *= -1
+    R = U @ Vt
+    S = np.einsum("fji,fj,fjk->fik", Vt, sigma, Vt)
+    return R, S
+
+
+class ReferenceARAP:
+    """The numpy reference: same inputs and results as ``ARAPMorph``.
+
+    Parameters
+    ----------
+    source, target : (n, 3) array_like
+    faces : (f, 3) array_like of int
+    anchor : int
+    system : "full" (default, the seed's form) or "reduced"
+    area_weighted : bool
+    """
+
+    def __init__(self, source, target, faces, anchor=0, system="full", area_weighted=False):
+        self.source, self.target, self.faces = check_pair(source, target, faces)
+        n, f = self.source.shape[0], self.faces.shape[0]
+        anchor = check_anchor(anchor, n)
+        P_inv = np.linalg.inv(frames(self.source, self.faces))
+        affine = frames(self.target, self.faces) @ P_inv
+        R, self.stretch = polar(affine)
+        self.rotvec = Rotation.from_matrix(R).as_rotvec()
+        self.inverted_faces = np.flatnonzero(np.linalg.det(affine) < 0)
+
+        # B_j[r, :] = sum over corners/extra vertex of u[r] * C_j[k, :]
+        D = np.array([[-1.0, -1, -1], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
+        C = np.einsum("kc,fcd->fkd", D, P_inv)  # (f, 4, 3)
+        weight = np.ones(f)
+        if area_weighted:
+            a, b, c = (self.source[self.faces[:, i]] for i in range(3))
+            weight = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        C *= np.sqrt(weight)[:, None, None]
+        if system == "reduced":
+            u = C[:, 3] / np.linalg.norm(C[:, 3], axis=1, keepdims=True)
+            proj = np.eye(3)[None] - u[:, :, None] * u[:, None, :]
+            C = np.einsum("fkd,fde->fke", C[:, :3], proj)
+            columns = self.faces.astype(np.int64)
+            size = n
+        elif system == "full":
+            columns = np.column_stack([self.faces, n + np.arange(f)])
+            size = n + f
+        else:
+            raise ValueError(f"system must be 'full' or 'reduced', got {system!r}")
+        rows_per_face = C.shape[1]
+        # G: (3f, size); row 3j + d holds C_j[k, d] in column of unknown k
+        row = (3 * np.arange(f)[:, None, None] + np.arange(3)[None, None, :]).repeat(rows_per_face, 1)
+        col = np.broadcast_to(columns[:, :, None], C.shape)
+        self.G = sp.csr_matrix((C.ravel(), (row.ravel(), col.ravel())), shape=(3 * f, size))
+        self.weight_sqrt = np.sqrt(weight)
+
+        # fixed: one anchor per component and the vertices no face uses
+        adjacency = self.G.T @ self.G
+        _, labels = connected_components(adjacency, directed=False)
+        used = np.zeros(size, dtype=bool)
+        used[columns.ravel()] = True
+        fixed = ~used
+        for label in np.unique(labels[used]):
+            members = np.flatnonzero((labels == label) & used)
+            fixed[anchor if anchor in members else members[0]] = True
+        self.fixed = fixed
+        self.free = np.flatnonzero(~fixed)
+        H = (self.G.T @ self.G).tocsc()
+        self.H_ff = H[self.free][:, self.free]
+        self.H_fa = H[self.free][:, np.flatnonzero(fixed)]
+        self.lu = spla.splu(self.H_ff.tocsc())
+        self.size = size
+
+    def transforms(self, t):
+        """``A_j(t) = R_j(t) ((1-t) I + t S_j)``, (f, 3, 3)."""
+        t = check_time(t)
+        R_t = Rotation.from_rotvec(t * self.rotvec).as_matrix()
+        return R_t @ ((1 - t) * np.eye(3) + t * self.stretch)
+
+    def __call__(self, t):
+        """The frame at ``t``, (n, 3) float64."""
+        t = check_time(t)
+        n = self.source.shape[0]
+        A = self.transforms(t) * self.weight_sqrt[:, None, None]
+        # rhs column r stacks row r of each A_j
+        a = A.transpose(0, 2, 1).reshape(-1, 3)
+        g = self.G.T @ a
+        fixed_positions = np.zeros((self.size, 3))
+        fixed_positions[:n] = (1 - t) * self.source + t * self.target
+        held = fixed_positions[self.fixed]
+        u = self.lu.solve(g[self.free] - self.H_fa @ held)
+        out = fixed_positions.copy()
+        out[self.free] = u
+        return out[:n]

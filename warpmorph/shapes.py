@@ -1,0 +1,96 @@
+"""Procedural test meshes and poses: subdivided bars, icospheres, bends, twists."""
+
+import numpy as np
+import trimesh
+
+
+def bar(nx=20, ny=3, nz=3, length=10.0, width=1.0):
+    """Closed triangulated box surface along x, subdivided ``nx x ny x nz``.
+
+    Returns
+    -------
+    vertices : (n, 3) float64, x in [0, length], y and z in [-width/2, width/2]
+    faces : (f, 3) int64, outward oriented
+    """
+    vertices, faces = _box_grid(nx, ny, nz)
+    vertices = vertices * np.array([length, width, width]) + np.array([0, -width / 2, -width / 2])
+    return vertices, faces
+
+
+def _box_grid(nx, ny, nz):
+    """Unit-cube surface with a regular grid on each side, shared vertices."""
+    points = {}
+    verts = []
+    faces = []
+
+    def index(p):
+        key = tuple(np.round(p * np.array([nx, ny, nz])).astype(int))
+        if key not in points:
+            points[key] = len(verts)
+            verts.append(p)
+        return points[key]
+
+    counts = np.array([nx, ny, nz])
+    for axis in range(3):
+        u, v = [a for a in range(3) if a != axis]
+        for side in (0.0, 1.0):
+            for i in range(counts[u]):
+                for k in range(counts[v]):
+                    quad = []
+                    for di, dk in ((0, 0), (1, 0), (1, 1), (0, 1)):
+                        p = np.zeros(3)
+                        p[axis] = side
+                        p[u] = (i + di) / counts[u]
+                        p[v] = (k + dk) / counts[v]
+                        quad.append(index(p))
+                    a, b, c, d = quad
+                    tri = [(a, b, c), (a, c, d)]
+                    # orient outward: normal of (u, v) order is +axis for a right-handed (u, v, axis)
+                    right_handed = (u, v, axis) in ((0, 1, 2), (1, 2, 0), (2, 0, 1))
+                    if right_handed != (side == 1.0):
+                        tri = [(a, c, b), (a, d, c)]
+                    faces.extend(tri)
+    return np.array(verts, dtype=np.float64), np.array(faces, dtype=np.int64)
+
+
+def icosphere(subdivisions=2, radius=1.0):
+    """Icosphere vertices (n, 3) and faces (f, 3); f = 20 * 4**subdivisions."""
+    mesh = trimesh.creation.icosphere(subdivisions=subdivisions, radius=radius)
+    return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
+
+
+def bend(vertices, angle, axis_length=None):
+    """Bend a bar lying along x into an arc of ``angle`` radians (in the xy plane).
+
+    The arc keeps the bar's length along its centre line, so the bend is
+    (nearly) isometric. Returns (n, 3) float64.
+    """
+    length = axis_length if axis_length is not None else vertices[:, 0].max() - vertices[:, 0].min()
+    if abs(angle) < 1e-12:
+        return vertices.copy()
+    radius = length / angle
+    x0 = vertices[:, 0].min()
+    phi = (vertices[:, 0] - x0) / radius
+    r = radius - vertices[:, 1]
+    out = vertices.copy()
+    out[:, 0] = x0 + r * np.sin(phi)
+    out[:, 1] = radius - r * np.cos(phi)
+    return out
+
+
+def twist(vertices, angle):
+    """Twist a bar lying along x by ``angle`` radians end to end. Returns (n, 3)."""
+    x = vertices[:, 0]
+    phi = angle * (x - x.min()) / (x.max() - x.min())
+    out = vertices.copy()
+    c, s = np.cos(phi), np.sin(phi)
+    out[:, 1] = c * vertices[:, 1] - s * vertices[:, 2]
+    out[:, 2] = s * vertices[:, 1] + c * vertices[:, 2]
+    return out
+
+
+def bar_with_faces(n_faces):
+    """A bar whose face count is near ``n_faces`` (for benchmarks), (vertices, faces)."""
+    # faces = 4 * (nx*ny + nx*nz + ny*nz) with ny = nz = k, nx = 8k: 4 * (16 k^2 + k^2) = 68 k^2
+    k = max(1, int(round(np.sqrt(n_faces / 68.0))))
+    return bar(8 * k, k, k, length=8.0, width=1.0)

@@ -1,0 +1,89 @@
+"""The least-squares system ``H u = g(t)`` shared by all frames.
+
+Unknowns are the vertex positions (and, in the full form, one extra vertex
+per face); x, y and z separate, so ``H`` is one ``(m, m)`` matrix for the three
+coordinate columns. Anchored vertices (one per component) and vertices no face
+uses are moved to the right-hand side on their linear paths.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from .factorization import SparseLU
+
+
+def unknown_indices(faces, n_vertices, rows):
+    """The unknown of each coefficient row, shape (f, rows).
+
+    Rows 0-2 are the face's corners a, b, c; in the full system (rows = 4)
+    row 3 is the face's own extra vertex, numbered ``n_vertices + j``.
+    """
+    faces = faces.astype(np.int64)
+    if rows == 3:
+        return faces
+    extra = n_vertices + np.arange(faces.shape[0], dtype=np.int64)
+    return np.column_stack([faces, extra])
+
+
+def assemble_matrix(coef, unknowns, size):
+    """``H = sum_j sum_(k,l) (c_k . c_l) e_k e_l^T``, as CSR.
+
+    Parameters
+    ----------
+    coef : (f, rows, 3) float64, coefficient rows of each face
+    unknowns : (f, rows) int, the unknown each row belongs to
+    size : int, number of unknowns m
+    """
+    blocks = np.einsum("fkd,fld->fkl", coef, coef)
+    rows = np.broadcast_to(unknowns[:, :, None], blocks.shape).ravel()
+    cols = np.broadcast_to(unknowns[:, None, :], blocks.shape).ravel()
+    return sp.csr_matrix((blocks.ravel(), (rows, cols)), shape=(size, size))
+
+
+class AnchoredSystem:
+    """``H`` with the fixed unknowns moved to the right-hand side, factorised.
+
+    Parameters
+    ----------
+    matrix : (m, m) CSR, the assembled H
+    fixed : (m,) bool, unknowns that follow their linear path (anchors, unused vertices)
+    unknowns : (f, rows) int, the unknown of each coefficient row
+    fixed_source, fixed_target : (m, 3) float64; rows of fixed unknowns hold
+        their source and target positions (other rows are ignored)
+
+    Attributes
+    ----------
+    factor : SparseLU of the free block ``H_ff``
+    slot_offsets, slots : CSR, for each row of the factor the entries
+        ``j * rows + k`` of the per-face shares that it sums, in increasing order
+    anchor_rhs_source, anchor_rhs_target : (m_free, 3), ``H_fa p`` and ``H_fa q``
+        in the factor's row order
+    solution_slot : (m,) int32, where each unknown's value sits in the factor's
+        solution, -1 for fixed unknowns
+    """
+
+    def __init__(self, matrix, fixed, unknowns, fixed_source, fixed_target):
+        free = np.flatnonzero(~fixed)
+        held = np.flatnonzero(fixed)
+        self.n_free = free.size
+        matrix = sp.csr_matrix(matrix)
+        free_rows = matrix[free]
+        self.factor = SparseLU(free_rows[:, free].tocsc())
+        coupling = free_rows[:, held]
+        # row_position[i] is where free unknown i's equation lands in the factor
+        order = np.argsort(self.factor.row_position)
+        self.anchor_rhs_source = np.asarray(coupling @ fixed_source[held])[order]
+        self.anchor_rhs_target = np.asarray(coupling @ fixed_target[held])[order]
+
+        free_index = np.full(matrix.shape[0], -1, dtype=np.int64)
+        free_index[free] = np.arange(self.n_free)
+        slot_free = free_index[unknowns.ravel()]
+        keep = np.flatnonzero(slot_free >= 0)
+        slot_row = self.factor.row_position[slot_free[keep]]
+        by_row = np.argsort(slot_row, kind="stable")
+        self.slots = keep[by_row].astype(np.int32)
+        counts = np.bincount(slot_row, minlength=self.n_free)
+        self.slot_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
+
+        self.solution_slot = np.full(matrix.shape[0], -1, dtype=np.int32)
+        self.solution_slot[free] = self.factor.column_of
