@@ -1,0 +1,235 @@
+"""Consistent rotation branches: which way round each face turns.
+
+The polar decomposition gives each face's rotation as a unit axis ``u`` and an
+angle ``theta`` in ``[0, pi]``, the short arc. The same rotation is also the
+turn by ``theta + 2 pi k`` about ``u`` for any integer ``k`` (``k = -1``: the
+long way round, ``2 pi - theta`` about ``-u``). Interpolating ``t * theta``
+needs the branch that agrees with the neighbours: a limb that turns by 190°
+comes back from the polar decomposition as 170° the other way, and where
+neighbours on either side of 180° pick opposite arcs the in-between frames
+tear.
+
+The choice here is phase unwrapping on the face graph (faces sharing an
+edge), the quality-guided kind:
+
+1. Each pair of neighbouring faces is weighted by how far apart their
+   rotation vectors ``theta u`` are on the nearest branches
+   (:func:`branch_distance`): small where both turn alike and the branch
+   carries over without doubt; large across noisy, strongly stretched or
+   folded regions, where the nearest branch is a coin toss, and between
+   large turns about differing axes (the distance grows with the angle).
+2. A minimum spanning tree of those weights, one per connected component,
+   rooted at the component's face that turns least (its branch ``k = 0`` is
+   the only sensible one), decides the branches: going down the tree each
+   face takes the branch nearest its parent's. The tree crosses between
+   faces whose rotations differ most only where it has to, so one bad pair
+   no longer flips everything behind it (plain breadth-first propagation
+   from one face does, and is often worse than no choice at all).
+
+Along a tree edge the rotation vectors ``alpha u`` are compared on the
+parent's oriented axis: the child's axis is flipped when it points against
+the parent's, then the child's angle moves by the multiple of ``2 pi`` that
+brings it within ``pi`` of the parent's. That step is the same whatever
+branch the parent took, so the branches are sums along root paths: two
+vectorised pointer-doubling passes (``log2(depth)`` numpy steps), no Python
+loop over faces.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
+
+__all__ = ["branch_distance", "consistent_rotations", "face_adjacency"]
+
+METHODS = ("tree", "bfs")
+
+_TWO_PI = 2.0 * np.pi
+# MST weights must be positive (scipy drops explicit zeros); pairs that only
+# share a vertex are used only to join edge-connected pieces, after all others.
+_MIN_WEIGHT = 1e-12
+_VERTEX_ONLY_PENALTY = 10.0
+
+
+def face_adjacency(faces):
+    """Pairs of faces that share an edge.
+
+    Parameters
+    ----------
+    faces : (f, 3) array_like of int
+
+    Returns
+    -------
+    pairs : (p, 2) int64 array, ``pairs[:, 0] < pairs[:, 1]``, each pair once.
+        Three or more faces on one edge are chained in index order.
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    f = faces.shape[0]
+    edges = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+    owner = np.repeat(np.arange(f, dtype=np.int64), 3)
+    key = edges[:, 0] * (int(faces.max(initial=0)) + 1) + edges[:, 1]
+    order = np.lexsort((owner, key))
+    key, owner = key[order], owner[order]
+    same = key[1:] == key[:-1]
+    return _unique_pairs(owner[:-1][same], owner[1:][same])
+
+
+def _vertex_links(faces):
+    """Pairs of faces that share a vertex: the faces around each vertex chained in index order."""
+    faces = np.asarray(faces, dtype=np.int64)
+    owner = np.repeat(np.arange(faces.shape[0], dtype=np.int64), 3)
+    vertex = faces.ravel()
+    order = np.lexsort((owner, vertex))
+    vertex, owner = vertex[order], owner[order]
+    same = vertex[1:] == vertex[:-1]
+    return _unique_pairs(owner[:-1][same], owner[1:][same])
+
+
+def _unique_pairs(a, b):
+    pairs = np.column_stack([np.minimum(a, b), np.maximum(a, b)])
+    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
+    return np.unique(pairs, axis=0) if pairs.size else pairs.reshape(0, 2)
+
+
+def branch_distance(axis, angle, pairs):
+    """How far apart two faces' rotation vectors are on their nearest branches.
+
+    For a pair (i, j): ``min_k |theta_i u_i - (theta_j + 2 pi k) u_j|`` over
+    ``k in {-1, 0}``, averaged with the same with i and j swapped. Unlike the
+    geodesic angle it grows with the size of the turn: two 170° turns about
+    axes 10° apart are about 0.5 rad apart, two 10° turns about the same two axes
+    0.03 rad.
+
+    Parameters
+    ----------
+    axis : (f, 3) unit axes; angle : (f,) angles in [0, pi] about them
+    pairs : (p, 2) int, face indices
+
+    Returns
+    -------
+    (p,) float64, radians
+    """
+    axis = np.asarray(axis, dtype=np.float64)
+    angle = np.asarray(angle, dtype=np.float64)
+    total = np.zeros(len(pairs))
+    for i, j in ((0, 1), (1, 0)):
+        ri = axis[pairs[:, i]] * angle[pairs[:, i], None]
+        uj, aj = axis[pairs[:, j]], angle[pairs[:, j], None]
+        near = np.linalg.norm(ri - uj * aj, axis=1)
+        far = np.linalg.norm(ri - uj * (aj - _TWO_PI), axis=1)
+        total += 0.5 * np.minimum(near, far)
+    return total
+
+
+def consistent_rotations(faces, axis, angle, method="tree"):
+    """Choose each face's rotation branch so that neighbouring faces agree.
+
+    Parameters
+    ----------
+    faces : (f, 3) array_like of int
+    axis : (f, 3) array_like, unit rotation axes
+    angle : (f,) array_like, rotation angles about ``axis`` (radians; usually
+        the short arc in [0, pi], but any branch is accepted)
+    method : "tree" (default): minimum spanning tree of the rotation
+        differences, each component rooted at its face that turns least;
+        "bfs": breadth-first tree from the same roots, every neighbour pair
+        alike (kept to compare against; it is often worse than no choice).
+
+    Returns
+    -------
+    axis : (f, 3) float64, the same axes, flipped where the new angle would be negative
+    angle : (f,) float64, ``>= 0``; the same rotation as the input, each face
+        turning ``t * angle`` about ``axis`` on its chosen branch
+
+    Notes
+    -----
+    Each face's rotation is unchanged at ``t = 1``: the new angle differs from
+    the old one (about the same axis) by a multiple of ``2 pi``.
+    """
+    if method not in METHODS:
+        raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+    faces = np.asarray(faces, dtype=np.int64)
+    axis = np.asarray(axis, dtype=np.float64).reshape(-1, 3)
+    angle = np.asarray(angle, dtype=np.float64).ravel()
+    f = faces.shape[0]
+    if axis.shape[0] != f or angle.shape[0] != f:
+        raise ValueError(f"need one axis and one angle per face: {f} faces, {axis.shape[0]} axes, {angle.shape[0]} angles")
+    # any branch in: back to the short arc, theta in [0, pi] about +-u
+    theta = np.remainder(angle + np.pi, _TWO_PI) - np.pi
+    axis = np.where((theta < 0.0)[:, None], -axis, axis)
+    theta = np.abs(theta)
+    if f == 0:
+        return axis, theta
+
+    parent = _spanning_forest(faces, axis, theta, method)
+    lifted = _unwrap_along_tree(parent, axis, theta)
+    flip = lifted < 0.0
+    return np.where(flip[:, None], -axis, axis), np.abs(lifted)
+
+
+def _spanning_forest(faces, axis, theta, method):
+    """Parent of each face in a spanning forest of the face graph, -1 at the roots.
+
+    Each connected component is rooted at its face with the smallest angle.
+    """
+    f = faces.shape[0]
+    pairs = face_adjacency(faces)
+    n_pieces, piece = connected_components(_graph(pairs, np.ones(len(pairs)), f), directed=False)
+    weight = branch_distance(axis, theta, pairs) + _MIN_WEIGHT if method == "tree" else np.ones(len(pairs))
+    if n_pieces > 1:
+        # pieces that touch only at a vertex morph as one: join them there, last
+        links = _vertex_links(faces)
+        links = links[piece[links[:, 0]] != piece[links[:, 1]]]
+        link_weight = _VERTEX_ONLY_PENALTY + (
+            branch_distance(axis, theta, links) if method == "tree" else np.ones(len(links))
+        )
+        pairs = np.concatenate([pairs, links])
+        weight = np.concatenate([weight, link_weight])
+    graph = _graph(pairs, weight, f)
+    tree = minimum_spanning_tree(graph) if method == "tree" else graph
+    n_comp, label = connected_components(tree, directed=False)
+    # root of each component: its least-turning face (lowest index on ties)
+    order = np.lexsort((np.arange(f), theta, label))
+    first = np.flatnonzero(np.r_[True, label[order][1:] != label[order][:-1]])
+    roots = order[first]
+    # one search from a virtual node joined to every root gives all parents at once
+    virtual = f
+    tree = tree.tocoo()
+    rows = np.concatenate([tree.row, np.full(n_comp, virtual)])
+    cols = np.concatenate([tree.col, roots])
+    joined = sp.csr_matrix((np.ones(rows.size), (rows, cols)), shape=(f + 1, f + 1))
+    _, predecessors = breadth_first_order(joined, virtual, directed=False, return_predecessors=True)
+    parent = predecessors[:f].astype(np.int64)
+    parent[parent == virtual] = -1
+    return parent
+
+
+def _graph(pairs, weight, f):
+    return sp.csr_matrix((weight, (pairs[:, 0], pairs[:, 1])), shape=(f, f))
+
+
+def _unwrap_along_tree(parent, axis, theta):
+    """Signed angle about ``axis`` of each face, on the branch nearest its parent's."""
+    f = parent.shape[0]
+    has_parent = parent >= 0
+    up = np.where(has_parent, parent, np.arange(f))
+    # 1. orient every axis along its root's: flip where it points against the parent's
+    flip = has_parent & (np.einsum("fk,fk->f", axis, axis[up]) < 0.0)
+    orientation = np.where(_path_sum(up, has_parent, flip.astype(np.int64)) % 2 == 1, -1.0, 1.0)
+    oriented = orientation * theta  # angle about the oriented axis, in [-pi, pi]
+    # 2. the step to the child's branch nearest the parent's: a multiple of 2 pi
+    step = np.where(has_parent, np.rint((oriented[up] - oriented) / _TWO_PI), 0.0).astype(np.int64)
+    turns = _path_sum(up, has_parent, step)
+    return orientation * (oriented + _TWO_PI * turns)  # back about the face's own axis
+
+
+def _path_sum(up, has_parent, value):
+    """Sum of ``value`` over each face's path to its root (root included), by pointer doubling."""
+    total = value.copy()
+    ptr = up.copy()
+    live = has_parent.copy()  # total does not yet reach the root
+    while live.any():
+        idx = np.flatnonzero(live)
+        total[idx] += total[ptr[idx]]
+        live[idx] = live[ptr[idx]]
+        ptr[idx] = ptr[ptr[idx]]
+    return total
