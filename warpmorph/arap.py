@@ -5,6 +5,7 @@ import warnings
 import numpy as np
 import warp as wp
 
+from . import rotation_branches
 from .errors import InvertedFacesWarning
 from .kernels import face_setup, frame
 from .mesh_checks import check_anchor, check_pair, check_time, check_times
@@ -38,6 +39,11 @@ class ARAPMorph:
         vertices agree to round-off.
     area_weighted : bool, weight each face's term by its source area, so a
         finer and a coarser tessellation of one shape morph alike.
+    consistent_rotations : bool, default True: choose each face's rotation
+        branch (``theta`` or ``theta - 2 pi`` about its axis, or more turns) so
+        that neighbouring faces agree, per connected component (see
+        ``warpmorph.rotation_branches``); False: every face takes the short
+        arc, the seed's plain form.
 
     Attributes
     ----------
@@ -46,7 +52,8 @@ class ARAPMorph:
     inverted_faces : (d,) int array, faces whose affine fit has det < 0
     """
 
-    def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False):
+    def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
+                 consistent_rotations=True):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n = self.source.shape[0]
         self.anchor = check_anchor(anchor, n)
@@ -72,6 +79,11 @@ class ARAPMorph:
         det = wp.empty(f, dtype=wp.float64, device=d)
         wp.launch(face_setup.polar_decomposition_kernel, dim=f, inputs=[affine],
                   outputs=[self._axis, self._angle, self._stretch, det], device=d)
+        self.consistent_rotations = bool(consistent_rotations)
+        if self.consistent_rotations:
+            axis, angle = rotation_branches.consistent_rotations(self.faces, self._axis.numpy(), self._angle.numpy())
+            self._axis = wp.array(axis, dtype=wp.vec3d, device=d)
+            self._angle = wp.array(angle, dtype=wp.float64, device=d)
 
         weight = face_areas(self.source, self.faces) if area_weighted else np.ones(f)
         weight_wp = wp.array(weight, dtype=wp.float64, device=d)
@@ -199,7 +211,8 @@ class ARAPMorph:
 
     @property
     def rotation_angles(self):
-        """Per-face rotation angle of the source-to-target map, radians, shape (f,)."""
+        """Per-face rotation angle of the source-to-target map, radians, shape (f,);
+        on the chosen branch (above pi where a face turns the long way round)."""
         return self._angle.numpy().copy()
 
 
