@@ -120,6 +120,8 @@ def polar_decomposition_kernel(
     axis_out: wp.array(dtype=wp.vec3d),  # (f,) unit rotation axis of R
     angle_out: wp.array(dtype=wp.float64),  # (f,) rotation angle of R, radians in [0, pi]
     stretch_out: wp.array(dtype=wp.mat33d),  # (f,) symmetric S, A = R S
+    stretch_basis_out: wp.array(dtype=wp.mat33d),  # (f,) V: S = V diag(sigma) V^T
+    stretch_values_out: wp.array(dtype=wp.vec3d),  # (f,) sigma, negative on an inverted face
     det_out: wp.array(dtype=wp.float64),  # (f,) det A (< 0: the face is inverted)
 ):
     j = wp.tid()
@@ -144,6 +146,8 @@ def polar_decomposition_kernel(
     axis_out[j] = wp.vec3d(aa[0], aa[1], aa[2])
     angle_out[j] = aa[3]
     stretch_out[j] = wp.float64(0.5) * (S + wp.transpose(S))
+    stretch_basis_out[j] = V
+    stretch_values_out[j] = sigma
     det_out[j] = wp.determinant(A)
 
 

@@ -76,9 +76,12 @@ class ARAPMorph:
         self._axis = wp.empty(f, dtype=wp.vec3d, device=d)
         self._angle = wp.empty(f, dtype=wp.float64, device=d)
         self._stretch = wp.empty(f, dtype=wp.mat33d, device=d)
+        self._stretch_basis = wp.empty(f, dtype=wp.mat33d, device=d)
+        self._stretch_values = wp.empty(f, dtype=wp.vec3d, device=d)
         det = wp.empty(f, dtype=wp.float64, device=d)
         wp.launch(face_setup.polar_decomposition_kernel, dim=f, inputs=[affine],
-                  outputs=[self._axis, self._angle, self._stretch, det], device=d)
+                  outputs=[self._axis, self._angle, self._stretch, self._stretch_basis,
+                           self._stretch_values, det], device=d)
         self.consistent_rotations = bool(consistent_rotations)
         if self.consistent_rotations:
             axis, angle = rotation_branches.consistent_rotations(self.faces, self._axis.numpy(), self._angle.numpy())
@@ -122,54 +125,72 @@ class ARAPMorph:
         self._anchor_rhs_source = wp.array(s.anchor_rhs_source, dtype=wp.vec3d, device=d)
         self._anchor_rhs_target = wp.array(s.anchor_rhs_target, dtype=wp.vec3d, device=d)
         cpu = "cpu"
-        self._solution_slot = wp.array(s.solution_slot[:n], dtype=wp.int32, device=cpu)
+        self._solution_row = wp.array(s.solution_row[:n], dtype=wp.int32, device=cpu)
         self._source_cpu = wp.array(self.source, dtype=wp.vec3d, device=cpu)
         self._target_cpu = wp.array(self.target, dtype=wp.vec3d, device=cpu)
         self._single = self._buffers(1)
+        self._chunk = None
 
     # -- per-frame work ---------------------------------------------------
+
+    #: ``batch`` works through its times in chunks of at most this many frames,
+    #: and of at most ``BATCH_CHUNK_BYTES`` of per-face shares, so its buffers
+    #: stay bounded however many times it is given.
+    BATCH_CHUNK = 16
+    BATCH_CHUNK_BYTES = 256 * 2**20
 
     def _buffers(self, k):
         """Arrays for k frames at once, made once and reused."""
         d, cpu = self.device, "cpu"
         f, rows = self._coef.shape
         m = self._system.n_free
-        pinned = d.is_cuda
-        times_cpu = wp.empty(k, dtype=wp.float64, device=cpu, pinned=pinned)
-        bufs = {
-            "times": wp.empty(k, dtype=wp.float64, device=d) if pinned else times_cpu,
+        on_gpu = d.is_cuda
+        times_cpu = wp.empty(k, dtype=wp.float64, device=cpu, pinned=on_gpu)
+        rhs = wp.empty((m, k), dtype=wp.vec3d, device=d)
+        return {
+            "times": wp.empty(k, dtype=wp.float64, device=d) if on_gpu else times_cpu,
             "times_cpu": times_cpu,
-            "contrib": wp.empty((k, f * rows), dtype=wp.vec3d, device=d),
-            "rhs": wp.empty((k, m), dtype=wp.vec3d, device=d),
-            "points": wp.empty((k, self.source.shape[0]), dtype=wp.vec3d, device=cpu),
+            "contrib": wp.empty((f * rows, k), dtype=wp.vec3d, device=d),
+            "rhs": rhs,
+            "rhs_cpu": wp.empty((m, k), dtype=wp.vec3d, device=cpu, pinned=True) if on_gpu else rhs,
         }
-        bufs["rhs_cpu"] = wp.empty((k, m), dtype=wp.vec3d, device=cpu, pinned=True) if pinned else bufs["rhs"]
-        return bufs
 
-    def _frames(self, times, bufs):
-        """Frames for ``times`` (k,) float64 into ``bufs["points"]``."""
+    def _chunk_buffers(self):
+        if self._chunk is None:
+            f, rows = self._coef.shape
+            k = max(1, min(self.BATCH_CHUNK, self.BATCH_CHUNK_BYTES // (24 * f * rows)))
+            self._chunk = self._buffers(k)
+        return self._chunk
+
+    def _frames(self, times, bufs, out):
+        """Frames for ``times`` (k,) float64, k at most the buffers' size, into
+        ``out`` ((k, n, 3) float64 numpy, C-contiguous)."""
         d = self.device
         k = times.shape[0]
         f, rows = self._coef.shape
+        if k < bufs["times"].shape[0]:  # a last, short chunk: views of the leading frames
+            bufs = {"times": bufs["times"][:k], "times_cpu": bufs["times_cpu"][:k], "contrib": _leading_columns(bufs["contrib"], k),
+                    "rhs": _leading_columns(bufs["rhs"], k), "rhs_cpu": _leading_columns(bufs["rhs_cpu"], k)}
         bufs["times_cpu"].numpy()[:] = times
         if d.is_cuda:
             wp.copy(bufs["times"], bufs["times_cpu"])
-        wp.launch(frame.face_rhs_kernel, dim=(k, f),
-                  inputs=[bufs["times"], self._axis, self._angle, self._coef, self._stretched_coef],
+        wp.launch(frame.face_rhs_kernel, dim=(f, k),
+                  inputs=[bufs["times"], self._axis, self._angle, self._coef, self._stretched_coef,
+                          self._stretch_basis, self._stretch_values],
                   outputs=[bufs["contrib"]], device=d)
-        wp.launch(frame.gather_rhs_kernel, dim=(k, self._system.n_free),
+        wp.launch(frame.gather_rhs_kernel, dim=(self._system.n_free, k),
                   inputs=[bufs["times"], bufs["contrib"], self._slot_offsets, self._slots,
                           self._anchor_rhs_source, self._anchor_rhs_target],
                   outputs=[bufs["rhs"]], device=d)
         if d.is_cuda:
             wp.copy(bufs["rhs_cpu"], bufs["rhs"])
             wp.synchronize_device(d)
-        self._system.factor.solve_permuted(bufs["rhs_cpu"])
+        self._system.factor.solve_in_place(bufs["rhs_cpu"])
+        points = wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
         wp.launch(frame.scatter_solution_kernel, dim=(k, self.source.shape[0]),
-                  inputs=[bufs["times_cpu"], bufs["rhs_cpu"], self._solution_slot,
+                  inputs=[bufs["times_cpu"], bufs["rhs_cpu"], self._solution_row,
                           self._source_cpu, self._target_cpu],
-                  outputs=[bufs["points"]], device="cpu")
-        return bufs["points"].numpy()
+                  outputs=[points], device="cpu")
 
     def __call__(self, t):
         """The frame at time ``t`` (finite; outside [0, 1] extrapolates).
@@ -179,11 +200,13 @@ class ARAPMorph:
         (n, 3) float64 numpy array, a new array
         """
         t = check_time(t)
-        return self._frames(np.array([t]), self._single)[0].copy()
+        out = np.empty((1,) + self.source.shape)
+        self._frames(np.array([t]), self._single, out)
+        return out[0]
 
     def batch(self, ts):
-        """Frames for many times in one go: one launch over frames x faces,
-        one solve over all frames' columns.
+        """Frames for many times: per chunk of frames, one launch over frames x
+        faces and one solve that reads the factor once for all of them.
 
         Parameters
         ----------
@@ -194,9 +217,15 @@ class ARAPMorph:
         (k, n, 3) float64 numpy array
         """
         times = check_times(ts)
-        if times.size == 0:
-            return np.empty((0,) + self.source.shape)
-        return self._frames(times, self._buffers(times.size)).copy()
+        out = np.empty((times.size,) + self.source.shape)
+        if times.size == 1:
+            self._frames(times, self._single, out)
+            return out
+        bufs = self._chunk_buffers()
+        step = bufs["times"].shape[0]
+        for start in range(0, times.size, step):
+            self._frames(times[start:start + step], bufs, out[start:start + step])
+        return out
 
     def transforms(self, t):
         """The interpolated per-face transforms ``A_j(t)``, shape (f, 3, 3)."""
@@ -206,7 +235,8 @@ class ARAPMorph:
         out = wp.empty((1, f), dtype=wp.mat33d, device=d)
         times = wp.array([t], dtype=wp.float64, device=d)
         wp.launch(frame.interpolated_transforms_kernel, dim=(1, f),
-                  inputs=[times, self._axis, self._angle, self._stretch], outputs=[out], device=d)
+                  inputs=[times, self._axis, self._angle, self._stretch_basis, self._stretch_values],
+                  outputs=[out], device=d)
         return out.numpy()[0]
 
     @property
@@ -214,6 +244,12 @@ class ARAPMorph:
         """Per-face rotation angle of the source-to-target map, radians, shape (f,);
         on the chosen branch (above pi where a face turns the long way round)."""
         return self._angle.numpy().copy()
+
+
+def _leading_columns(array2d, k):
+    """A view of the first k columns of an (m, K) Warp array."""
+    return wp.array(ptr=array2d.ptr, dtype=array2d.dtype, shape=(array2d.shape[0], k),
+                    strides=array2d.strides, device=array2d.device)
 
 
 def face_areas(points, faces):

@@ -1,10 +1,10 @@
 """Factor the system matrix once (scipy's SuperLU) and back-substitute per frame.
 
 SuperLU runs in its symmetric mode (minimum-degree ordering on ``H + H^T``,
-diagonal pivots), the right choice for the symmetric positive definite ``H``.
-Its factors are copied into Warp arrays so that the forward and backward
-substitutions run in a Warp kernel on the CPU
-(``warpmorph.kernels.triangular_solve``).
+diagonal pivots), the right choice for the symmetric positive definite ``H``:
+it yields ``P H P^T = L U`` with ``U = D L^T``, so only ``L`` and ``D`` are
+kept, copied into Warp arrays; the substitutions run in a Warp kernel on the
+CPU (``warpmorph.kernels.triangular_solve``).
 """
 
 import numpy as np
@@ -12,23 +12,25 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import warp as wp
 
-from .kernels.triangular_solve import lu_solve_kernel
-
-SOLVERS = ("warp", "superlu")
+from .kernels.triangular_solve import ldl_solve_kernel, ldl_solve_one_kernel
 
 
-def _split_diagonal(factor):
-    """Strictly triangular CSC part (int32 indices) and the inverted diagonal."""
+def _strictly_lower(factor):
+    """The strictly lower part of a CSC factor, int32 indices, sorted rows."""
     factor = sp.csc_matrix(factor)
-    diag = factor.diagonal()
-    off = sp.csc_matrix(factor - sp.diags(diag))
-    off.eliminate_zeros()
-    off.sort_indices()
-    return off, 1.0 / diag
+    cols = np.repeat(np.arange(factor.shape[1]), np.diff(factor.indptr))
+    keep = factor.indices > cols
+    counts = np.bincount(cols[keep], minlength=factor.shape[1])
+    lower = sp.csc_matrix(
+        (factor.data[keep], factor.indices[keep], np.concatenate([[0], np.cumsum(counts)])),
+        shape=factor.shape,
+    )
+    lower.sort_indices()
+    return lower
 
 
-class SparseLU:
-    """``H = Pr^T L U Pc^T``, factorised once.
+class SparseLDL:
+    """``H = P^T L D L^T P``, factorised once with SuperLU.
 
     Parameters
     ----------
@@ -36,47 +38,49 @@ class SparseLU:
 
     Attributes
     ----------
-    row_position : (m,) int32, where row i of a right-hand side goes in the factor's order
-    column_of : (m,) int32, where unknown i sits in the factor's solution
-    nnz : int, nonzeros of L and U together
+    position : (m,) int32, row of the factor that unknown i occupies
+        (for the right-hand side and the solution alike)
+    nnz : int, nonzeros of L below the diagonal
     """
 
     def __init__(self, matrix):
         self.size = matrix.shape[0]
-        self.lu = spla.splu(
+        lu = spla.splu(
             sp.csc_matrix(matrix),
             permc_spec="MMD_AT_PLUS_A",
             diag_pivot_thresh=0.0,
             options={"SymmetricMode": True},
         )
-        self.row_position = self.lu.perm_r.astype(np.int32)
-        self.column_of = self.lu.perm_c.astype(np.int32)
-        self.nnz = int(self.lu.L.nnz + self.lu.U.nnz)
-        lower, lower_diag_inv = _split_diagonal(self.lu.L)
-        upper, upper_diag_inv = _split_diagonal(self.lu.U)
+        if not np.array_equal(lu.perm_r, lu.perm_c):
+            raise RuntimeError("SuperLU pivoted off the diagonal: the system matrix is not positive definite")
+        diag = lu.U.diagonal()
+        if not (diag > 0).all():
+            raise RuntimeError("the system matrix is not positive definite (a pivot is <= 0)")
+        self.position = lu.perm_r.astype(np.int32)
+        lower = _strictly_lower(lu.L)
+        self.nnz = int(lower.nnz)
+        self._superlu = lu
         cpu = "cpu"
         self._kernel_inputs = [
             wp.array(lower.indptr.astype(np.int32), dtype=wp.int32, device=cpu),
             wp.array(lower.indices.astype(np.int32), dtype=wp.int32, device=cpu),
             wp.array(lower.data, dtype=wp.float64, device=cpu),
-            wp.array(lower_diag_inv, dtype=wp.float64, device=cpu),
-            wp.array(upper.indptr.astype(np.int32), dtype=wp.int32, device=cpu),
-            wp.array(upper.indices.astype(np.int32), dtype=wp.int32, device=cpu),
-            wp.array(upper.data, dtype=wp.float64, device=cpu),
-            wp.array(upper_diag_inv, dtype=wp.float64, device=cpu),
+            wp.array(1.0 / diag, dtype=wp.float64, device=cpu),
         ]
 
-    def solve_permuted(self, rhs):
-        """Solve in place, on the CPU, for every frame of ``rhs``.
+    def solve_in_place(self, rhs):
+        """Solve for every frame of ``rhs``, in place, on the CPU.
 
         Parameters
         ----------
-        rhs : (k, m) Warp array of vec3d on the CPU, rows already placed by
-            ``row_position``; on return it holds the solutions, unknown i of
-            frame f at ``rhs[f, column_of[i]]``.
+        rhs : (m, k) Warp array of vec3d on the CPU, in the factor's order
+            (unknown i at row ``position[i]``); holds the solutions on return,
+            in the same order.
         """
-        wp.launch(lu_solve_kernel, dim=rhs.shape[0], inputs=self._kernel_inputs + [rhs], device="cpu")
+        kernel = ldl_solve_one_kernel if rhs.shape[1] == 1 else ldl_solve_kernel
+        wp.launch(kernel, dim=1, inputs=self._kernel_inputs + [rhs], device="cpu")
 
-    def solve(self, rhs):
-        """Plain ``H x = rhs`` with SuperLU's own solver; rhs (m,) or (m, c) numpy."""
-        return self.lu.solve(np.asarray(rhs, dtype=np.float64))
+    def solve_superlu(self, rhs):
+        """``H x = rhs`` in the original order with SuperLU's own solver
+        (for comparison in tests and benchmarks); rhs (m,) or (m, c) numpy."""
+        return self._superlu.solve(np.asarray(rhs, dtype=np.float64))

@@ -9,7 +9,7 @@ uses are moved to the right-hand side on their linear paths.
 import numpy as np
 import scipy.sparse as sp
 
-from .factorization import SparseLU
+from .factorization import SparseLDL
 
 
 def unknown_indices(faces, n_vertices, rows):
@@ -53,13 +53,12 @@ class AnchoredSystem:
 
     Attributes
     ----------
-    factor : SparseLU of the free block ``H_ff``
+    factor : SparseLDL of the free block ``H_ff``
     slot_offsets, slots : CSR, for each row of the factor the entries
         ``j * rows + k`` of the per-face shares that it sums, in increasing order
     anchor_rhs_source, anchor_rhs_target : (m_free, 3), ``H_fa p`` and ``H_fa q``
         in the factor's row order
-    solution_slot : (m,) int32, where each unknown's value sits in the factor's
-        solution, -1 for fixed unknowns
+    solution_row : (m,) int32, the factor row of each unknown, -1 for fixed ones
     """
 
     def __init__(self, matrix, fixed, unknowns, fixed_source, fixed_target):
@@ -68,22 +67,22 @@ class AnchoredSystem:
         self.n_free = free.size
         matrix = sp.csr_matrix(matrix)
         free_rows = matrix[free]
-        self.factor = SparseLU(free_rows[:, free].tocsc())
+        self.factor = SparseLDL(free_rows[:, free].tocsc())
+        position = self.factor.position
         coupling = free_rows[:, held]
-        # row_position[i] is where free unknown i's equation lands in the factor
-        order = np.argsort(self.factor.row_position)
-        self.anchor_rhs_source = np.asarray(coupling @ fixed_source[held])[order]
-        self.anchor_rhs_target = np.asarray(coupling @ fixed_target[held])[order]
+        in_factor_order = np.argsort(position)
+        self.anchor_rhs_source = np.asarray(coupling @ fixed_source[held])[in_factor_order]
+        self.anchor_rhs_target = np.asarray(coupling @ fixed_target[held])[in_factor_order]
 
         free_index = np.full(matrix.shape[0], -1, dtype=np.int64)
         free_index[free] = np.arange(self.n_free)
         slot_free = free_index[unknowns.ravel()]
         keep = np.flatnonzero(slot_free >= 0)
-        slot_row = self.factor.row_position[slot_free[keep]]
+        slot_row = position[slot_free[keep]]
         by_row = np.argsort(slot_row, kind="stable")
         self.slots = keep[by_row].astype(np.int32)
         counts = np.bincount(slot_row, minlength=self.n_free)
         self.slot_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
 
-        self.solution_slot = np.full(matrix.shape[0], -1, dtype=np.int32)
-        self.solution_slot[free] = self.factor.column_of
+        self.solution_row = np.full(matrix.shape[0], -1, dtype=np.int32)
+        self.solution_row[free] = position
