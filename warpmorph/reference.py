@@ -16,6 +16,10 @@ from scipy.spatial.transform import Rotation
 
 from .mesh_checks import check_anchor, check_pair, check_time
 
+#: Outside [0, 1] no principal stretch drops below this fraction of its value
+#: at the nearer end (the same rule as the kernels').
+STRETCH_FLOOR = 0.1
+
 
 def extra_vertices(points, faces):
     """``centroid + w * unit normal`` per face, ``w`` its mean edge length; (f, 3)."""
@@ -110,10 +114,21 @@ class ReferenceARAP:
         self.size = size
 
     def transforms(self, t):
-        """``A_j(t) = R_j(t) ((1-t) I + t S_j)``, (f, 3, 3)."""
+        """``A_j(t) = R_j(t) ((1-t) I + t S_j)``, (f, 3, 3).
+
+        Outside [0, 1] each principal stretch is clamped at
+        ``STRETCH_FLOOR`` times its (positive) value at the nearer end.
+        """
         t = check_time(t)
         R_t = Rotation.from_rotvec(t * self.rotvec).as_matrix()
-        return R_t @ ((1 - t) * np.eye(3) + t * self.stretch)
+        blend = (1 - t) * np.eye(3) + t * self.stretch
+        if not 0.0 <= t <= 1.0:
+            sigma, basis = np.linalg.eigh(self.stretch)
+            end = sigma if t > 1.0 else np.ones_like(sigma)
+            values = (1 - t) + t * sigma
+            values = np.where(end > 0, np.maximum(values, STRETCH_FLOOR * end), values)
+            blend = np.einsum("fij,fj,fkj->fik", basis, values, basis)
+        return R_t @ blend
 
     def __call__(self, t):
         """The frame at ``t``, (n, 3) float64."""
