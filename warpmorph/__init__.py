@@ -8,6 +8,7 @@ init_warp()
 from .arap import ARAPMorph  # noqa: E402
 from .errors import InvertedFacesWarning, MeshError  # noqa: E402
 from .io import load_mesh, load_pair  # noqa: E402
+from .keyframes import KeyframeMorph  # noqa: E402
 from .linear import LinearMorph  # noqa: E402
 
 __version__ = "0.1.0"
@@ -15,6 +16,7 @@ __version__ = "0.1.0"
 __all__ = [
     "ARAPMorph",
     "InvertedFacesWarning",
+    "KeyframeMorph",
     "LinearMorph",
     "MeshError",
     "load_mesh",

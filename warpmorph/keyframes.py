@@ -1,0 +1,125 @@
+"""Keyframe sequences: piecewise ARAP through K >= 2 conforming poses."""
+
+import numpy as np
+
+from .arap import ARAPMorph
+from .errors import MeshError
+from .mesh_checks import check_faces, check_points, check_time, check_times
+
+TIMINGS = ("linear", "ease")
+
+
+class KeyframeMorph:
+    """As-rigid-as-possible animation through a sequence of conforming poses.
+
+    Between neighbouring keys ``i`` and ``i + 1`` the frame is the ARAP morph
+    of that pair (one :class:`ARAPMorph` per segment, set up and factorised
+    once) at the segment's local time ``s`` in [0, 1]; at every key time the
+    frame is that key's pose exactly.
+
+    Parameters
+    ----------
+    poses : sequence of K >= 2 (n, 3) array_like, vertex positions of each key
+    faces : (f, 3) array_like of int, shared by all poses
+    times : (K,) array_like of strictly increasing finite numbers, the time of
+        each key; None: 0, 1, ..., K - 1
+    timing : how time runs inside a segment
+        "linear" (default): ``s`` proportional to time. Each segment is run at
+        its own constant pace, so the velocity jumps at the keys.
+        "ease": ``s = 6u^5 - 15u^4 + 10u^3`` of the linear ``u``: velocity and
+        acceleration are continuous, and zero, at every key, so nothing jerks
+        there. The path is the plain piecewise ARAP path; the motion slows
+        into each key and out again. (No change of timing alone can do
+        better: the two segments meeting at a key generally leave it in
+        different directions, so any velocity that is continuous there is zero.)
+    **arap_options : passed to every segment's :class:`ARAPMorph` (anchor,
+        device, system, area_weighted, consistent_rotations)
+
+    Times before the first key hold the first pose, times after the last hold
+    the last.
+
+    Attributes
+    ----------
+    times : (K,) float64
+    segments : list of K - 1 :class:`ARAPMorph`
+    """
+
+    def __init__(self, poses, faces, times=None, timing="linear", **arap_options):
+        if isinstance(poses, np.ndarray) and poses.ndim == 3:
+            poses = list(poses)
+        if not isinstance(poses, (list, tuple)):
+            raise ValueError(f"poses must be a list of (n, 3) arrays, got {type(poses).__name__}")
+        if len(poses) < 2:
+            raise ValueError(f"a keyframe morph needs at least 2 poses, got {len(poses)}")
+        if timing not in TIMINGS:
+            raise ValueError(f"timing must be one of {TIMINGS}, got {timing!r}")
+        self.timing = timing
+        self.poses = [check_points(p, f"key {i}") for i, p in enumerate(poses)]
+        n = self.poses[0].shape[0]
+        for i, p in enumerate(self.poses):
+            if p.shape[0] != n:
+                raise MeshError(
+                    f"key {i} has {p.shape[0]} vertices but key 0 has {n}: the poses do not conform"
+                )
+        self.faces = check_faces(faces, n)
+        k = len(self.poses)
+        self.times = self._check_key_times(times, k)
+
+        self.segments = [
+            ARAPMorph(self.poses[i], self.poses[i + 1], self.faces, **arap_options) for i in range(k - 1)
+        ]
+
+    @staticmethod
+    def _check_key_times(times, k):
+        if times is None:
+            return np.arange(k, dtype=np.float64)
+        arr = check_times(times)
+        if arr.shape[0] != k:
+            raise ValueError(f"need one time per pose: {k} poses, {arr.shape[0]} times")
+        steps = np.diff(arr)
+        bad = np.flatnonzero(~(steps > 0))
+        if bad.size:
+            i = bad[0]
+            raise ValueError(
+                f"key times must increase strictly: key {i + 1} is at {arr[i + 1]}, key {i} at {arr[i]}"
+            )
+        return arr
+
+    # -- frames -----------------------------------------------------------
+
+    def _locate(self, times):
+        """Segment index and local time ``u`` in [0, 1] of each time (clamped to the keys)."""
+        t = np.clip(times, self.times[0], self.times[-1])
+        seg = np.clip(np.searchsorted(self.times, t, side="right") - 1, 0, len(self.segments) - 1)
+        u = (t - self.times[seg]) / (self.times[seg + 1] - self.times[seg])
+        return seg, np.clip(u, 0.0, 1.0)
+
+    def _frames(self, times):
+        seg, u = self._locate(times)
+        s = u * u * u * (u * (6.0 * u - 15.0) + 10.0) if self.timing == "ease" else u
+        out = np.empty((times.shape[0],) + self.poses[0].shape)
+        for i in np.unique(seg):
+            pick = np.flatnonzero(seg == i)
+            out[pick] = self.segments[i].batch(s[pick])
+        # the keys themselves, exactly
+        at_start, at_end = s == 0.0, s == 1.0
+        for where, key in ((at_start, seg), (at_end, seg + 1)):
+            for j in np.flatnonzero(where):
+                out[j] = self.poses[key[j]]
+        return out
+
+    def __call__(self, t):
+        """The frame at time ``t``, (n, 3) float64."""
+        t = check_time(t)
+        return self._frames(np.array([t]))[0]
+
+    def batch(self, ts):
+        """Frames at many times, (k, n, 3) float64; one solve per segment touched."""
+        times = check_times(ts)
+        if times.size == 0:
+            return np.empty((0,) + self.poses[0].shape)
+        return self._frames(times)
+
+    @property
+    def n_keys(self):
+        return len(self.poses)
