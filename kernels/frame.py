@@ -135,7 +135,8 @@ def scatter_solution_kernel(
     # outputs
     points_out: wp.array2d(dtype=wp.vec3d),  # (k, n)
 ):
-    frame, i = wp.tid()
+    """Launched over (n, k)."""
+    i, frame = wp.tid()
     row = solution_row[i]
     if row >= 0:
         points_out[frame, i] = solution[row, frame]

@@ -1,5 +1,7 @@
 """As-rigid-as-possible morphing (Alexa, Cohen-Or & Levin 2000) with Warp kernels."""
 
+import contextlib
+import time
 import warnings
 
 import numpy as np
@@ -50,6 +52,8 @@ class ARAPMorph:
     n_components : int, connected components that have faces
     anchors : (c,) int array, the anchor vertex of each component
     inverted_faces : (d,) int array, faces whose affine fit has det < 0
+    setup_times : dict, seconds spent in each setup stage ("fits", "polar",
+        "rotation_branches", "build_H", "factorize")
     """
 
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
@@ -65,36 +69,33 @@ class ARAPMorph:
         rows = 3 if system == "reduced" else 4
 
         d = self.device
-        source_wp = wp.array(self.source, dtype=wp.vec3d, device=d)
-        target_wp = wp.array(self.target, dtype=wp.vec3d, device=d)
-        faces_wp = wp.array(self.faces, dtype=wp.vec3i, device=d)
-
-        frame_inv = wp.empty(f, dtype=wp.mat33d, device=d)
-        affine = wp.empty(f, dtype=wp.mat33d, device=d)
-        wp.launch(face_setup.affine_fit_kernel, dim=f, inputs=[source_wp, target_wp, faces_wp],
-                  outputs=[frame_inv, affine], device=d)
-        self._axis = wp.empty(f, dtype=wp.vec3d, device=d)
-        self._angle = wp.empty(f, dtype=wp.float64, device=d)
-        self._stretch = wp.empty(f, dtype=wp.mat33d, device=d)
-        self._stretch_basis = wp.empty(f, dtype=wp.mat33d, device=d)
-        self._stretch_values = wp.empty(f, dtype=wp.vec3d, device=d)
-        det = wp.empty(f, dtype=wp.float64, device=d)
-        wp.launch(face_setup.polar_decomposition_kernel, dim=f, inputs=[affine],
-                  outputs=[self._axis, self._angle, self._stretch, self._stretch_basis,
-                           self._stretch_values, det], device=d)
+        self.setup_times = {}
+        with self._timed("fits"):
+            source_wp = wp.array(self.source, dtype=wp.vec3d, device=d)
+            target_wp = wp.array(self.target, dtype=wp.vec3d, device=d)
+            faces_wp = wp.array(self.faces, dtype=wp.vec3i, device=d)
+            frame_inv = wp.empty(f, dtype=wp.mat33d, device=d)
+            affine = wp.empty(f, dtype=wp.mat33d, device=d)
+            wp.launch(face_setup.affine_fit_kernel, dim=f, inputs=[source_wp, target_wp, faces_wp],
+                      outputs=[frame_inv, affine], device=d)
+        with self._timed("polar"):
+            self._axis = wp.empty(f, dtype=wp.vec3d, device=d)
+            self._angle = wp.empty(f, dtype=wp.float64, device=d)
+            self._stretch = wp.empty(f, dtype=wp.mat33d, device=d)
+            self._stretch_basis = wp.empty(f, dtype=wp.mat33d, device=d)
+            self._stretch_values = wp.empty(f, dtype=wp.vec3d, device=d)
+            det = wp.empty(f, dtype=wp.float64, device=d)
+            wp.launch(face_setup.polar_decomposition_kernel, dim=f, inputs=[affine],
+                      outputs=[self._axis, self._angle, self._stretch, self._stretch_basis,
+                               self._stretch_values, det], device=d)
         self.consistent_rotations = bool(consistent_rotations)
         if self.consistent_rotations:
-            axis, angle = rotation_branches.consistent_rotations(self.faces, self._axis.numpy(), self._angle.numpy())
-            self._axis = wp.array(axis, dtype=wp.vec3d, device=d)
-            self._angle = wp.array(angle, dtype=wp.float64, device=d)
-
-        weight = face_areas(self.source, self.faces) if area_weighted else np.ones(f)
-        weight_wp = wp.array(weight, dtype=wp.float64, device=d)
-        self._coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
-        self._stretched_coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
-        wp.launch(face_setup.coefficient_rows_kernel, dim=f,
-                  inputs=[frame_inv, self._stretch, weight_wp, int(rows == 3)],
-                  outputs=[self._coef, self._stretched_coef], device=d)
+            with self._timed("rotation_branches"):
+                axis, angle = rotation_branches.consistent_rotations(
+                    self.faces, self._axis.numpy(), self._angle.numpy()
+                )
+                self._axis = wp.array(axis, dtype=wp.vec3d, device=d)
+                self._angle = wp.array(angle, dtype=wp.float64, device=d)
 
         self.inverted_faces = np.flatnonzero(det.numpy() < 0.0)
         if self.inverted_faces.size:
@@ -106,19 +107,28 @@ class ARAPMorph:
                 stacklevel=2,
             )
 
-        labels, self.n_components = face_components(self.faces, n)
-        self.anchors = component_anchors(labels, self.n_components, self.anchor)
-        size = n + (f if rows == 4 else 0)
-        fixed = np.zeros(size, dtype=bool)
-        fixed[:n] = labels < 0
-        fixed[self.anchors] = True
-        unknowns = unknown_indices(self.faces, n, rows)
-        fixed_source = np.zeros((size, 3))
-        fixed_target = np.zeros((size, 3))
-        fixed_source[:n], fixed_target[:n] = self.source, self.target
-        self._system = AnchoredSystem(
-            assemble_matrix(self._coef.numpy(), unknowns, size), fixed, unknowns, fixed_source, fixed_target
-        )
+        with self._timed("build_H"):
+            weight = face_areas(self.source, self.faces) if area_weighted else np.ones(f)
+            weight_wp = wp.array(weight, dtype=wp.float64, device=d)
+            self._coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
+            self._stretched_coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
+            wp.launch(face_setup.coefficient_rows_kernel, dim=f,
+                      inputs=[frame_inv, self._stretch, weight_wp, int(rows == 3)],
+                      outputs=[self._coef, self._stretched_coef], device=d)
+            labels, self.n_components = face_components(self.faces, n)
+            self.anchors = component_anchors(labels, self.n_components, self.anchor)
+            size = n + (f if rows == 4 else 0)
+            fixed = np.zeros(size, dtype=bool)
+            fixed[:n] = labels < 0
+            fixed[self.anchors] = True
+            unknowns = unknown_indices(self.faces, n, rows)
+            fixed_source = np.zeros((size, 3))
+            fixed_target = np.zeros((size, 3))
+            fixed_source[:n], fixed_target[:n] = self.source, self.target
+            matrix = assemble_matrix(self._coef.numpy(), unknowns, size)
+        with self._timed("factorize"):
+            self._system = AnchoredSystem(matrix, fixed, unknowns, fixed_source, fixed_target)
+        del matrix
         s = self._system
         self._slot_offsets = wp.array(s.slot_offsets, dtype=wp.int32, device=d)
         self._slots = wp.array(s.slots, dtype=wp.int32, device=d)
@@ -130,6 +140,16 @@ class ARAPMorph:
         self._target_cpu = wp.array(self.target, dtype=wp.vec3d, device=cpu)
         self._single = self._buffers(1)
         self._chunk = None
+
+    @contextlib.contextmanager
+    def _timed(self, stage):
+        """Record the wall time of a setup stage in ``setup_times`` (seconds),
+        the device synchronised at both ends."""
+        wp.synchronize_device(self.device)
+        start = time.perf_counter()
+        yield
+        wp.synchronize_device(self.device)
+        self.setup_times[stage] = time.perf_counter() - start
 
     # -- per-frame work ---------------------------------------------------
 
@@ -165,29 +185,56 @@ class ARAPMorph:
     def _frames(self, times, bufs, out):
         """Frames for ``times`` (k,) float64, k at most the buffers' size, into
         ``out`` ((k, n, 3) float64 numpy, C-contiguous)."""
-        d = self.device
+        bufs = self._stage_times(times, bufs)
+        self._stage_face_rhs(bufs)
+        self._stage_gather(bufs)
+        self._stage_to_host(bufs)
+        self._stage_solve(bufs)
+        self._stage_scatter(bufs, out)
+
+    # The stages of a frame, apart so that the benchmarks can time each one.
+
+    def _stage_times(self, times, bufs):
+        """Views of ``bufs`` for ``len(times)`` frames, the times copied in."""
         k = times.shape[0]
-        f, rows = self._coef.shape
         if k < bufs["times"].shape[0]:  # a last, short chunk: views of the leading frames
-            bufs = {"times": bufs["times"][:k], "times_cpu": bufs["times_cpu"][:k], "contrib": _leading_columns(bufs["contrib"], k),
+            bufs = {"times": bufs["times"][:k], "times_cpu": bufs["times_cpu"][:k],
+                    "contrib": _leading_columns(bufs["contrib"], k),
                     "rhs": _leading_columns(bufs["rhs"], k), "rhs_cpu": _leading_columns(bufs["rhs_cpu"], k)}
         bufs["times_cpu"].numpy()[:] = times
-        if d.is_cuda:
+        if self.device.is_cuda:
             wp.copy(bufs["times"], bufs["times_cpu"])
-        wp.launch(frame.face_rhs_kernel, dim=(f, k),
+        return bufs
+
+    def _stage_face_rhs(self, bufs):
+        """A_j(t) applied to each face's coefficient rows (kernel, on the device)."""
+        f = self._coef.shape[0]
+        wp.launch(frame.face_rhs_kernel, dim=(f, bufs["times"].shape[0]),
                   inputs=[bufs["times"], self._axis, self._angle, self._coef, self._stretched_coef,
                           self._stretch_basis, self._stretch_values],
-                  outputs=[bufs["contrib"]], device=d)
-        wp.launch(frame.gather_rhs_kernel, dim=(self._system.n_free, k),
+                  outputs=[bufs["contrib"]], device=self.device)
+
+    def _stage_gather(self, bufs):
+        """g(t): each unknown sums its faces' shares (kernel, on the device)."""
+        wp.launch(frame.gather_rhs_kernel, dim=(self._system.n_free, bufs["times"].shape[0]),
                   inputs=[bufs["times"], bufs["contrib"], self._slot_offsets, self._slots,
                           self._anchor_rhs_source, self._anchor_rhs_target],
-                  outputs=[bufs["rhs"]], device=d)
-        if d.is_cuda:
+                  outputs=[bufs["rhs"]], device=self.device)
+
+    def _stage_to_host(self, bufs):
+        """Right-hand sides from the GPU to the host (nothing to do on the CPU)."""
+        if self.device.is_cuda:
             wp.copy(bufs["rhs_cpu"], bufs["rhs"])
-            wp.synchronize_device(d)
+            wp.synchronize_device(self.device)
+
+    def _stage_solve(self, bufs):
+        """Back-substitution with the factor made once (on the CPU)."""
         self._system.factor.solve_in_place(bufs["rhs_cpu"])
+
+    def _stage_scatter(self, bufs, out):
+        """Solutions into vertex order, fixed vertices on their linear paths."""
         points = wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
-        wp.launch(frame.scatter_solution_kernel, dim=(k, self.source.shape[0]),
+        wp.launch(frame.scatter_solution_kernel, dim=(self.source.shape[0], bufs["times"].shape[0]),
                   inputs=[bufs["times_cpu"], bufs["rhs_cpu"], self._solution_row,
                           self._source_cpu, self._target_cpu],
                   outputs=[points], device="cpu")
