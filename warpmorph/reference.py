@@ -8,6 +8,8 @@ vertices included, or eliminated with ``system="reduced"``), as an explicit
 sparse matrix ``G`` with ``B = G u`` row by row, then ``H = G^T G``.
 """
 
+import time
+
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
@@ -58,17 +60,30 @@ class ReferenceARAP:
     anchor : int
     system : "full" (default, the seed's form) or "reduced"
     area_weighted : bool
+
+    Attributes
+    ----------
+    setup_times : dict, seconds of each setup stage ("fits", "polar", "build_H", "factorize")
     """
 
     def __init__(self, source, target, faces, anchor=0, system="full", area_weighted=False):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n, f = self.source.shape[0], self.faces.shape[0]
         anchor = check_anchor(anchor, n)
+        clock = [time.perf_counter()]
+        self.setup_times = {}
+
+        def lap(stage):
+            clock.append(time.perf_counter())
+            self.setup_times[stage] = clock[-1] - clock[-2]
+
         P_inv = np.linalg.inv(frames(self.source, self.faces))
         affine = frames(self.target, self.faces) @ P_inv
+        lap("fits")
         R, self.stretch = polar(affine)
         self.rotvec = Rotation.from_matrix(R).as_rotvec()
         self.inverted_faces = np.flatnonzero(np.linalg.det(affine) < 0)
+        lap("polar")
 
         # B_j[r, :] = sum over corners/extra vertex of u[r] * C_j[k, :]
         D = np.array([[-1.0, -1, -1], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
@@ -110,7 +125,9 @@ class ReferenceARAP:
         H = (self.G.T @ self.G).tocsc()
         self.H_ff = H[self.free][:, self.free]
         self.H_fa = H[self.free][:, np.flatnonzero(fixed)]
+        lap("build_H")
         self.lu = spla.splu(self.H_ff.tocsc())
+        lap("factorize")
         self.size = size
 
     def transforms(self, t):
@@ -130,18 +147,21 @@ class ReferenceARAP:
             blend = np.einsum("fij,fj,fkj->fik", basis, values, basis)
         return R_t @ blend
 
+    def rhs(self, transforms):
+        """``g = G^T a``, a the stacked rows of every ``A_j``; (size, 3)."""
+        A = transforms * self.weight_sqrt[:, None, None]
+        # column r of a stacks row r of each A_j
+        return self.G.T @ A.transpose(0, 2, 1).reshape(-1, 3)
+
+    def solve(self, g, t):
+        """All unknowns for right-hand side ``g`` at time ``t``; (size, 3)."""
+        n = self.source.shape[0]
+        positions = np.zeros((self.size, 3))
+        positions[:n] = (1 - t) * self.source + t * self.target
+        positions[self.free] = self.lu.solve(g[self.free] - self.H_fa @ positions[self.fixed])
+        return positions
+
     def __call__(self, t):
         """The frame at ``t``, (n, 3) float64."""
         t = check_time(t)
-        n = self.source.shape[0]
-        A = self.transforms(t) * self.weight_sqrt[:, None, None]
-        # rhs column r stacks row r of each A_j
-        a = A.transpose(0, 2, 1).reshape(-1, 3)
-        g = self.G.T @ a
-        fixed_positions = np.zeros((self.size, 3))
-        fixed_positions[:n] = (1 - t) * self.source + t * self.target
-        held = fixed_positions[self.fixed]
-        u = self.lu.solve(g[self.free] - self.H_fa @ held)
-        out = fixed_positions.copy()
-        out[self.free] = u
-        return out[:n]
+        return self.solve(self.rhs(self.transforms(t)), t)[: self.source.shape[0]]
