@@ -1,0 +1,188 @@
+"""Quality numbers for a morph frame: edge-length error and enclosed volume.
+
+The edge-length error compares each edge of a frame at time ``t`` with the
+linear blend of its rest lengths in the source and the target,
+
+    ``e(t) = |l(t) - L(t)| / L(t)``,  ``L(t) = (1 - t) l0 + t l1``,
+
+so a morph that keeps every edge "in between" its two rest lengths scores 0,
+and a morph that shrinks or stretches edges (as linear blending does under
+rotation) scores the relative length change. It is unitless; multiply by 100
+for percent.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .mesh_checks import check_faces, check_points, check_time
+
+
+class EdgeErrorStats(NamedTuple):
+    """Summary of per-edge relative length errors (unitless, 0.01 = 1 %)."""
+
+    mean: float
+    p99: float
+    max: float
+
+
+def unique_edges(faces):
+    """Undirected edges of a triangle mesh, each once, sorted.
+
+    Parameters
+    ----------
+    faces : (f, 3) array_like of int
+
+    Returns
+    -------
+    (e, 2) int64 array, ``edges[:, 0] < edges[:, 1]``, rows in lexicographic order
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    pairs = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    pairs = np.sort(pairs, axis=1)
+    return np.unique(pairs, axis=0)
+
+
+def edge_lengths(points, edges):
+    """Lengths of ``edges`` in one frame or many.
+
+    Parameters
+    ----------
+    points : (n, 3) or (k, n, 3) array_like, vertex positions (any length unit)
+    edges : (e, 2) array_like of int
+
+    Returns
+    -------
+    (e,) or (k, e) float64, same unit as ``points``
+    """
+    points = np.asarray(points, dtype=np.float64)
+    edges = np.asarray(edges, dtype=np.int64)
+    d = points[..., edges[:, 1], :] - points[..., edges[:, 0], :]
+    return np.sqrt(np.einsum("...i,...i->...", d, d))
+
+
+def edge_length_error(frame, source, target, faces, t):
+    """Per-edge relative length error of ``frame`` against the blended rest lengths.
+
+    Parameters
+    ----------
+    frame : (n, 3) array_like, the morph's vertices at time ``t``
+    source, target : (n, 3) array_like, the two rest poses
+    faces : (f, 3) array_like of int, shared by all three
+    t : float, the frame's time (0 = source, 1 = target)
+
+    Returns
+    -------
+    (e,) float64, ``|l(t) - L(t)| / L(t)`` per edge of ``unique_edges(faces)``;
+    unitless.
+
+    Raises
+    ------
+    ValueError (MeshError) for bad shapes or non-finite input, or when a
+    blended rest length is zero.
+    """
+    t = check_time(t)
+    frame = check_points(frame, "frame")
+    source = check_points(source, "source")
+    target = check_points(target, "target")
+    if not frame.shape == source.shape == target.shape:
+        raise ValueError(
+            f"frame, source and target must have the same shape, got {frame.shape}, {source.shape}, {target.shape}"
+        )
+    faces = check_faces(faces, source.shape[0])
+    edges = unique_edges(faces)
+    rest = (1.0 - t) * edge_lengths(source, edges) + t * edge_lengths(target, edges)
+    if not (rest > 0).all():
+        j = int(np.flatnonzero(~(rest > 0))[0])
+        raise ValueError(f"blended rest length of edge {edges[j].tolist()} is {rest[j]} at t = {t}; need > 0")
+    return np.abs(edge_lengths(frame, edges) - rest) / rest
+
+
+def edge_error_stats(errors):
+    """Mean, 99th percentile and max of per-edge errors.
+
+    Parameters
+    ----------
+    errors : (e,) array_like, e >= 1
+
+    Returns
+    -------
+    EdgeErrorStats(mean, p99, max), floats
+    """
+    errors = np.asarray(errors, dtype=np.float64)
+    if errors.size == 0:
+        raise ValueError("no edges")
+    return EdgeErrorStats(float(errors.mean()), float(np.percentile(errors, 99)), float(errors.max()))
+
+
+def is_closed(faces):
+    """Whether the mesh is closed and consistently oriented.
+
+    True when every undirected edge is shared by exactly two faces that use it
+    in opposite directions (a watertight, orientable surface), so the enclosed
+    volume is defined.
+
+    Parameters
+    ----------
+    faces : (f, 3) array_like of int
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    if faces.size == 0:
+        return False
+    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    undirected = np.sort(directed, axis=1)
+    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    if not (counts == 2).all():
+        return False
+    # each directed edge once: its twin runs the other way
+    return np.unique(directed, axis=0).shape[0] == directed.shape[0]
+
+
+def enclosed_volume(points, faces):
+    """Volume enclosed by a closed mesh (divergence theorem).
+
+    ``V = sum_j  a_j . (b_j x c_j) / 6`` over faces; independent of where the
+    origin is for a closed mesh. Positive for outward-oriented faces, negative
+    for inward-oriented ones.
+
+    Parameters
+    ----------
+    points : (n, 3) array_like, vertex positions (length unit ``u``)
+    faces : (f, 3) array_like of int
+
+    Returns
+    -------
+    float, in ``u**3``
+
+    Raises
+    ------
+    ValueError if the mesh is not closed (see :func:`is_closed`).
+    """
+    points = check_points(points, "points")
+    faces = check_faces(faces, points.shape[0])
+    if not is_closed(faces):
+        raise ValueError("the mesh is not closed (some edge is not shared by exactly two faces): no enclosed volume")
+    # centre first: same volume, less cancellation for meshes far from the origin
+    p = points - points.mean(axis=0)
+    a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+
+
+def frame_quality(frame, source, target, faces, t):
+    """Quality numbers of one frame.
+
+    Parameters
+    ----------
+    frame : (n, 3) array_like, the morph's vertices at ``t``
+    source, target : (n, 3) array_like
+    faces : (f, 3) array_like of int
+    t : float
+
+    Returns
+    -------
+    dict with ``edge_error`` (:class:`EdgeErrorStats`, unitless) and
+    ``volume`` (float in length unit cubed, or None when the mesh is not closed)
+    """
+    stats = edge_error_stats(edge_length_error(frame, source, target, faces, t))
+    volume = enclosed_volume(frame, faces) if is_closed(faces) else None
+    return {"edge_error": stats, "volume": volume}
