@@ -1,0 +1,194 @@
+"""Writing morph frames to disk: one mesh file per frame, each written atomically.
+
+Every file is first written under a temporary name in the destination
+directory (``.<name>.<random>.tmp``), flushed to disk, then renamed over the
+final name, so an interrupted run never leaves a half-written frame: a frame
+file is either complete or absent. Meshes go through trimesh with
+``process=False``, so the vertex order and faces are exactly those given.
+
+Precision: OBJ keeps 8 decimals; PLY (binary) and GLB store float32
+coordinates, as those formats usually do.
+"""
+
+import os
+import re
+import tempfile
+
+import numpy as np
+import trimesh
+
+#: Frame file formats, by file extension.
+FORMATS = ("obj", "ply", "glb")
+
+_FRAME_NAME = re.compile(r"^frame_(\d{4,})\.(obj|ply|glb)$")
+
+
+def check_format(file_format):
+    """A lower-case format name from ``FORMATS`` (ValueError otherwise)."""
+    fmt = str(file_format).lower().lstrip(".")
+    if fmt not in FORMATS:
+        raise ValueError(f"unknown mesh format {file_format!r}; choose one of {', '.join(FORMATS)}")
+    return fmt
+
+
+def encode_mesh(vertices, faces, file_format, comment=None):
+    """The bytes of a mesh file.
+
+    Parameters
+    ----------
+    vertices : (n, 3) array_like of float, positions (written as given, no unit change)
+    faces : (f, 3) array_like of int
+    file_format : "obj", "ply" or "glb"
+    comment : str or None, header comment (OBJ only)
+
+    Returns
+    -------
+    bytes
+    """
+    fmt = check_format(file_format)
+    mesh = trimesh.Trimesh(
+        vertices=np.asarray(vertices, dtype=np.float64), faces=np.asarray(faces, dtype=np.int64), process=False
+    )
+    if fmt == "obj":
+        kwargs = {"include_normals": False, "include_color": False, "include_texture": False}
+        if comment is not None:
+            kwargs["header"] = comment.replace("\n", " ")
+        data = trimesh.exchange.obj.export_obj(mesh, **kwargs)
+    elif fmt == "ply":
+        data = trimesh.exchange.ply.export_ply(mesh, encoding="binary", include_attributes=False)
+    else:
+        data = trimesh.exchange.gltf.export_glb(trimesh.Scene(mesh), include_normals=False)
+    return data.encode("utf-8") if isinstance(data, str) else bytes(data)
+
+
+def _umask():
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def _write_all(fh, data):
+    """The low-level write of ``data`` to an open binary file (one place, so tests can fail it)."""
+    fh.write(data)
+
+
+def atomic_write_bytes(path, data):
+    """Write ``data`` to ``path`` all or nothing.
+
+    The bytes go to a temporary file next to ``path``, are flushed and
+    fsync'd, then the file is renamed onto ``path`` (``os.replace``, atomic on
+    POSIX and Windows). On any failure, interruption included, the temporary
+    file is removed and ``path`` is left as it was.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    data : bytes
+    """
+    path = os.fspath(path)
+    directory, name = os.path.split(os.path.abspath(path))
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
+    try:
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
+        with os.fdopen(fd, "wb") as fh:
+            _write_all(fh, data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+def write_mesh(path, vertices, faces, file_format=None, comment=None):
+    """Write one mesh file atomically; the format from ``file_format`` or the extension.
+
+    Parameters
+    ----------
+    path : str or os.PathLike
+    vertices : (n, 3) array_like of float
+    faces : (f, 3) array_like of int
+    file_format : "obj", "ply", "glb" or None (from the extension of ``path``)
+    comment : str or None, header comment (OBJ only)
+    """
+    path = os.fspath(path)
+    fmt = check_format(file_format if file_format is not None else os.path.splitext(path)[1])
+    atomic_write_bytes(path, encode_mesh(vertices, faces, fmt, comment))
+
+
+def frame_name(index, file_format):
+    """``frame_0007.obj`` for index 7 (at least four digits)."""
+    return f"frame_{int(index):04d}.{check_format(file_format)}"
+
+
+def existing_frames(directory):
+    """Names of ``frame_NNNN.{obj,ply,glb}`` files in ``directory``, sorted."""
+    try:
+        names = os.listdir(directory)
+    except FileNotFoundError:
+        return []
+    return sorted(n for n in names if _FRAME_NAME.match(n))
+
+
+def check_directory(directory, force=False):
+    """Raise FileExistsError if ``directory`` may not receive frames (see :func:`prepare_directory`); no side effects."""
+    directory = os.fspath(directory)
+    if os.path.exists(directory) and not os.path.isdir(directory):
+        raise FileExistsError(f"{directory} exists and is not a directory")
+    if not force and os.path.isdir(directory) and os.listdir(directory):
+        raise FileExistsError(f"{directory} is not empty; pass --force to write into it anyway")
+
+
+def prepare_directory(directory, force=False):
+    """Make ``directory`` ready for a fresh set of frames.
+
+    Creates it (and its parents) when missing. A non-empty directory is
+    refused unless ``force``; with ``force``, frame files of an earlier run
+    (``frame_NNNN.obj|ply|glb``) are removed, so the directory holds one
+    animation, and any other file is left alone.
+
+    Raises
+    ------
+    FileExistsError if ``directory`` is not empty and not ``force``, or is a file.
+    """
+    directory = os.fspath(directory)
+    check_directory(directory, force)
+    os.makedirs(directory, exist_ok=True)
+    for name in existing_frames(directory):
+        os.unlink(os.path.join(directory, name))
+
+
+def write_frames(directory, frames, faces, file_format="obj", times=None, start=0, on_frame=None):
+    """Write frames as ``directory/frame_{i:04d}.<ext>``, each atomically.
+
+    Parameters
+    ----------
+    directory : str or os.PathLike, existing directory
+    frames : iterable of (n, 3) array_like, vertex positions per frame
+    faces : (f, 3) array_like of int, written with every frame
+    file_format : "obj", "ply" or "glb"
+    times : sequence of float or None, each frame's ``t`` (OBJ header comment)
+    start : int, index of the first frame's file name
+    on_frame : callable(path) or None, called after each file is in place
+
+    Returns
+    -------
+    list of str, the paths written
+    """
+    fmt = check_format(file_format)
+    faces = np.asarray(faces)
+    paths = []
+    for k, vertices in enumerate(frames):
+        index = start + k
+        path = os.path.join(os.fspath(directory), frame_name(index, fmt))
+        comment = None
+        if times is not None:
+            comment = f"warpmorph frame {index}, t = {float(times[k]):.6g}"
+        write_mesh(path, vertices, faces, fmt, comment=comment)
+        paths.append(path)
+        if on_frame is not None:
+            on_frame(path)
+    return paths
