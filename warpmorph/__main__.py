@@ -1,0 +1,7 @@
+"""``python -m warpmorph``: the same as the ``warpmorph`` command."""
+
+import sys
+
+from .cli import main
+
+sys.exit(main())
