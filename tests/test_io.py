@@ -1,0 +1,229 @@
+"""Loading meshes: every format keeps the file's vertices as they are (no
+merging, no reordering), and load_pair says clearly when two files do not
+conform."""
+
+import re
+
+import numpy as np
+import pytest
+import trimesh
+
+import warpmorph as wm
+from warpmorph import shapes
+
+# (extension, trimesh export options)
+INDEXED_FORMATS = [
+    pytest.param("obj", {}, id="obj"),
+    pytest.param("ply", {"encoding": "ascii"}, id="ply-ascii"),
+    pytest.param("ply", {"encoding": "binary"}, id="ply-binary"),
+    pytest.param("off", {}, id="off"),
+    pytest.param("glb", {}, id="glb"),
+]
+ALL_FORMATS = INDEXED_FORMATS + [
+    pytest.param("stl", {}, id="stl-binary"),
+    pytest.param("stl", {"file_type": "stl_ascii"}, id="stl-ascii"),
+]
+
+
+def _all(*patterns):
+    """A regex that matches when every pattern occurs somewhere (any order)."""
+    return "(?s)" + "".join(f"(?=.*(?:{p}))" for p in patterns)
+
+
+def write(path, vertices, faces, options=None):
+    trimesh.Trimesh(vertices, faces, process=False).export(str(path), **(options or {}))
+    return path
+
+
+def awkward_mesh(seed=0):
+    """An icosphere(1) whose vertices trimesh would merge and reorder if it could:
+    shuffled order, a seam of three duplicate-position vertices (each used by
+    faces of its own), one vertex no face uses. Coordinates are multiples of
+    1/64, exact in every format (float32 STL/GLB, decimal OBJ/OFF/PLY)."""
+    v, f = shapes.icosphere(1)
+    v = np.round(v * 64) / 64
+    rng = np.random.default_rng(seed)
+    perm = rng.permutation(len(v))  # new vertex i is old vertex perm[i]
+    v, f = v[perm], np.argsort(perm)[f]
+    n = len(v)
+    dup = np.array([5, 7, 11])
+    v = np.vstack([v, v[dup], [[2.0, 2.0, 2.0]]])
+    f = f.copy()
+    for k, d in enumerate(dup):
+        for j in np.flatnonzero((f == d).any(axis=1))[:2]:
+            f[j][f[j] == d] = n + k
+    assert len(np.unique(v, axis=0)) < len(v)  # duplicates really present
+    assert not np.all(np.diff(v[:, 0]) >= 0)  # not sorted
+    return v, f
+
+
+def deformed(v):
+    """A conforming target: same order, smooth change, coordinates on the same 1/64 grid."""
+    return np.round((v * np.array([1.25, 0.75, 1.0]) + np.array([0.5, 0.0, -1.0])) * 64) / 64
+
+
+def soup(v, f):
+    """The same surface as a triangle soup (3 own vertices per face), the only
+    vertex layout an STL file can hold."""
+    return v[f].reshape(-1, 3), np.arange(3 * len(f)).reshape(-1, 3)
+
+
+@pytest.mark.parametrize("ext, options", INDEXED_FORMATS)
+def test_round_trip_keeps_vertices_and_faces(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    path = write(tmp_path / f"mesh.{ext}", v, f, options)
+    loaded_v, loaded_f = wm.load_mesh(path)
+    assert loaded_v.dtype == np.float64
+    np.testing.assert_array_equal(loaded_v, v)
+    np.testing.assert_array_equal(loaded_f, f)
+
+
+@pytest.mark.parametrize("ext, options", ALL_FORMATS)
+def test_round_trip_of_a_triangle_soup(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    v, f = soup(v, f[np.random.default_rng(1).permutation(len(f))])  # faces in no particular order
+    path = write(tmp_path / f"soup.{ext}", v, f, options)
+    loaded_v, loaded_f = wm.load_mesh(path)
+    np.testing.assert_array_equal(loaded_v, v)
+    np.testing.assert_array_equal(loaded_f, f)
+
+
+@pytest.mark.parametrize("ext, options", INDEXED_FORMATS)
+def test_load_pair_round_trip(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    w = deformed(v)
+    a = write(tmp_path / f"a.{ext}", v, f, options)
+    b = write(tmp_path / f"b.{ext}", w, f, options)
+    src, tgt, faces = wm.load_pair(a, b)
+    assert src.dtype == tgt.dtype == np.float64
+    assert faces.dtype.kind == "i"
+    np.testing.assert_array_equal(src, v)
+    np.testing.assert_array_equal(tgt, w)
+    np.testing.assert_array_equal(faces, f)
+    # str paths work as well as pathlib ones, and the pair morphs
+    src2, tgt2, faces2 = wm.load_pair(str(a), str(b))
+    np.testing.assert_array_equal(src2, src)
+    m = wm.ARAPMorph(src, tgt, faces, device="cpu")
+    np.testing.assert_allclose(m(1.0), w, rtol=0, atol=1e-9 * np.ptp(w, axis=0).max())
+    # the vertex no face uses follows its line exactly
+    np.testing.assert_array_equal(m(0.5)[-1], 0.5 * v[-1] + 0.5 * w[-1])
+
+
+@pytest.mark.parametrize("ext, options", ALL_FORMATS)
+def test_load_pair_of_soups(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    sv, sf = soup(v, f)
+    sw, _ = soup(deformed(v), f)
+    src, tgt, faces = wm.load_pair(write(tmp_path / f"a.{ext}", sv, sf, options),
+                                   write(tmp_path / f"b.{ext}", sw, sf, options))
+    np.testing.assert_array_equal(src, sv)
+    np.testing.assert_array_equal(tgt, sw)
+    np.testing.assert_array_equal(faces, sf)
+
+
+def test_mixed_formats_conform(tmp_path):
+    v, f = awkward_mesh()
+    w = deformed(v)
+    src, tgt, faces = wm.load_pair(write(tmp_path / "a.obj", v, f), write(tmp_path / "b.glb", w, f))
+    np.testing.assert_array_equal(src, v)
+    np.testing.assert_array_equal(tgt, w)
+    np.testing.assert_array_equal(faces, f)
+
+
+# -- files that do not conform -------------------------------------------------------
+
+
+@pytest.mark.parametrize("ext, options", INDEXED_FORMATS)
+def test_different_vertex_counts(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    a = write(tmp_path / f"a.{ext}", v, f, options)
+    b = write(tmp_path / f"b.{ext}", np.vstack([deformed(v), [[9.0, 9.0, 9.0]]]), f, options)
+    n = len(v)
+    pattern = _all(re.escape(str(a)), re.escape(str(b)), rf"\b{n}\b", rf"\b{n + 1}\b", "conform")
+    with pytest.raises(wm.MeshError, match=pattern):
+        wm.load_pair(a, b)
+    with pytest.raises(wm.MeshError, match=_all(rf"\b{n}\b", rf"\b{n + 1}\b", "conform")):
+        wm.load_pair(b, a)
+
+
+@pytest.mark.parametrize("ext, options", INDEXED_FORMATS)
+def test_different_faces(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    g = f.copy()
+    g[17] = g[17, [1, 0, 2]]  # same triangle, other orientation
+    g[63, 2] = 40 if g[63, 2] != 40 else 41
+    a = write(tmp_path / f"a.{ext}", v, f, options)
+    b = write(tmp_path / f"b.{ext}", deformed(v), g, options)
+    with pytest.raises(wm.MeshError, match=_all(r"face 17\b", "conform", re.escape(str(a)), re.escape(str(b)))):
+        wm.load_pair(a, b)
+
+
+@pytest.mark.parametrize("ext, options", INDEXED_FORMATS)
+def test_different_face_counts(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    a = write(tmp_path / f"a.{ext}", v, f, options)
+    b = write(tmp_path / f"b.{ext}", deformed(v), f[:-3], options)
+    with pytest.raises(wm.MeshError, match=_all(rf"\b{len(f)}\b", rf"\b{len(f) - 3}\b", "faces", "conform")):
+        wm.load_pair(a, b)
+
+
+def test_indexed_mesh_and_its_soup_do_not_conform(tmp_path):
+    v, f = awkward_mesh()
+    a = write(tmp_path / "a.obj", v, f)
+    b = write(tmp_path / "b.stl", v, f)  # STL keeps no shared vertices
+    with pytest.raises(wm.MeshError, match=_all(rf"\b{len(v)}\b", rf"\b{3 * len(f)}\b", "conform")):
+        wm.load_pair(a, b)
+
+
+def test_same_files_with_shuffled_vertices_do_not_conform(tmp_path):
+    v, f = awkward_mesh()
+    perm = np.random.default_rng(3).permutation(len(v))
+    a = write(tmp_path / "a.ply", v, f)
+    b = write(tmp_path / "b.ply", v[perm], np.argsort(perm)[f])
+    with pytest.raises(wm.MeshError, match=_all(r"face \d+", "conform")):
+        wm.load_pair(a, b)
+
+
+# -- files that are not meshes -------------------------------------------------------
+
+
+def test_missing_file(tmp_path):
+    v, f = awkward_mesh()
+    a = write(tmp_path / "a.obj", v, f)
+    missing = tmp_path / "missing.obj"
+    with pytest.raises(wm.MeshError, match=_all(re.escape(str(missing)), "no such file")):
+        wm.load_pair(a, missing)
+    with pytest.raises(wm.MeshError, match=re.escape(str(missing))):
+        wm.load_pair(missing, a)
+    with pytest.raises(wm.MeshError, match=re.escape(str(tmp_path))):
+        wm.load_mesh(tmp_path)  # a directory
+
+
+@pytest.mark.parametrize(
+    "name, content",
+    [("garbage.obj", b"this is not a mesh\n"), ("empty.ply", b""), ("junk.glb", b"\x00\x01\x02junk" * 10),
+     ("empty.off", b"OFF\n0 0 0\n"), ("empty.stl", b"")],
+)
+def test_unreadable_files(tmp_path, name, content):
+    path = tmp_path / name
+    path.write_bytes(content)
+    with pytest.raises(wm.MeshError, match=re.escape(str(path))):
+        wm.load_mesh(path)
+
+
+def test_point_cloud_has_no_faces(tmp_path):
+    path = tmp_path / "cloud.ply"
+    trimesh.PointCloud(np.random.default_rng(0).normal(size=(20, 3))).export(str(path))
+    with pytest.raises(wm.MeshError, match=_all(re.escape(str(path)), "no triangle")):
+        wm.load_mesh(path)
+
+
+def test_loaded_pair_is_checked(tmp_path):
+    # files that conform but hold a degenerate face: the usual MeshError, naming the face
+    v, f = awkward_mesh()
+    w = deformed(v)
+    j = 30
+    w[f[j, 2]] = 0.5 * (w[f[j, 0]] + w[f[j, 1]])  # corner onto the midpoint of the opposite edge
+    a, b = write(tmp_path / "a.off", v, f), write(tmp_path / "b.off", w, f)
+    with pytest.raises(wm.MeshError, match=_all("target", "zero-area|collinear", rf"\b{j}\b")):
+        wm.load_pair(a, b)
