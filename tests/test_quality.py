@@ -145,10 +145,30 @@ def test_open_and_misoriented_meshes_are_not_closed():
         quality.enclosed_volume(v, f[1:])
 
 
-def test_frame_quality_reports_volume_only_when_closed(bar):
+def test_capped_holes():
+    v, f = shapes.icosphere(2)
+    full = quality.enclosed_volume(v, f)
+    # one triangle missing: its cap fan lies in the triangle's plane, so the volume is unchanged
+    assert quality.hole_count(f[1:]) == 1
+    assert quality.boundary_edges(f[1:]).shape == (3, 2)
+    assert quality.enclosed_volume(v, f[1:], cap_holes=True) == pytest.approx(full, rel=1e-12)
+    # two far-apart triangles missing: two holes
+    far = int(np.argmax(np.linalg.norm(v[f].mean(axis=1) - v[f[0]].mean(axis=0), axis=1)))
+    keep = np.setdiff1d(np.arange(len(f)), [0, far])
+    assert quality.hole_count(f[keep]) == 2
+    assert quality.enclosed_volume(v, f[keep], cap_holes=True) == pytest.approx(full, rel=1e-12)
+    # a box with its whole x = 0 end missing: a planar square hole, the box's volume again
+    b, bf = shapes.bar(4, 3, 2, length=10.0, width=1.0)
+    open_end = bf[~np.all(b[bf][:, :, 0] == 0.0, axis=1)]
+    assert quality.hole_count(open_end) == 1 and quality.hole_count(bf) == 0
+    assert quality.enclosed_volume(b, open_end, cap_holes=True) == pytest.approx(10.0, rel=1e-12)
+
+
+def test_frame_quality(bar):
     v, f = bar
     closed = quality.frame_quality(v, v, v, f, 0.5)
     assert closed["edge_error"].max == 0.0
     assert closed["volume"] == pytest.approx(10.0)
-    opened = quality.frame_quality(v, v, v, f[2:], 0.5)
-    assert opened["volume"] is None
+    flipped = f.copy()
+    flipped[0] = flipped[0, ::-1]  # inconsistent orientation: no volume at all
+    assert quality.frame_quality(v, v, v, flipped, 0.5)["volume"] is None

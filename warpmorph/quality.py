@@ -115,6 +115,11 @@ def edge_error_stats(errors):
     return EdgeErrorStats(float(errors.mean()), float(np.percentile(errors, 99)), float(errors.max()))
 
 
+def _directed_edges(faces):
+    faces = np.asarray(faces, dtype=np.int64)
+    return faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+
+
 def is_closed(faces):
     """Whether the mesh is closed and consistently oriented.
 
@@ -129,16 +134,53 @@ def is_closed(faces):
     faces = np.asarray(faces, dtype=np.int64)
     if faces.size == 0:
         return False
-    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
-    undirected = np.sort(directed, axis=1)
-    _, counts = np.unique(undirected, axis=0, return_counts=True)
+    directed = _directed_edges(faces)
+    _, counts = np.unique(np.sort(directed, axis=1), axis=0, return_counts=True)
     if not (counts == 2).all():
         return False
     # each directed edge once: its twin runs the other way
     return np.unique(directed, axis=0).shape[0] == directed.shape[0]
 
 
-def enclosed_volume(points, faces):
+def boundary_edges(faces):
+    """Directed edges on the boundary (holes), as the faces run them.
+
+    Parameters
+    ----------
+    faces : (f, 3) array_like of int
+
+    Returns
+    -------
+    (b, 2) int64, edges ``(a, b)`` of some face whose reverse ``(b, a)`` no face has;
+    empty for a closed mesh
+    """
+    directed = _directed_edges(faces)
+    undirected, inverse, counts = np.unique(np.sort(directed, axis=1), axis=0, return_inverse=True,
+                                            return_counts=True)
+    return directed[counts[inverse.ravel()] == 1]
+
+
+def hole_count(faces):
+    """Number of boundary loops (holes): connected pieces of the boundary edges."""
+    edges = boundary_edges(faces)
+    if edges.size == 0:
+        return 0
+    return int(_loop_labels(edges)[1])
+
+
+def _loop_labels(edges):
+    import scipy.sparse as sp
+    from scipy.sparse.csgraph import connected_components
+
+    verts, local = np.unique(edges, return_inverse=True)
+    local = local.reshape(-1, 2)
+    m = verts.size
+    graph = sp.coo_matrix((np.ones(len(local)), (local[:, 0], local[:, 1])), shape=(m, m))
+    n, labels = connected_components(graph, directed=False)
+    return labels[local[:, 0]], n, verts, labels
+
+
+def enclosed_volume(points, faces, cap_holes=False):
     """Volume enclosed by a closed mesh (divergence theorem).
 
     ``V = sum_j  a_j . (b_j x c_j) / 6`` over faces; independent of where the
@@ -149,6 +191,9 @@ def enclosed_volume(points, faces):
     ----------
     points : (n, 3) array_like, vertex positions (length unit ``u``)
     faces : (f, 3) array_like of int
+    cap_holes : bool, for a consistently oriented mesh with holes: close each
+        hole with a fan of triangles from the mean of its boundary vertices
+        (in this frame) and return the volume of the capped surface
 
     Returns
     -------
@@ -156,16 +201,36 @@ def enclosed_volume(points, faces):
 
     Raises
     ------
-    ValueError if the mesh is not closed (see :func:`is_closed`).
+    ValueError if the mesh is not closed (see :func:`is_closed`) and
+    ``cap_holes`` is off, or cannot be capped (an edge shared by more than two
+    faces, or faces that disagree on orientation).
     """
     points = check_points(points, "points")
-    faces = check_faces(faces, points.shape[0])
-    if not is_closed(faces):
-        raise ValueError("the mesh is not closed (some edge is not shared by exactly two faces): no enclosed volume")
+    faces = check_faces(faces, points.shape[0]).astype(np.int64)
     # centre first: same volume, less cancellation for meshes far from the origin
     p = points - points.mean(axis=0)
+    if not is_closed(faces):
+        if not cap_holes:
+            raise ValueError(
+                "the mesh is not closed (some edge is not shared by exactly two faces): no enclosed volume"
+            )
+        directed = _directed_edges(faces)
+        _, counts = np.unique(np.sort(directed, axis=1), axis=0, return_counts=True)
+        if (counts > 2).any() or np.unique(directed, axis=0).shape[0] != directed.shape[0]:
+            raise ValueError("the mesh has edges shared by more than two faces or inconsistent orientation: "
+                             "its holes cannot be capped")
+        edges = boundary_edges(faces)
+        loop, n_loops, verts, vertex_loop = _loop_labels(edges)
+        apex = np.zeros((n_loops, 3))
+        np.add.at(apex, vertex_loop, p[verts])
+        apex /= np.bincount(vertex_loop, minlength=n_loops)[:, None]
+        # cap triangle (b, a, apex) runs each boundary edge (a, b) the other way
+        a, b, c = p[edges[:, 1]], p[edges[:, 0]], apex[loop]
+        cap = np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0
+    else:
+        cap = 0.0
     a, b, c = p[faces[:, 0]], p[faces[:, 1]], p[faces[:, 2]]
-    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0)
+    return float(np.einsum("ij,ij->i", a, np.cross(b, c)).sum() / 6.0 + cap)
 
 
 def frame_quality(frame, source, target, faces, t):
@@ -181,8 +246,12 @@ def frame_quality(frame, source, target, faces, t):
     Returns
     -------
     dict with ``edge_error`` (:class:`EdgeErrorStats`, unitless) and
-    ``volume`` (float in length unit cubed, or None when the mesh is not closed)
+    ``volume`` (float in length unit cubed; holes capped, see
+    :func:`enclosed_volume`; None when the mesh cannot be closed)
     """
     stats = edge_error_stats(edge_length_error(frame, source, target, faces, t))
-    volume = enclosed_volume(frame, faces) if is_closed(faces) else None
+    try:
+        volume = enclosed_volume(frame, faces, cap_holes=True)
+    except ValueError:
+        volume = None
     return {"edge_error": stats, "volume": volume}
