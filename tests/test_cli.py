@@ -384,3 +384,18 @@ def test_demo(tmp_path, capsys):
     code, _, err = _run(capsys, "demo", "--out", out)
     _assert_error(code, err, "--force")
     assert (out / "thesis.tex").read_text() == "precious"
+
+
+def test_info_caps_the_holes_of_an_open_mesh(tmp_path, capsys):
+    v, full = shapes.icosphere(2)
+    closed_volume = np.einsum("ij,ij->i", v[full[:, 0]], np.cross(v[full[:, 1]], v[full[:, 2]])).sum() / 6
+    f = full[1:]  # one hole, a planar triangle: the capped volume is the closed icosphere's
+    a = _write_obj(tmp_path / "a.obj", v, f)
+    b = _write_obj(tmp_path / "b.obj", 2.0 * v, f)
+    code, out, err = _run(capsys, "info", a, b, "--device", "cpu")
+    assert code == 0, err
+    assert "closed:      no, 1 hole (3 boundary edges)" in out
+    assert f"volume: source {closed_volume:.6g}, target {8 * closed_volume:.6g}" in out
+    # a uniform scale: linear keeps edges on their blended lengths
+    row = next(ln.split() for ln in out.splitlines() if ln.strip().startswith("linear"))
+    assert float(row[5]) < 1e-9 and row[6] == "%"  # max edge error, percent

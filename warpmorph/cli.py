@@ -541,7 +541,7 @@ def cmd_info(args):
     """``warpmorph info``: checks and quality numbers."""
     from .arap import ARAPMorph
     from .mesh_checks import degenerate_faces
-    from .quality import edge_error_stats, edge_length_error, enclosed_volume, is_closed
+    from .quality import boundary_edges, edge_error_stats, edge_length_error, enclosed_volume, hole_count, is_closed
     from .topology import face_components
 
     path_a, path_b = args.meshes
@@ -555,7 +555,19 @@ def cmd_info(args):
     _, n_components = face_components(faces, src.shape[0])
     print(f"components:  {n_components}")
     closed = is_closed(faces)
-    print(f"closed:      {'yes' if closed else 'no (no enclosed volume)'}")
+    try:
+        enclosed_volume(src, faces, cap_holes=True)
+        has_volume = True
+    except ValueError:
+        has_volume = False
+    if closed:
+        print("closed:      yes")
+    elif has_volume:
+        holes = hole_count(faces)
+        print(f"closed:      no, {holes} hole{'s' * (holes != 1)} ({len(boundary_edges(faces))} boundary edges); "
+              f"volumes below cap each hole with a fan from the mean of its boundary vertices")
+    else:
+        print("closed:      no (inconsistent orientation or non-manifold edges: no enclosed volume)")
     degenerate = {}
     for name, pts in (("source", src), ("target", tgt)):
         bad = degenerate_faces(pts, faces)
@@ -588,27 +600,28 @@ def cmd_info(args):
         rows.append(("arap", arap(t)))
     print()
     print(f"quality at t = {t:g}: edge length error |l - L| / L against blended rest lengths "
-          f"L = (1-t) l0 + t l1" + (", enclosed volume" if closed else ""))
+          f"L = (1-t) l0 + t l1" + (", enclosed volume" if has_volume else ""))
     header = f"  {'method':<8}{'mean':>12}{'p99':>12}{'max':>12}"
-    if closed:
+    if has_volume:
         header += f"{'volume':>14}{'vs blend':>10}"
     print(header)
     blend_volume = None
-    if closed:
-        blend_volume = (1.0 - t) * enclosed_volume(src, faces) + t * enclosed_volume(tgt, faces)
+    if has_volume:
+        vol0, vol1 = (enclosed_volume(p, faces, cap_holes=True) for p in (src, tgt))
+        blend_volume = (1.0 - t) * vol0 + t * vol1
     for name, frame in rows:
         try:
             stats = edge_error_stats(edge_length_error(frame, src, tgt, faces, t))
             line = f"  {name:<8}{_pct(stats.mean):>12}{_pct(stats.p99):>12}{_pct(stats.max):>12}"
         except ValueError as exc:
             line = f"  {name:<8}  n/a ({exc})"
-        if closed:
-            vol = enclosed_volume(frame, faces)
+        if has_volume:
+            vol = enclosed_volume(frame, faces, cap_holes=True)
             change = (vol - blend_volume) / abs(blend_volume) if blend_volume else float("nan")
             line += f"{vol:>14.6g}{100 * change:>+9.2f}%"
         print(line)
-    if closed:
-        print(f"  (volume: source {enclosed_volume(src, faces):.6g}, target {enclosed_volume(tgt, faces):.6g}, "
+    if has_volume:
+        print(f"  (volume: source {vol0:.6g}, target {vol1:.6g}, "
               f"blend {blend_volume:.6g}; cubic units of the files)")
     if arap is None:
         print(f"  arap: skipped, ARAP cannot be built: {arap_note}")
