@@ -1,0 +1,161 @@
+"""Area weighting: a finely and a coarsely tessellated version of one shape
+morph alike when each face's term is weighted by its area.
+
+Each check runs on the numpy reference and on ``ARAPMorph``. The expectations
+come from the continuous shape, not from either implementation: trajectories
+of the same material points on spheres tessellated differently, invariance
+under a change of length unit, and the no-op on a mesh of equal-area faces.
+"""
+
+import numpy as np
+import pytest
+from scipy.spatial import cKDTree
+
+import warpmorph as wm
+from warpmorph import shapes
+from warpmorph.reference import ReferenceARAP
+
+# ARAPMorph's area weighting scales each face's right-hand-side share by
+# sqrt(area) where the normal equations need area (coefficient_rows_kernel
+# scales the rows by sqrt(w) and face_rhs_kernel reuses them for A_j(t) c_k):
+# frames come out scaled by 1/sqrt(area) about the anchor.
+_WARP_AREA_BUG = pytest.mark.xfail(
+    reason="ARAPMorph(area_weighted=True): right-hand side weighted by sqrt(area), not area", strict=False
+)
+
+
+def _morph(impl, source, target, faces, **options):
+    if impl == "reference":
+        return ReferenceARAP(source, target, faces, system="reduced", **options)
+    return wm.ARAPMorph(source, target, faces, **options)
+
+
+IMPLS = ["reference", pytest.param("warp", marks=_WARP_AREA_BUG)]
+
+
+def deform(points):
+    """A smooth, non-isometric deformation of the unit sphere: twist about z
+    growing from the south to the north pole, then an anisotropic scale."""
+    z = points[:, 2]
+    phi = np.radians(100.0) * (z + 1) / 2
+    c, s = np.cos(phi), np.sin(phi)
+    twisted = np.column_stack([c * points[:, 0] - s * points[:, 1], s * points[:, 0] + c * points[:, 1], z])
+    return twisted * np.array([1.4, 1.0, 0.8])
+
+
+def graded(points, k=0.35):
+    """The same sphere, vertices pulled towards the north pole along meridians
+    (polar angle phi -> 2 atan(k tan(phi / 2))): small faces in the north, large in the south."""
+    phi = np.arccos(np.clip(points[:, 2], -1, 1))
+    lam = np.arctan2(points[:, 1], points[:, 0])
+    phi = 2 * np.arctan(k * np.tan(phi / 2))
+    return np.column_stack([np.sin(phi) * np.cos(lam), np.sin(phi) * np.sin(lam), np.cos(phi)])
+
+
+def locate(points, vertices, faces):
+    """Face and barycentric coordinates of the central projection of each point onto a sphere mesh."""
+    _, nearest = cKDTree(vertices).query(points)
+    incident = np.zeros((len(vertices), 6), dtype=np.int64)
+    count = np.zeros(len(vertices), dtype=np.int64)
+    for j, face in enumerate(faces):  # small test meshes only
+        for v in face:
+            incident[v, count[v]] = j
+            count[v] += 1
+    incident[count == 5, 5] = incident[count == 5, 0]
+    candidates = incident[nearest]  # (p, 6)
+    corners = vertices[faces[candidates]]  # (p, 6, 3 corners, 3)
+    rhs = np.broadcast_to(points[:, None, :, None], candidates.shape + (3, 1))
+    coef = np.linalg.solve(np.swapaxes(corners, -1, -2), rhs)[..., 0]
+    coef /= coef.sum(axis=-1, keepdims=True)
+    best = coef.min(axis=-1).argmax(axis=-1)
+    rows = np.arange(len(points))
+    assert coef[rows, best].min() > -1e-9
+    return candidates[rows, best], coef[rows, best]
+
+
+def _offset(a, b):
+    """Largest distance between two point sets after removing the mean offset
+    (the anchors of two tessellations are different material points)."""
+    d = a - b
+    return np.linalg.norm(d - d.mean(axis=0), axis=1).max()
+
+
+@pytest.fixture(scope="module")
+def fine():
+    """The fine, uniform icosphere's area-weighted morph at t = 0.25, 0.5, 0.75."""
+    V, F = shapes.icosphere(4)
+    ref = ReferenceARAP(V, deform(V), F, system="reduced", area_weighted=True)
+    return V, F, {t: ref(t) for t in (0.25, 0.5, 0.75)}
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_a_graded_sphere_morphs_like_a_uniform_one_when_area_weighted(impl, fine):
+    Vf, Ff, frames = fine
+    V, F = shapes.icosphere(2)
+    Vg = graded(V)
+    areas = wm.arap.face_areas(Vg, F)
+    assert areas.max() / areas.min() > 50
+    face, bary = locate(Vg, Vf, Ff)
+    weighted = _morph(impl, Vg, deform(Vg), F, area_weighted=True)
+    plain = _morph(impl, Vg, deform(Vg), F, area_weighted=False)
+    for t, frame in frames.items():
+        truth = np.einsum("pk,pkd->pd", bary, frame[Ff[face]])
+        err_weighted, err_plain = _offset(weighted(t), truth), _offset(plain(t), truth)
+        assert err_weighted < 0.01  # sphere radius 1, the motion about 0.5
+        assert err_weighted < 0.25 * err_plain
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_coarse_icosphere_vertices_follow_the_fine_mesh(impl, fine):
+    # icosphere(k) keeps the vertices of icosphere(k - 1) first, in order
+    Vf, Ff, frames = fine
+    errors = {}
+    for sub in (2, 3):
+        V, F = shapes.icosphere(sub)
+        assert np.allclose(V, Vf[: len(V)])
+        m = _morph(impl, V, deform(V), F, area_weighted=True)
+        errors[sub] = max(_offset(m(t), frame[: len(V)]) for t, frame in frames.items())
+    assert errors[2] < 5e-3
+    assert errors[3] < 0.4 * errors[2]  # converges as the coarse mesh is refined
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_endpoints_are_the_poses(impl):
+    V, F = shapes.icosphere(1)
+    T = deform(V)
+    m = _morph(impl, V, T, F, area_weighted=True)
+    np.testing.assert_allclose(m(0.0), V, atol=1e-9)
+    np.testing.assert_allclose(m(1.0), T, atol=1e-9)
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_the_length_unit_does_not_matter(impl):
+    # areas scale with the unit squared; the frames must only scale with the unit
+    V, F = shapes.icosphere(1)
+    T = deform(V)
+    base = _morph(impl, V, T, F, area_weighted=True)(0.4)
+    scaled = _morph(impl, 1000.0 * V, 1000.0 * T, F, area_weighted=True)(0.4)
+    np.testing.assert_allclose(scaled, 1000.0 * base, rtol=0, atol=1e-6)
+
+
+@pytest.mark.parametrize("impl", IMPLS)
+def test_equal_areas_change_nothing(impl):
+    # a bar of equal square cells: every face has area 1/8, so weighting is a no-op
+    V, F = shapes.bar(4, 2, 2, length=2.0, width=1.0)
+    areas = wm.arap.face_areas(V, F)
+    np.testing.assert_allclose(areas, 0.125)
+    T = shapes.twist(shapes.bend(V, np.radians(80)), np.radians(60))
+    for t in (0.3, 0.7):
+        np.testing.assert_allclose(
+            _morph(impl, V, T, F, area_weighted=True)(t), _morph(impl, V, T, F)(t), atol=1e-9
+        )
+
+
+@_WARP_AREA_BUG
+def test_warp_matches_the_reference():
+    V, F = shapes.icosphere(2)
+    Vg = graded(V)
+    m = wm.ARAPMorph(Vg, deform(Vg), F, area_weighted=True)
+    ref = ReferenceARAP(Vg, deform(Vg), F, area_weighted=True)
+    for t in (0.25, 0.5):
+        np.testing.assert_allclose(m(t), ref(t), atol=1e-9)
