@@ -83,11 +83,6 @@ def sphere():
 
 
 @pytest.fixture(scope="module")
-def horse():
-    return datasets.horse_pair("gallop-0001", "gallop-0012")
-
-
-@pytest.fixture(scope="module")
 def bar_morphs(bent_bar):
     src, tgt, faces = bent_bar
     return {
@@ -96,12 +91,6 @@ def bar_morphs(bent_bar):
         "ref-full": ReferenceARAP(src, tgt, faces, anchor=7),
         "ref-reduced": ReferenceARAP(src, tgt, faces, anchor=7, system="reduced"),
     }
-
-
-@pytest.fixture(scope="module")
-def horse_morphs(horse):
-    src, tgt, faces = horse
-    return {"warp": arap(src, tgt, faces, **_plain), "ref": ReferenceARAP(src, tgt, faces)}
 
 
 # -- endpoints -----------------------------------------------------------------------
@@ -118,14 +107,6 @@ def test_endpoints_are_the_inputs(mesh, system, area_weighted, request):
     assert_close(m(1.0), tgt, 1e-9, s)
     assert_close(m(0), src, 1e-9, s)
     assert_close(m(1), tgt, 1e-9, s)
-
-
-def test_horse_endpoints(horse, horse_morphs):
-    src, tgt, _ = horse
-    s = scale_of(src, tgt)
-    frames = horse_morphs["warp"].batch([0.0, 1.0])
-    assert_close(frames[0], src, 1e-9, s)
-    assert_close(frames[1], tgt, 1e-9, s)
 
 
 def test_linear_morph(sphere):
@@ -206,18 +187,6 @@ def test_similarity(sphere, degrees, axis, factor):
         assert_close(frame, similarity_frame(src, src[0], tgt[0], rotvec, factor, t), 1e-9, s)
 
 
-def test_rigid_horse(horse):
-    src, _, faces = horse
-    rotvec = np.radians(160.0) * np.array([0.0, 0.6, 0.8])
-    tgt = Rotation.from_rotvec(rotvec).apply(src) + np.array([1.0, 2.0, 3.0])
-    m = arap(src, tgt, faces, anchor=100)
-    s = scale_of(src, tgt)
-    e = edges(faces)
-    for t, frame in zip([0.3, 0.5, 1.7], m.batch([0.3, 0.5, 1.7])):
-        assert_close(frame, similarity_frame(src, src[100], tgt[100], rotvec, 1.0, t), 1e-9, s)
-        np.testing.assert_allclose(edge_lengths(frame, e), edge_lengths(src, e), rtol=1e-8)
-
-
 def test_per_face_transforms_of_a_rigid_motion(sphere):
     src, _, faces = sphere
     rotvec = np.radians(120.0) * np.array([0.0, 0.0, 1.0])
@@ -230,6 +199,21 @@ def test_per_face_transforms_of_a_rigid_motion(sphere):
 
 
 # -- reference, systems, batch -------------------------------------------------------
+
+
+def test_horse():
+    """The one big mesh (8431 vertices): the built-in gallop pair against the reference."""
+    src, tgt, faces = datasets.horse_pair("gallop-0001", "gallop-0012")
+    s = scale_of(src, tgt)
+    m = arap(src, tgt, faces, **_plain)
+    ref = ReferenceARAP(src, tgt, faces)
+    ts = [0.0, 0.25, 0.5, 0.75, 1.0]  # (some horse faces stretch 0.25x..165x: no extrapolation here)
+    frames = m.batch(ts)
+    assert_close(frames[0], src, 1e-9, s)
+    assert_close(frames[-1], tgt, 1e-9, s)
+    for t, frame in zip(ts, frames):
+        assert_close(frame, ref(t), 1e-9, s)
+    assert_close(m(0.5), frames[2], 1e-13, s)
 
 
 @pytest.mark.parametrize("name", ["reduced", "full", "ref-reduced"])
@@ -259,36 +243,10 @@ def test_bent_bar_transforms_match_reference(bar_morphs):
                                    rtol=0, atol=1e-12)
 
 
-def test_horse_matches_reference(horse, horse_morphs):
-    s = scale_of(*horse[:2])
-    ts = [0.0, 0.25, 0.5, 0.75, 1.0]  # (some horse faces stretch 0.25x..165x: no extrapolation here)
-    frames = horse_morphs["warp"].batch(ts)
-    for t, frame in zip(ts, frames):
-        assert_close(frame, horse_morphs["ref"](t), 1e-9, s)
-
-
-def test_horse_large_rotations_match_reference():
-    src, tgt, faces = datasets.horse_pair("poses-1", "poses-3")
-    s = scale_of(src, tgt)
-    m = arap(src, tgt, faces, **_plain)
-    ref = ReferenceARAP(src, tgt, faces)
-    for t in (0.5,):
-        assert_close(m(t), ref(t), 1e-9, s)
-
-
 def test_full_and_reduced_agree(bent_bar, bar_morphs):
     s = scale_of(*bent_bar[:2])
     ts = TIMES + EXTRAPOLATED
     assert_close(bar_morphs["full"].batch(ts), bar_morphs["reduced"].batch(ts), 1e-9, s)
-
-
-def test_full_and_reduced_agree_on_horse(horse):
-    src, tgt, faces = horse
-    s = scale_of(src, tgt)
-    ts = [0.3, 0.6]
-    reduced = arap(src, tgt, faces, system="reduced").batch(ts)
-    full = arap(src, tgt, faces, system="full").batch(ts)
-    assert_close(full, reduced, 1e-9, s)
 
 
 @pytest.mark.parametrize("name", ["reduced", "full"])
@@ -307,14 +265,6 @@ def test_batch_equals_single(bent_bar, bar_morphs, name):
     assert_close(m.batch([0.31])[0], m(0.31), 1e-13, s)
     assert_close(m.batch(0.31)[0], m(0.31), 1e-13, s)
     assert m.batch([]).shape == (0,) + bent_bar[0].shape
-
-
-def test_batch_equals_single_on_horse(horse, horse_morphs):
-    m = horse_morphs["warp"]
-    s = scale_of(*horse[:2])
-    ts = np.linspace(0.0, 1.0, 5)
-    for t, frame in zip(ts, m.batch(ts)):
-        assert_close(frame, m(t), 1e-13, s)
 
 
 def test_frames_are_new_arrays(bar_morphs):

@@ -227,3 +227,65 @@ def test_loaded_pair_is_checked(tmp_path):
     a, b = write(tmp_path / "a.off", v, f), write(tmp_path / "b.off", w, f)
     with pytest.raises(wm.MeshError, match=_all("target", "zero-area|collinear", rf"\b{j}\b")):
         wm.load_pair(a, b)
+
+
+# -- textured files (uv coordinates, normals): what meshes from the field carry ----------
+
+_TEXTURE_BUG = "known bug (reported): trimesh's {} loader, as load_mesh calls it, drops/renumbers vertices of a textured file"
+
+
+@pytest.mark.parametrize(
+    "ext",
+    [
+        pytest.param("obj", marks=pytest.mark.xfail(strict=True, reason=_TEXTURE_BUG.format("OBJ") +
+                                                    " (unused vertices after the last referenced one are cut)")),
+        pytest.param("ply", marks=pytest.mark.xfail(strict=True, reason=_TEXTURE_BUG.format("PLY") +
+                                                    " (fix_texture=True unmerges and reorders; pass fix_texture=False)")),
+        "glb",
+        "off",
+    ],
+)
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # trimesh's uv guess for unused vertices
+def test_round_trip_of_a_textured_mesh(tmp_path, ext):
+    # the awkward mesh (shuffled, a seam of duplicates, an unused vertex last) plus an
+    # unused vertex in the middle, with per-vertex uv coordinates
+    v, f = awkward_mesh()
+    v = np.vstack([v[:10], [[3.0, 3.0, 3.0]], v[10:]])
+    f = np.where(f >= 10, f + 1, f)
+    uv = np.round(np.random.default_rng(2).random((len(v), 2)) * 64) / 64
+    mesh = trimesh.Trimesh(v, f, visual=trimesh.visual.TextureVisuals(uv=uv), process=False)
+    path = tmp_path / f"textured.{ext}"
+    mesh.export(str(path))
+    loaded_v, loaded_f = wm.load_mesh(path)
+    np.testing.assert_array_equal(loaded_v, v)
+    np.testing.assert_array_equal(loaded_f, f)
+
+
+@pytest.mark.filterwarnings("ignore::RuntimeWarning")  # trimesh's uv guess for the unused vertex
+@pytest.mark.parametrize("corner", ["{i}/{i}", "{i}//1", "{i}/{i}/1"], ids=["vt", "vn", "vt-vn"])
+@pytest.mark.xfail(strict=True, reason=_TEXTURE_BUG.format("OBJ") + " (unused vertices after the last "
+                   "referenced one are cut when faces carry vt or vn indices)")
+def test_obj_with_texture_and_normal_indices(tmp_path, corner):
+    lines = ["v 0 0 0", "v 1 0 0", "v 0 1 0", "v 1 1 0", "v 5 5 5",
+             "vt 0 0", "vt 1 0", "vt 0 1", "vt 1 1", "vn 0 0 1"]
+    for face in ((1, 2, 3), (2, 4, 3)):
+        lines.append("f " + " ".join(corner.format(i=i) for i in face))
+    path = tmp_path / "hand.obj"
+    path.write_text("\n".join(lines) + "\n")
+    v, f = wm.load_mesh(path)
+    np.testing.assert_array_equal(v, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [5, 5, 5]])
+    np.testing.assert_array_equal(f, [[0, 1, 2], [1, 3, 2]])
+
+
+@pytest.mark.xfail(strict=True, reason=_TEXTURE_BUG.format("OBJ") + ": the textured source loses its "
+                   "trailing unused vertex, so load_pair says the files do not conform")
+def test_obj_with_and_without_texture_conform(tmp_path):
+    # same vertex list in both files; only the source carries texture coordinates
+    v, f = awkward_mesh()
+    uv = np.round(np.random.default_rng(2).random((len(v), 2)) * 64) / 64
+    a = tmp_path / "a.obj"
+    trimesh.Trimesh(v, f, visual=trimesh.visual.TextureVisuals(uv=uv), process=False).export(str(a))
+    b = write(tmp_path / "b.obj", deformed(v), f)
+    src, tgt, faces = wm.load_pair(a, b)
+    np.testing.assert_array_equal(src, v)
+    np.testing.assert_array_equal(tgt, deformed(v))
