@@ -430,7 +430,7 @@ def cmd_render(args):
 
     ext = _check_picture_path(args.out)
     camera = {"up": args.up, "azimuth": args.azimuth, "elevation": args.elevation}
-    render._axis(args.up)  # fail on a bad --up before the work
+    render.parse_axis(args.up)  # fail on a bad --up before the work
     if ext == ".png" and args.t is None and args.frames is None:
         times = np.asarray(DEFAULT_STRIP_TIMES)
     else:

@@ -68,7 +68,7 @@ class Camera(NamedTuple):
         return np.column_stack([x, y]), p @ self.toward
 
 
-def _axis(name):
+def parse_axis(name):
     """Unit vector for "x", "-y", "+z", ...; ValueError otherwise."""
     text = str(name).strip().lower()
     sign = -1.0 if text.startswith("-") else 1.0
@@ -98,7 +98,7 @@ def view_basis(points, up="y", azimuth=30.0, elevation=12.0):
     right, up, toward : (3,) float64 each, orthonormal, right = up x toward
     """
     p = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    up_v = _axis(up)
+    up_v = parse_axis(up)
     extent = p.max(axis=0) - p.min(axis=0)
     others = [i for i in range(3) if up_v[i] == 0]
     thin = min(others, key=lambda i: (extent[i], i))
