@@ -67,7 +67,7 @@ def face_adjacency(faces):
     edges = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
     owner = np.repeat(np.arange(f, dtype=np.int64), 3)
     key = edges[:, 0] * (int(faces.max(initial=0)) + 1) + edges[:, 1]
-    order = np.lexsort((owner, key))
+    order = np.argsort(key, kind="stable")  # owners stay in increasing order within a key
     key, owner = key[order], owner[order]
     same = key[1:] == key[:-1]
     return _unique_pairs(owner[:-1][same], owner[1:][same])
@@ -78,16 +78,19 @@ def _vertex_links(faces):
     faces = np.asarray(faces, dtype=np.int64)
     owner = np.repeat(np.arange(faces.shape[0], dtype=np.int64), 3)
     vertex = faces.ravel()
-    order = np.lexsort((owner, vertex))
+    order = np.argsort(vertex, kind="stable")
     vertex, owner = vertex[order], owner[order]
     same = vertex[1:] == vertex[:-1]
     return _unique_pairs(owner[:-1][same], owner[1:][same])
 
 
 def _unique_pairs(a, b):
-    pairs = np.column_stack([np.minimum(a, b), np.maximum(a, b)])
-    pairs = pairs[pairs[:, 0] != pairs[:, 1]]
-    return np.unique(pairs, axis=0) if pairs.size else pairs.reshape(0, 2)
+    lo, hi = np.minimum(a, b), np.maximum(a, b)
+    keep = lo != hi
+    lo, hi = lo[keep], hi[keep]
+    span = int(hi.max(initial=0)) + 1
+    key = np.unique(lo * span + hi)
+    return np.column_stack([key // span, key % span])
 
 
 def branch_distance(axis, angle, pairs):
