@@ -4,6 +4,7 @@ two systems, batch vs single frames, components and unused vertices."""
 
 import fractions
 import inspect
+import warnings
 
 import numpy as np
 import pytest
@@ -440,6 +441,18 @@ def test_unused_anchor_falls_back_to_lowest_vertex(sphere):
         np.testing.assert_array_equal(frame[0], (1 - t) * src[0] + t * tgt[0])
         np.testing.assert_array_equal(frame[used[0]], (1 - t) * src[used[0]] + t * tgt[used[0]])
         assert_close(frame, ref(t), 1e-9, max(s, scale_of(src, tgt)))
+
+
+@pytest.mark.parametrize("unit", [1e-20, 1e-6, 1e-3, 1e3, 1e6, 1e20])
+def test_units_do_not_matter(sphere, unit):
+    # the same meshes in other units (nm ... km and beyond) morph to the same frames, scaled
+    src, tgt, faces = sphere
+    ts = [0.0, 0.3, 0.8, 1.0]
+    base = arap(src, tgt, faces).batch(ts)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")  # no warning either
+        scaled = arap(unit * src, unit * tgt, faces).batch(ts)
+    assert_close(scaled / unit, base, 1e-12, scale_of(src, tgt))
 
 
 def test_single_triangle():

@@ -324,8 +324,13 @@ def test_non_finite_t(morphs, t):
                 m.transforms(t)
 
 
-@pytest.mark.parametrize("t", [None, 1j, 0.5 + 0j, [0.5], np.array([0.5, 0.6]), object()],
-                         ids=["None", "imag", "complex", "list", "array", "object"])
+_STRING_T = pytest.mark.xfail(strict=True, reason="known bug (reported): check_time converts with float(), so "
+                              "m('0.5') is accepted while m.batch(['0.5']) raises")
+
+
+@pytest.mark.parametrize("t", [None, 1j, 0.5 + 0j, [0.5], np.array([0.5, 0.6]), object(),
+                               pytest.param("0.5", marks=_STRING_T), pytest.param(b"1", marks=_STRING_T)],
+                         ids=["None", "imag", "complex", "list", "array", "object", "str", "bytes"])
 def test_t_that_is_not_a_real_number(morphs, t):
     for m in morphs:
         with pytest.raises((ValueError, TypeError)):
@@ -345,10 +350,18 @@ def test_batch_of_bad_times(morphs, ts):
 
 
 def _reference_inverted(src, tgt, faces):
-    """Faces with det(Q P^-1) < 0, computed independently of both implementations."""
-    from warpmorph.reference import frames
+    """Faces with det(Q P^-1) < 0, computed here from the definition (DESIGN.md):
+    frame columns b - a, c - a, e - a with e = centroid + (mean edge length) * unit normal."""
 
-    return np.flatnonzero(np.linalg.det(frames(tgt, faces)) * np.linalg.det(frames(src, faces)) < 0)
+    def frames(points):
+        a, b, c = (points[faces[:, i]] for i in range(3))
+        normal = np.cross(b - a, c - a)
+        normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+        w = (np.linalg.norm(b - a, axis=1) + np.linalg.norm(c - b, axis=1) + np.linalg.norm(a - c, axis=1)) / 3
+        e = (a + b + c) / 3 + w[:, None] * normal
+        return np.stack([b - a, c - a, e - a], axis=2)
+
+    return np.flatnonzero(np.linalg.det(frames(tgt)) * np.linalg.det(frames(src)) < 0)
 
 
 def _folded_grid():
