@@ -217,16 +217,17 @@ def test_morph_errors_are_one_line(pair, tmp_path, capsys, args, words):
 
 
 def test_errors_as_a_subprocess(pair, tmp_path):
+    # run away from the source tree, so "-m warpmorph" is the installed package
     env = dict(os.environ)
     missing = str(tmp_path / "missing.obj")
     run = subprocess.run([sys.executable, "-m", "warpmorph", "morph", pair["src"], missing, "--out",
-                          str(tmp_path / "o")], capture_output=True, text=True, env=env, timeout=120)
+                          str(tmp_path / "o")], capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
     assert run.returncode == 2
     assert run.stderr.strip() == f"warpmorph: error: {missing}: no such file"
     assert run.stdout == ""
 
     run = subprocess.run([sys.executable, "-m", "warpmorph", "info", pair["src"], pair["other"], "--debug"],
-                         capture_output=True, text=True, env=env, timeout=120)
+                         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
     assert run.returncode == 2
     assert "Traceback" in run.stderr and "MeshError" in run.stderr
     assert run.stderr.strip().splitlines()[-1].startswith("warpmorph: error: ")
