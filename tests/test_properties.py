@@ -11,8 +11,8 @@ motion. Only invariants that the method really has are tested:
 * Warp == the numpy reference; full == reduced; batch == single;
 * translating the target by c moves frame(t) by t c (the source: (1 - t) c);
   changing the anchor only translates the frame;
-* rotating and scaling both meshes about any point rotates and scales the
-  frames likewise (A_j -> Q A_j Q^T);
+* rotating, mirroring and scaling both meshes about any point does the same
+  to the frames (A_j -> Q A_j Q^T);
 * renumbering vertices, reordering faces, rotating a face's corners or
   reversing its orientation changes nothing (each face's A is a property of
   the triangle, and B_j ranges over the same maps);
@@ -256,12 +256,17 @@ def test_anchor_only_translates(p, first, second, ts):
 
 
 @FAST
-@given(pairs(), rotation_vectors(180.0), st.floats(0.1, 10.0), vectors(5.0), st.lists(times, min_size=1, max_size=3))
-def test_rotating_and_scaling_both_meshes(p, rotvec, factor, center, ts):
-    Q = Rotation.from_rotvec(rotvec)
+@given(pairs(), rotation_vectors(180.0), st.booleans(), st.floats(0.1, 10.0), vectors(5.0),
+       st.lists(times, min_size=1, max_size=3))
+def test_rotating_mirroring_and_scaling_both_meshes(p, rotvec, mirror, factor, center, ts):
+    # A_j -> Q A_j Q^T for any orthogonal Q, also a reflection: a reflected face's extra
+    # vertex lands on the other side, but a face's A does not depend on its orientation
+    Q = Rotation.from_rotvec(rotvec).as_matrix()
+    if mirror:
+        Q = Q @ np.diag([-1.0, 1.0, 1.0])
 
     def move(x):
-        return factor * Q.apply(x - center) + center
+        return factor * (x - center) @ Q.T + center
 
     base = arap(p.src, p.tgt, p.faces).batch(ts)
     moved = arap(move(p.src), move(p.tgt), p.faces).batch(ts)
