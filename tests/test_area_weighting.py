@@ -15,12 +15,14 @@ import warpmorph as wm
 from warpmorph import shapes
 from warpmorph.reference import ReferenceARAP
 
-# ARAPMorph's area weighting scales each face's right-hand-side share by
-# sqrt(area) where the normal equations need area (coefficient_rows_kernel
-# scales the rows by sqrt(w) and face_rhs_kernel reuses them for A_j(t) c_k):
-# frames come out scaled by 1/sqrt(area) about the anchor.
+# Known bug (reported, same as in test_arap.py): ARAPMorph's area weighting
+# scales each face's right-hand-side share by sqrt(area) where the normal
+# equations need area (coefficient_rows_kernel scales the rows by sqrt(w) and
+# face_rhs_kernel reuses them for A_j(t) c_k): frames come out scaled about the
+# anchor. Strict: remove the mark when it is fixed (checked against a patched
+# right-hand side, these tests then pass).
 _WARP_AREA_BUG = pytest.mark.xfail(
-    reason="ARAPMorph(area_weighted=True): right-hand side weighted by sqrt(area), not area", strict=False
+    reason="ARAPMorph(area_weighted=True): right-hand side weighted by sqrt(area), not area", strict=True
 )
 
 
