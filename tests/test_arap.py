@@ -268,6 +268,24 @@ def test_batch_equals_single(bent_bar, bar_morphs, name):
     assert m.batch([]).shape == (0,) + bent_bar[0].shape
 
 
+@pytest.mark.parametrize("name", ["reduced", "full"])
+def test_long_batches_equal_single(bent_bar, bar_morphs, name):
+    # long enough to be worked through in several chunks, with a short last one;
+    # batches of other lengths in between reuse whatever buffers the first made
+    m = bar_morphs[name]
+    s = scale_of(*bent_bar[:2])
+    rng = np.random.default_rng(3)
+    singles = {}
+    for k in (37, 5, 16, 17, 2, 33):
+        ts = rng.uniform(-0.5, 1.5, k)
+        frames = m.batch(ts)
+        assert frames.shape == (k,) + bent_bar[0].shape
+        for t, frame in zip(ts, frames):
+            if t not in singles:
+                singles[t] = m(t)
+            assert_close(frame, singles[t], 1e-13, s)
+
+
 def test_frames_are_new_arrays(bar_morphs):
     m = bar_morphs["reduced"]
     a = m(0.5)

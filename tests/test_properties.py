@@ -216,7 +216,7 @@ def test_full_matches_reduced(p, anchor, ts):
 
 
 @FAST
-@given(pairs(), st.lists(times, min_size=1, max_size=6), st.sampled_from(["reduced", "full"]))
+@given(pairs(), st.lists(times, min_size=1, max_size=40), st.sampled_from(["reduced", "full"]))
 def test_batch_equals_single(p, ts, system):
     m = arap(p.src, p.tgt, p.faces, system=system)
     frames = m.batch(ts)
