@@ -441,7 +441,12 @@ def cmd_render(args):
     os.makedirs(parent, exist_ok=True)
     t0 = time.perf_counter()
     if ext == ".gif":
-        size = render.write_gif(args.out, frames, faces, times, args.size or 320, args.fps, **camera)
+        bar = _progress(len(times), args, "drawing")
+        try:
+            size = render.write_gif(args.out, frames, faces, times, args.size or 320, args.fps,
+                                    on_frame=lambda: bar.update(1), **camera)
+        finally:
+            bar.close()
     else:
         size = render.write_strip(args.out, frames, faces, times, args.size or 240, **camera)
     elapsed = time.perf_counter() - t0
@@ -496,7 +501,12 @@ def cmd_demo(args):
 
     frames = {"linear": LinearMorph(src, tgt, faces).batch(gif_times), "arap": arap.batch(gif_times)}
     gif_path = os.path.join(out, DEMO_GIF_NAME)
-    size = render.write_gif(gif_path, frames, faces, gif_times, DEMO_GIF_HEIGHT, fps=10)
+    bar = _progress(len(gif_times), args, "drawing")
+    try:
+        size = render.write_gif(gif_path, frames, faces, gif_times, DEMO_GIF_HEIGHT, fps=10,
+                                on_frame=lambda: bar.update(1))
+    finally:
+        bar.close()
     drawn = time.perf_counter() - t1
 
     _say(args, f"horse gallop-0001 -> gallop-0012: {src.shape[0]} vertices, {faces.shape[0]} faces")

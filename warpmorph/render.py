@@ -316,7 +316,7 @@ def _label(name):
     return "ARAP" if name.lower() == "arap" else name
 
 
-def side_by_side_frames(frames, faces, times, height=320, up="y", azimuth=30.0, elevation=12.0):
+def side_by_side_frames(frames, faces, times, height=320, up="y", azimuth=30.0, elevation=12.0, on_frame=None):
     """Images that show several methods side by side, one image per time.
 
     Parameters
@@ -327,6 +327,7 @@ def side_by_side_frames(frames, faces, times, height=320, up="y", azimuth=30.0, 
     times : (k,) float, for the labels
     height : int, panel height in pixels
     up, azimuth, elevation : camera, see :func:`view_basis`
+    on_frame : callable() or None, called after each image is drawn (progress)
 
     Returns
     -------
@@ -351,6 +352,8 @@ def side_by_side_frames(frames, faces, times, height=320, up="y", azimuth=30.0, 
                 draw.line([(x - gap // 2, header), (x - gap // 2, header + camera.height)], fill=(215, 215, 215))
         _centered(draw, (0, header + camera.height, width, canvas.height), format_time(t), font)
         images.append(canvas)
+        if on_frame is not None:
+            on_frame()
     return images
 
 
@@ -421,9 +424,9 @@ def strip_image(frames, faces, times, height=240, up="y", azimuth=30.0, elevatio
     return canvas
 
 
-def write_gif(path, frames, faces, times, height=320, fps=12, **camera):
+def write_gif(path, frames, faces, times, height=320, fps=12, on_frame=None, **camera):
     """Write a side-by-side GIF (see :func:`side_by_side_frames`) atomically. Returns its size in bytes."""
-    data = encode_gif(side_by_side_frames(frames, faces, times, height, **camera), fps)
+    data = encode_gif(side_by_side_frames(frames, faces, times, height, on_frame=on_frame, **camera), fps)
     atomic_write_bytes(path, data)
     return len(data)
 
