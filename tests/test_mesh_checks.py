@@ -126,6 +126,18 @@ def test_vertex_counts_differ(make):
         make(src, np.vstack([tgt, [[0.0, 0.0, 0.0]]]), faces)
 
 
+@pytest.mark.xfail(strict=True, reason="known bug (reported): a ragged nested list reaches np.asarray unguarded "
+                   "and raises numpy's own ValueError ('inhomogeneous shape'), not a MeshError naming the array")
+@pytest.mark.parametrize("make", MORPHS)
+@pytest.mark.parametrize("which", ["source", "target", "faces"])
+def test_ragged_lists(make, which):
+    src, tgt, faces = (a.tolist() for a in _base())
+    arrays = {"source": src, "target": tgt, "faces": faces}
+    arrays[which][5] = arrays[which][5][:2]  # one row of two numbers
+    with pytest.raises(wm.MeshError, match=_all(which, "shape")):
+        make(arrays["source"], arrays["target"], arrays["faces"])
+
+
 # -- faces --------------------------------------------------------------------------
 
 
