@@ -289,3 +289,39 @@ def test_obj_with_and_without_texture_conform(tmp_path):
     src, tgt, faces = wm.load_pair(a, b)
     np.testing.assert_array_equal(src, v)
     np.testing.assert_array_equal(tgt, deformed(v))
+
+
+# -- OBJ features of files from the field ---------------------------------------------
+
+_SQUARE_AND_TAIL = ["v 0 0 0", "v 1 0 0", "v 0 1 0", "v 1 1 0", "v 2 0 0"]
+_SQUARE_AND_TAIL_FACES = [[3, 1, 2], [0, 1, 2], [1, 4, 3]]
+
+
+@pytest.mark.xfail(strict=True, reason="known bug (reported): trimesh splits an OBJ by material and "
+                   "concatenates the parts: vertices shared by two materials are duplicated, faces regrouped")
+def test_obj_with_materials(tmp_path):
+    path = tmp_path / "materials.obj"
+    path.write_text("\n".join(_SQUARE_AND_TAIL + ["usemtl a", "f 4 2 3", "usemtl b", "f 1 2 3",
+                                                   "usemtl a", "f 2 5 4"]) + "\n")
+    v, f = wm.load_mesh(path)
+    np.testing.assert_array_equal(v, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 0, 0]])
+    np.testing.assert_array_equal(f, _SQUARE_AND_TAIL_FACES)
+
+
+def test_obj_with_objects_and_groups(tmp_path):
+    path = tmp_path / "objects.obj"
+    path.write_text("\n".join(["o first"] + _SQUARE_AND_TAIL[:4] + ["g top", "f 4 2 3", "f 1 2 3", "o second",
+                                                                     _SQUARE_AND_TAIL[4], "f 2 5 4"]) + "\n")
+    v, f = wm.load_mesh(path)
+    np.testing.assert_array_equal(v, [[0, 0, 0], [1, 0, 0], [0, 1, 0], [1, 1, 0], [2, 0, 0]])
+    np.testing.assert_array_equal(f, _SQUARE_AND_TAIL_FACES)
+
+
+@pytest.mark.xfail(strict=True, reason="known bug (reported): trimesh resolves negative (relative) OBJ "
+                   "indices against the file's total vertex count, not the vertices read so far")
+def test_obj_with_relative_indices(tmp_path):
+    path = tmp_path / "relative.obj"
+    path.write_text("\n".join(_SQUARE_AND_TAIL[:4] + ["f -1 -3 -2", "f 1 2 3", _SQUARE_AND_TAIL[4],
+                                                      "f -4 -1 -2"]) + "\n")
+    v, f = wm.load_mesh(path)
+    np.testing.assert_array_equal(f, _SQUARE_AND_TAIL_FACES)
