@@ -159,19 +159,21 @@ def coefficient_rows_kernel(
     weight: wp.array(dtype=wp.float64),  # (f,) energy weight of each face
     reduced: int,  # 1: extra vertices eliminated (3 rows), 0: full system (4 rows)
     # outputs
-    coef_out: wp.array2d(dtype=wp.vec3d),  # (f, rows) c_k: B_j = sum_k v_k c_k^T
-    stretched_coef_out: wp.array2d(dtype=wp.vec3d),  # (f, rows) S c_k
+    coef_out: wp.array2d(dtype=wp.vec3d),  # (f, rows) w c_k, with B_j = sum_k v_k c_k^T
+    stretched_coef_out: wp.array2d(dtype=wp.vec3d),  # (f, rows) w S c_k
 ):
-    """Coefficient rows of the least-squares system.
+    """Coefficient rows of the least-squares system, scaled by the face's weight.
 
     Row r of ``B_j`` is ``sum_k v_k[r] c_k`` over the face's unknowns
-    k = a, b, c (, e), so face j adds ``c_k . c_l`` to ``H[k, l]`` and
-    ``A_j(t) c_k`` to the right-hand side of unknown k. Eliminating the extra
-    vertex ``e`` exactly replaces ``c_k`` by ``(I - c_e c_e^T / |c_e|^2) c_k``.
+    k = a, b, c (, e), so face j (weight w) adds ``w c_k . c_l`` to ``H[k, l]``
+    and ``w A_j(t) c_k`` to the right-hand side of unknown k. The rows come
+    out as ``w c_k`` (``H`` is assembled from them divided by w). Eliminating
+    the extra vertex ``e`` exactly replaces ``c_k`` by
+    ``(I - c_e c_e^T / |c_e|^2) c_k``.
     """
     j = wp.tid()
     M = frame_inv[j]
-    scale = wp.sqrt(weight[j])
+    scale = weight[j]
     cb = wp.vec3d(M[0, 0], M[0, 1], M[0, 2])
     cc = wp.vec3d(M[1, 0], M[1, 1], M[1, 2])
     ce = wp.vec3d(M[2, 0], M[2, 1], M[2, 2])

@@ -18,14 +18,7 @@ from warpmorph.reference import ReferenceARAP
 # or not ARAPMorph has a consistent_rotations option.
 _plain = {"consistent_rotations": False} if "consistent_rotations" in inspect.signature(wm.ARAPMorph).parameters else {}
 
-# Known bug (reported): with area_weighted=True the right-hand side carries sqrt(area) per face
-# where H carries area, so even t = 0 does not give the source.
-AREA_WEIGHTED_BUG = pytest.mark.xfail(
-    strict=True,
-    reason="ARAPMorph(area_weighted=True): coefficient_rows_kernel scales coef and stretched_coef by "
-    "sqrt(area), H gets area but g(t) only sqrt(area): t=0 is off by ~3 on a unit sphere",
-)
-AREA_WEIGHTED = [False, pytest.param(True, marks=AREA_WEIGHTED_BUG)]
+AREA_WEIGHTED = [False, True]
 
 TIMES = [0.0, 0.1, 0.25, 0.5, 0.75, 0.9, 1.0]
 EXTRAPOLATED = [-1.0, -0.3, 1.4, 2.0]

@@ -15,15 +15,6 @@ import warpmorph as wm
 from warpmorph import shapes
 from warpmorph.reference import ReferenceARAP
 
-# Known bug (reported, same as in test_arap.py): ARAPMorph's area weighting
-# scales each face's right-hand-side share by sqrt(area) where the normal
-# equations need area (coefficient_rows_kernel scales the rows by sqrt(w) and
-# face_rhs_kernel reuses them for A_j(t) c_k): frames come out scaled about the
-# anchor. Strict: remove the mark when it is fixed (checked against a patched
-# right-hand side, these tests then pass).
-_WARP_AREA_BUG = pytest.mark.xfail(
-    reason="ARAPMorph(area_weighted=True): right-hand side weighted by sqrt(area), not area", strict=True
-)
 
 
 def _morph(impl, source, target, faces, **options):
@@ -32,7 +23,7 @@ def _morph(impl, source, target, faces, **options):
     return wm.ARAPMorph(source, target, faces, **options)
 
 
-IMPLS = ["reference", pytest.param("warp", marks=_WARP_AREA_BUG)]
+IMPLS = ["reference", "warp"]
 
 
 def deform(points):
@@ -153,7 +144,6 @@ def test_equal_areas_change_nothing(impl):
         )
 
 
-@_WARP_AREA_BUG
 def test_warp_matches_the_reference():
     V, F = shapes.icosphere(2)
     Vg = graded(V)

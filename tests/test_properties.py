@@ -28,8 +28,9 @@ from dataclasses import dataclass
 
 import numpy as np
 import pytest
-from hypothesis import HealthCheck, Phase, given, settings
+from hypothesis import HealthCheck, event, given, settings
 from hypothesis import strategies as st
+from hypothesis.extra import numpy as hnp
 from scipy.spatial.transform import Rotation
 
 import warpmorph as wm
@@ -348,11 +349,7 @@ def test_unused_vertices_are_exactly_linear(p, seed, count, ts, system):
 # -- area weighting ------------------------------------------------------------------
 
 
-@pytest.mark.xfail(
-    strict=True,
-    reason="known bug (reported): ARAPMorph(area_weighted=True) puts sqrt(area) into g(t) where H has area",
-)
-@settings(FAST, phases=[Phase.explicit, Phase.reuse, Phase.generate])  # no shrinking while it is known to fail
+@settings(FAST)
 @given(pairs(), anchors, st.sampled_from(["reduced", "full"]), st.lists(unit_times, min_size=1, max_size=3))
 def test_area_weighted_matches_reference_and_endpoints(p, anchor, system, ts):
     a = anchor % p.n
@@ -362,3 +359,38 @@ def test_area_weighted_matches_reference_and_endpoints(p, anchor, system, ts):
     assert_close(m(1.0), p.tgt, 1e-9, p.scale)
     for t, frame in zip(ts, m.batch(ts)):
         assert_close(frame, ref(t), 1e-9, p.scale)
+
+
+# -- arbitrary input: an error or a finite morph, nothing else --------------------------
+
+
+@st.composite
+def arbitrary_inputs(draw):
+    """Few vertices anywhere (some coinciding), faces of distinct in-range vertices;
+    now and then one coordinate NaN or infinite, one face index out of range or repeated."""
+    n = draw(st.integers(3, 10))
+    finite = st.floats(-10.0, 10.0) | st.sampled_from([0.0, 1.0])
+    src = draw(hnp.arrays(np.float64, (n, 3), elements=finite))
+    tgt = draw(hnp.arrays(np.float64, (n, 3), elements=finite))
+    face = st.lists(st.integers(0, n - 1), min_size=3, max_size=3, unique=True)
+    faces = np.array(draw(st.lists(face, min_size=1, max_size=8)), dtype=np.int64)
+    if draw(st.integers(0, 9)) == 0:
+        arr = src if draw(st.booleans()) else tgt
+        arr[draw(st.integers(0, n - 1)), draw(st.integers(0, 2))] = draw(st.sampled_from([np.nan, np.inf, -np.inf]))
+    if draw(st.integers(0, 9)) == 0:
+        faces[draw(st.integers(0, len(faces) - 1)), draw(st.integers(0, 2))] = draw(st.integers(-2, n + 1))
+    return src, tgt, faces
+
+
+@settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(arbitrary_inputs(), st.sampled_from(["reduced", "full"]), st.sampled_from([False, True]))
+def test_arbitrary_input_is_an_error_or_a_finite_morph(data, system, linear):
+    src, tgt, faces = data
+    try:
+        m = wm.LinearMorph(src, tgt, faces) if linear else arap(src, tgt, faces, system=system)
+    except wm.MeshError:
+        event("rejected")
+        return
+    event("morphed")
+    assert np.isfinite(src).all() and np.isfinite(tgt).all()
+    assert np.isfinite(m.batch([-1.0, 0.0, 0.3, 1.0, 2.0])).all()

@@ -25,16 +25,19 @@ def unknown_indices(faces, n_vertices, rows):
     return np.column_stack([faces, extra])
 
 
-def assemble_matrix(coef, unknowns, size):
-    """``H = sum_j sum_(k,l) (c_k . c_l) e_k e_l^T``, as CSR.
+def assemble_matrix(coef, unknowns, size, weight=None):
+    """``H = sum_j w_j sum_(k,l) (c_k . c_l) e_k e_l^T``, as CSR.
 
     Parameters
     ----------
-    coef : (f, rows, 3) float64, coefficient rows of each face
+    coef : (f, rows, 3) float64, each face's coefficient rows times its weight, ``w_j c_k``
     unknowns : (f, rows) int, the unknown each row belongs to
     size : int, number of unknowns m
+    weight : (f,) float64 or None (all 1), the face weights ``w_j``
     """
     blocks = np.einsum("fkd,fld->fkl", coef, coef)
+    if weight is not None:
+        blocks /= weight[:, None, None]
     rows = np.broadcast_to(unknowns[:, :, None], blocks.shape).ravel()
     cols = np.broadcast_to(unknowns[:, None, :], blocks.shape).ravel()
     return sp.csr_matrix((blocks.ravel(), (rows, cols)), shape=(size, size))
@@ -67,10 +70,13 @@ class AnchoredSystem:
         self.n_free = free.size
         matrix = sp.csr_matrix(matrix)
         free_rows = matrix[free]
-        self.factor = SparseLDL(free_rows[:, free].tocsc())
+        free_block = free_rows[:, free].tocsc()
+        self.factor = SparseLDL(free_block)
         position = self.factor.position
         coupling = free_rows[:, held]
         in_factor_order = np.argsort(position)
+        self._free_block = free_block
+        self._in_factor_order = in_factor_order
         self.anchor_rhs_source = np.asarray(coupling @ fixed_source[held])[in_factor_order]
         self.anchor_rhs_target = np.asarray(coupling @ fixed_target[held])[in_factor_order]
 
@@ -86,3 +92,8 @@ class AnchoredSystem:
 
         self.solution_row = np.full(matrix.shape[0], -1, dtype=np.int32)
         self.solution_row[free] = position
+
+    def matrix_in_factor_order(self):
+        """``H_ff`` with rows and columns in the factor's order, (m_free, m_free) CSR."""
+        order = self._in_factor_order
+        return sp.csr_matrix(self._free_block[order][:, order])
