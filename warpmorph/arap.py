@@ -9,6 +9,7 @@ import warp as wp
 
 from . import rotation_branches
 from .errors import InvertedFacesWarning
+from .iterative import ConjugateGradientSolve
 from .kernels import face_setup, frame
 from .mesh_checks import check_anchor, check_pair, check_time, check_times
 from .runtime import resolve_device
@@ -16,6 +17,7 @@ from .system import AnchoredSystem, assemble_matrix, unknown_indices
 from .topology import component_anchors, face_components
 
 SYSTEMS = ("reduced", "full")
+SOLVERS = ("direct", "cg")
 
 
 class ARAPMorph:
@@ -46,6 +48,12 @@ class ARAPMorph:
         that neighbouring faces agree, per connected component (see
         ``warpmorph.rotation_branches``); False: every face takes the short
         arc, the seed's plain form.
+    solver : "direct" (default): back-substitution with the factor made once,
+        on the CPU, exact to round-off. "cg": conjugate gradients on the
+        kernels' device, warm-started from the previous frame, to a relative
+        residual of ``cg_tolerance`` (a GPU-resident alternative; ``batch``
+        then solves its frames one after another).
+    cg_tolerance : float, see ``solver``
 
     Attributes
     ----------
@@ -57,12 +65,15 @@ class ARAPMorph:
     """
 
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
-                 consistent_rotations=True):
+                 consistent_rotations=True, solver="direct", cg_tolerance=1e-10):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n = self.source.shape[0]
         self.anchor = check_anchor(anchor, n)
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {SYSTEMS}, got {system!r}")
+        if solver not in SOLVERS:
+            raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        self.solver = solver
         self.system = system
         self.device = resolve_device(device)
         f = self.faces.shape[0]
@@ -125,7 +136,7 @@ class ARAPMorph:
             fixed_source = np.zeros((size, 3))
             fixed_target = np.zeros((size, 3))
             fixed_source[:n], fixed_target[:n] = self.source, self.target
-            matrix = assemble_matrix(self._coef.numpy(), unknowns, size)
+            matrix = assemble_matrix(self._coef.numpy(), unknowns, size, weight if area_weighted else None)
         with self._timed("factorize"):
             self._system = AnchoredSystem(matrix, fixed, unknowns, fixed_source, fixed_target)
         del matrix
@@ -140,6 +151,11 @@ class ARAPMorph:
         self._target_cpu = wp.array(self.target, dtype=wp.vec3d, device=cpu)
         self._single = self._buffers(1)
         self._chunk = None
+        self._cg = None
+        if solver == "cg":
+            with self._timed("cg_setup"):
+                self._cg = ConjugateGradientSolve(s.matrix_in_factor_order(), d, tolerance=cg_tolerance)
+                self._cg_guess = wp.zeros(s.n_free, dtype=wp.vec3d, device=d)
 
     @contextlib.contextmanager
     def _timed(self, stage):
@@ -188,8 +204,11 @@ class ARAPMorph:
         bufs = self._stage_times(times, bufs)
         self._stage_face_rhs(bufs)
         self._stage_gather(bufs)
-        self._stage_to_host(bufs)
-        self._stage_solve(bufs)
+        if self._cg is None:
+            self._stage_to_host(bufs)
+            self._stage_solve(bufs)
+        else:
+            self._stage_solve_cg(bufs)
         self._stage_scatter(bufs, out)
 
     # The stages of a frame, apart so that the benchmarks can time each one.
@@ -231,6 +250,15 @@ class ARAPMorph:
         """Back-substitution with the factor made once (on the CPU)."""
         self._system.factor.solve_in_place(bufs["rhs_cpu"])
 
+    def _stage_solve_cg(self, bufs):
+        """Conjugate gradients on the device (one frame), the solution to the host."""
+        m = self._system.n_free
+        rhs = wp.array(ptr=bufs["rhs"].ptr, dtype=wp.vec3d, shape=(m,), device=self.device)
+        self._cg.solve(rhs, self._cg_guess)
+        wp.copy(bufs["rhs_cpu"], wp.array(ptr=self._cg_guess.ptr, dtype=wp.vec3d, shape=(m, 1),
+                                          device=self.device))
+        wp.synchronize_device(self.device)
+
     def _stage_scatter(self, bufs, out):
         """Solutions into vertex order, fixed vertices on their linear paths."""
         points = wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
@@ -265,8 +293,9 @@ class ARAPMorph:
         """
         times = check_times(ts)
         out = np.empty((times.size,) + self.source.shape)
-        if times.size == 1:
-            self._frames(times, self._single, out)
+        if times.size == 1 or self._cg is not None:
+            for i in range(times.size):
+                self._frames(times[i:i + 1], self._single, out[i:i + 1])
             return out
         bufs = self._chunk_buffers()
         step = bufs["times"].shape[0]
