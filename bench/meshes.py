@@ -1,0 +1,33 @@
+"""Benchmark meshes: procedural bars and icospheres at chosen face counts, and the horse."""
+
+import numpy as np
+
+from warpmorph import datasets, shapes
+
+
+def bent_bar(n_faces):
+    """A square bar (8:1:1) near ``n_faces`` faces, bent by 0.8 pi: (name, source, target, faces)."""
+    V, F = shapes.bar_with_faces(n_faces)
+    return f"bar-{F.shape[0]}", V, shapes.bend(V, 0.8 * np.pi), F
+
+
+def twisted_icosphere(subdivisions):
+    """An icosphere twisted by 90 degrees about x: (name, source, target, faces)."""
+    V, F = shapes.icosphere(subdivisions)
+    return f"icosphere-{F.shape[0]}", V, shapes.twist(V, 0.5 * np.pi), F
+
+
+def horse():
+    """The built-in horse, gallop 0001 -> 0012: (name, source, target, faces)."""
+    src, tgt, faces = datasets.horse_pair("gallop-0001", "gallop-0012")
+    return f"horse-{faces.shape[0]}", src, tgt, faces
+
+
+def suite(max_faces):
+    """Bars at about 1k, 10k, 100k, 200k and 1M faces, icospheres of 1.3k to 1.3M
+    faces, and the horse; those above ``max_faces`` left out."""
+    cases = [horse]
+    cases += [lambda n=n: bent_bar(n) for n in (1_000, 10_000, 100_000, 200_000, 1_000_000)]
+    cases += [lambda s=s: twisted_icosphere(s) for s in (3, 5, 7, 8)]
+    estimated = [16843] + [1_000, 10_000, 100_000, 200_000, 1_000_000] + [20 * 4**s for s in (3, 5, 7, 8)]
+    return [case for case, f in zip(cases, estimated) if f <= max_faces * 1.1]
