@@ -19,6 +19,8 @@ def one_line(name, entry):
             f"(solve {_ms(w['frame']['solve'])})")
     if ref:
         text += f", reference frame {_ms(ref['frame']['whole'])} ms"
+    if "cg" in w:
+        text += f", CG frame {_ms(w['cg']['frame'])} ms ({w['cg']['iterations']:.0f} iterations)"
     return text
 
 

@@ -111,7 +111,7 @@ def bench_warp(case, device, args, bandwidth):
     out["factor_nnz"] = morph._system.factor.nnz
     out["unknowns"] = morph._system.n_free
 
-    repeats = args.repeats if F.shape[0] <= 300_000 else max(3, args.repeats // 2)
+    repeats = args.repeats if F.shape[0] <= 300_000 else 3
     morph(T_FRAME)  # warm-up
     bufs = morph._stage_times(np.array([T_FRAME]), morph._single)
     frame = {
@@ -220,6 +220,7 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--device", default="cpu", help="Warp device for the kernels (cpu, cuda:0)")
     parser.add_argument("--max-faces", type=int, default=1_400_000, help="largest mesh to run")
+    parser.add_argument("--min-faces", type=int, default=0, help="smallest mesh to run (the horse always runs)")
     parser.add_argument("--reference-max-faces", type=int, default=350_000,
                         help="largest mesh for the numpy reference (its full system grows fast)")
     parser.add_argument("--max-batch-face-frames", type=float, default=2.2e8,
@@ -241,19 +242,21 @@ def main(argv=None):
     bandwidth = copy_bandwidth(device, 256 if device.is_cuda else 128)
     results["copy_bandwidth_gb_s"] = bandwidth / 1e9
     print(f"# {results['machine']['cpu']} / {device.name}: copy bandwidth {bandwidth / 1e9:.1f} GB/s", flush=True)
+    outdir = pathlib.Path(args.out)
+    outdir.mkdir(parents=True, exist_ok=True)
     for build in meshes.suite(args.max_faces):
         case = build()
         name = case[0]
+        if case[3].shape[0] < args.min_faces and not name.startswith("horse"):
+            continue
         entry = {"warp": bench_warp(case, device, args, bandwidth)}
         if case[3].shape[0] <= args.reference_max_faces:
             entry["reference"] = bench_reference(case, args)
         results["meshes"][name] = entry
         print(report.one_line(name, entry), flush=True)
-
-    outdir = pathlib.Path(args.out)
-    outdir.mkdir(parents=True, exist_ok=True)
-    (outdir / "results.json").write_text(json.dumps(results, indent=1))
-    (outdir / "results.md").write_text(report.markdown(results))
+        # written after every mesh, so a run cut short keeps what it measured
+        (outdir / "results.json").write_text(json.dumps(results, indent=1))
+        (outdir / "results.md").write_text(report.markdown(results))
     report.plot(results, outdir / "time-vs-faces.png")
     print(f"wrote {outdir}/results.json, results.md")
 
