@@ -231,16 +231,16 @@ def test_loaded_pair_is_checked(tmp_path):
 
 # -- textured files (uv coordinates, normals): what meshes from the field carry ----------
 
-_TEXTURE_BUG = "known bug (reported): trimesh's {} loader, as load_mesh calls it, drops/renumbers vertices of a textured file"
+# trimesh's OBJ loader cuts and renumbers the vertices of textured files and its PLY
+# loader (with fix_texture) reorders them: load_mesh reads OBJ itself and passes
+# fix_texture=False for PLY. These tests hold that in place.
 
 
 @pytest.mark.parametrize(
     "ext",
     [
-        pytest.param("obj", marks=pytest.mark.xfail(strict=True, reason=_TEXTURE_BUG.format("OBJ") +
-                                                    " (unused vertices after the last referenced one are cut)")),
-        pytest.param("ply", marks=pytest.mark.xfail(strict=True, reason=_TEXTURE_BUG.format("PLY") +
-                                                    " (fix_texture=True unmerges and reorders; pass fix_texture=False)")),
+        "obj",
+        "ply",
         "glb",
         "off",
     ],
@@ -263,8 +263,6 @@ def test_round_trip_of_a_textured_mesh(tmp_path, ext):
 
 @pytest.mark.filterwarnings("ignore::RuntimeWarning")  # trimesh's uv guess for the unused vertex
 @pytest.mark.parametrize("corner", ["{i}/{i}", "{i}//1", "{i}/{i}/1"], ids=["vt", "vn", "vt-vn"])
-@pytest.mark.xfail(strict=True, reason=_TEXTURE_BUG.format("OBJ") + " (unused vertices after the last "
-                   "referenced one are cut when faces carry vt or vn indices)")
 def test_obj_with_texture_and_normal_indices(tmp_path, corner):
     lines = ["v 0 0 0", "v 1 0 0", "v 0 1 0", "v 1 1 0", "v 5 5 5",
              "vt 0 0", "vt 1 0", "vt 0 1", "vt 1 1", "vn 0 0 1"]
@@ -277,8 +275,6 @@ def test_obj_with_texture_and_normal_indices(tmp_path, corner):
     np.testing.assert_array_equal(f, [[0, 1, 2], [1, 3, 2]])
 
 
-@pytest.mark.xfail(strict=True, reason=_TEXTURE_BUG.format("OBJ") + ": the textured source loses its "
-                   "trailing unused vertex, so load_pair says the files do not conform")
 def test_obj_with_and_without_texture_conform(tmp_path):
     # same vertex list in both files; only the source carries texture coordinates
     v, f = awkward_mesh()
@@ -297,8 +293,6 @@ _SQUARE_AND_TAIL = ["v 0 0 0", "v 1 0 0", "v 0 1 0", "v 1 1 0", "v 2 0 0"]
 _SQUARE_AND_TAIL_FACES = [[3, 1, 2], [0, 1, 2], [1, 4, 3]]
 
 
-@pytest.mark.xfail(strict=True, reason="known bug (reported): trimesh splits an OBJ by material and "
-                   "concatenates the parts: vertices shared by two materials are duplicated, faces regrouped")
 def test_obj_with_materials(tmp_path):
     path = tmp_path / "materials.obj"
     path.write_text("\n".join(_SQUARE_AND_TAIL + ["usemtl a", "f 4 2 3", "usemtl b", "f 1 2 3",
@@ -317,8 +311,6 @@ def test_obj_with_objects_and_groups(tmp_path):
     np.testing.assert_array_equal(f, _SQUARE_AND_TAIL_FACES)
 
 
-@pytest.mark.xfail(strict=True, reason="known bug (reported): trimesh resolves negative (relative) OBJ "
-                   "indices against the file's total vertex count, not the vertices read so far")
 def test_obj_with_relative_indices(tmp_path):
     path = tmp_path / "relative.obj"
     path.write_text("\n".join(_SQUARE_AND_TAIL[:4] + ["f -1 -3 -2", "f 1 2 3", _SQUARE_AND_TAIL[4],

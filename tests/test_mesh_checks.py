@@ -126,8 +126,6 @@ def test_vertex_counts_differ(make):
         make(src, np.vstack([tgt, [[0.0, 0.0, 0.0]]]), faces)
 
 
-@pytest.mark.xfail(strict=True, reason="known bug (reported): a ragged nested list reaches np.asarray unguarded "
-                   "and raises numpy's own ValueError ('inhomogeneous shape'), not a MeshError naming the array")
 @pytest.mark.parametrize("make", MORPHS)
 @pytest.mark.parametrize("which", ["source", "target", "faces"])
 def test_ragged_lists(make, which):
@@ -336,12 +334,8 @@ def test_non_finite_t(morphs, t):
                 m.transforms(t)
 
 
-_STRING_T = pytest.mark.xfail(strict=True, reason="known bug (reported): check_time converts with float(), so "
-                              "m('0.5') is accepted while m.batch(['0.5']) raises")
-
-
 @pytest.mark.parametrize("t", [None, 1j, 0.5 + 0j, [0.5], np.array([0.5, 0.6]), object(),
-                               pytest.param("0.5", marks=_STRING_T), pytest.param(b"1", marks=_STRING_T)],
+                               "0.5", b"1"],
                          ids=["None", "imag", "complex", "list", "array", "object", "str", "bytes"])
 def test_t_that_is_not_a_real_number(morphs, t):
     for m in morphs:
@@ -447,9 +441,7 @@ def test_other_array_forms_are_accepted(make, convert):
 
 
 @pytest.mark.parametrize("make", [
-    pytest.param(wm.LinearMorph, id="linear", marks=pytest.mark.xfail(
-        strict=True, reason="known bug (reported): LinearMorph keeps the caller's source array (no copy), "
-        "so frames change when the caller changes it")),
+    pytest.param(wm.LinearMorph, id="linear"),
     *MORPHS[1:3],
 ])
 def test_inputs_are_copied(make):

@@ -27,8 +27,13 @@ def load_mesh(path):
     path = os.fspath(path)
     if not os.path.isfile(path):
         raise MeshError(f"{path}: no such file")
+    if path.lower().endswith(".obj"):
+        # trimesh splits OBJ files by material and re-indexes textured ones;
+        # a morph needs the file's own vertex list, so OBJ is read here.
+        return read_obj(path)
+    options = {"fix_texture": False} if path.lower().endswith(".ply") else {}
     try:
-        loaded = trimesh.load(path, process=False, force="mesh", maintain_order=True)
+        loaded = trimesh.load(path, process=False, force="mesh", maintain_order=True, **options)
     except Exception as exc:  # trimesh raises many types for bad files
         raise MeshError(f"{path}: cannot read as a mesh ({type(exc).__name__}: {exc})") from None
     vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
@@ -36,6 +41,52 @@ def load_mesh(path):
     if vertices.size == 0 or faces.size == 0:
         raise MeshError(f"{path}: holds no triangle mesh")
     return vertices, faces
+
+
+def read_obj(path):
+    """Vertices and triangles of a Wavefront OBJ file, exactly in file order.
+
+    ``v`` lines give the vertices (extra numbers such as colours are ignored),
+    ``f`` lines the faces: ``v``, ``v/vt``, ``v//vn`` and ``v/vt/vn`` forms,
+    negative indices counted back from the vertices read so far, polygons
+    split into a fan of triangles from their first corner. Everything else
+    (textures, normals, groups, materials) is ignored.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (f, 3) int64
+
+    Raises
+    ------
+    MeshError naming the line of a malformed entry.
+    """
+    vertices, faces = [], []
+    try:
+        with open(path, encoding="utf-8", errors="replace") as fh:
+            for number, line in enumerate(fh, start=1):
+                parts = line.split()
+                if not parts:
+                    continue
+                if parts[0] == "v":
+                    if len(parts) < 4:
+                        raise MeshError(f"{path}, line {number}: a vertex needs three coordinates")
+                    vertices.append((float(parts[1]), float(parts[2]), float(parts[3])))
+                elif parts[0] == "f":
+                    if len(parts) < 4:
+                        raise MeshError(f"{path}, line {number}: a face needs at least three corners")
+                    corners = []
+                    for token in parts[1:]:
+                        index = int(token.split("/", 1)[0])
+                        corners.append(index - 1 if index > 0 else len(vertices) + index)
+                    faces.extend((corners[0], corners[i], corners[i + 1]) for i in range(1, len(corners) - 1))
+    except ValueError as exc:
+        raise MeshError(f"{path}, line {number}: not a number ({exc})") from None
+    except UnicodeError as exc:
+        raise MeshError(f"{path}: cannot read as text ({exc})") from None
+    if not vertices or not faces:
+        raise MeshError(f"{path}: holds no triangle mesh")
+    return np.array(vertices, dtype=np.float64), np.array(faces, dtype=np.int64)
 
 
 def load_pair(source_path, target_path):

@@ -19,20 +19,28 @@ def _listing(indices):
     return shown + more
 
 
+def _as_array(values, name):
+    """``np.asarray`` with a MeshError for ragged or otherwise unshaped input."""
+    try:
+        return np.asarray(values)
+    except (ValueError, TypeError) as exc:
+        raise MeshError(f"{name} is not a rectangular array of numbers ({exc})") from None
+
+
 def check_points(points, name="points"):
-    """Vertex positions as an ``(n, 3)`` float64 array, finite.
+    """Vertex positions as a new ``(n, 3)`` float64 array, finite.
 
     Parameters
     ----------
     points : (n, 3) array_like of real numbers
     name : str, used in error messages ("source", "target")
     """
-    arr = np.asarray(points)
+    arr = _as_array(points, name)
     if arr.dtype == object or arr.dtype.kind not in "fiu":
         raise MeshError(f"{name}: vertex coordinates must be real numbers, got dtype {arr.dtype}")
     if arr.ndim != 2 or arr.shape[1] != 3:
         raise MeshError(f"{name}: vertices must have shape (n, 3), got {arr.shape}")
-    arr = np.ascontiguousarray(arr, dtype=np.float64)
+    arr = np.array(arr, dtype=np.float64, order="C", copy=True)  # later changes by the caller don't reach us
     bad = np.flatnonzero(~np.isfinite(arr).all(axis=1))
     if bad.size:
         raise MeshError(f"{name}: NaN or infinite coordinates at vertex {_listing(bad)}")
@@ -40,8 +48,8 @@ def check_points(points, name="points"):
 
 
 def check_faces(faces, n_vertices):
-    """Faces as an ``(f, 3)`` int32 array of valid, distinct vertex indices."""
-    arr = np.asarray(faces)
+    """Faces as a new ``(f, 3)`` int32 array of valid, distinct vertex indices."""
+    arr = _as_array(faces, "faces")
     if arr.dtype == object or arr.dtype.kind not in "iu":
         raise MeshError(f"faces must be an integer array, got dtype {arr.dtype}")
     if arr.ndim != 2 or arr.shape[1] != 3:
@@ -55,7 +63,7 @@ def check_faces(faces, n_vertices):
             f"face {_listing(out_of_range)}: vertex index out of range [0, {n_vertices}) "
             f"(face {j} is {arr[j].tolist()})"
         )
-    arr = np.ascontiguousarray(arr, dtype=np.int32)
+    arr = np.array(arr, dtype=np.int32, order="C", copy=True)
     repeated = np.flatnonzero((arr[:, 0] == arr[:, 1]) | (arr[:, 1] == arr[:, 2]) | (arr[:, 0] == arr[:, 2]))
     if repeated.size:
         j = repeated[0]
@@ -112,7 +120,10 @@ def check_anchor(anchor, n_vertices):
 
 def check_times(ts):
     """Times as a 1-D float64 array of finite numbers (ValueError otherwise)."""
-    arr = np.asarray(ts)
+    try:
+        arr = np.asarray(ts)
+    except (ValueError, TypeError) as exc:
+        raise ValueError(f"t must be a sequence of numbers ({exc})") from None
     if arr.dtype == object or arr.dtype.kind not in "fiu":
         raise ValueError(f"t must be real numbers, got dtype {arr.dtype}")
     arr = np.atleast_1d(arr.astype(np.float64))
@@ -126,7 +137,7 @@ def check_times(ts):
 
 def check_time(t):
     """One finite time as float (ValueError otherwise)."""
-    if isinstance(t, (bool, np.bool_)):
+    if isinstance(t, (bool, np.bool_, str, bytes)):
         raise ValueError(f"t must be a real number, got {t!r}")
     if np.ndim(t) != 0:
         raise ValueError(f"t must be a single number, got shape {np.shape(t)}")
