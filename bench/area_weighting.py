@@ -39,13 +39,6 @@ def deform(points):
     return twisted * np.array([1.4, 1.0, 0.8])
 
 
-def graded(points, k=0.35):
-    phi = np.arccos(np.clip(points[:, 2], -1, 1))
-    lam = np.arctan2(points[:, 1], points[:, 0])
-    phi = 2 * np.arctan(k * np.tan(phi / 2))
-    return np.column_stack([np.sin(phi) * np.cos(lam), np.sin(phi) * np.sin(lam), np.cos(phi)])
-
-
 def locate(points, vertices, faces):
     """Face and barycentric coordinates of the central projection of each point onto a sphere mesh."""
     _, nearest = cKDTree(vertices).query(points)
@@ -76,7 +69,7 @@ def main():
     truth_frames = {t: truth(t) for t in TIMES}
     meshes = {f"icosphere {k} (uniform)": shapes.icosphere(k) for k in (2, 3, 4)}
     V3, F3 = shapes.icosphere(3)
-    meshes["icosphere 3, graded"] = (graded(V3), F3)
+    meshes["icosphere 3, graded"] = (shapes.graded_sphere(V3), F3)
 
     lines = [
         "| mesh | faces | area max/min | weighting | RMS / max distance to the fine mesh, t = 0.25 | t = 0.5 | t = 0.75 "

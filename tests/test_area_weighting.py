@@ -36,15 +36,6 @@ def deform(points):
     return twisted * np.array([1.4, 1.0, 0.8])
 
 
-def graded(points, k=0.35):
-    """The same sphere, vertices pulled towards the north pole along meridians
-    (polar angle phi -> 2 atan(k tan(phi / 2))): small faces in the north, large in the south."""
-    phi = np.arccos(np.clip(points[:, 2], -1, 1))
-    lam = np.arctan2(points[:, 1], points[:, 0])
-    phi = 2 * np.arctan(k * np.tan(phi / 2))
-    return np.column_stack([np.sin(phi) * np.cos(lam), np.sin(phi) * np.sin(lam), np.cos(phi)])
-
-
 def locate(points, vertices, faces):
     """Face and barycentric coordinates of the central projection of each point onto a sphere mesh."""
     _, nearest = cKDTree(vertices).query(points)
@@ -85,7 +76,7 @@ def fine():
 def test_a_graded_sphere_morphs_like_a_uniform_one_when_area_weighted(impl, fine):
     Vf, Ff, frames = fine
     V, F = shapes.icosphere(2)
-    Vg = graded(V)
+    Vg = shapes.graded_sphere(V)
     areas = wm.arap.face_areas(Vg, F)
     assert areas.max() / areas.min() > 50
     face, bary = locate(Vg, Vf, Ff)
@@ -146,7 +137,7 @@ def test_equal_areas_change_nothing(impl):
 
 def test_warp_matches_the_reference():
     V, F = shapes.icosphere(2)
-    Vg = graded(V)
+    Vg = shapes.graded_sphere(V)
     m = wm.ARAPMorph(Vg, deform(Vg), F, area_weighted=True)
     ref = ReferenceARAP(Vg, deform(Vg), F, area_weighted=True)
     for t in (0.25, 0.5):

@@ -59,6 +59,16 @@ def icosphere(subdivisions=2, radius=1.0):
     return np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64)
 
 
+def graded_sphere(points, k=0.35):
+    """Unit-sphere points pulled towards the north pole along their meridians
+    (polar angle ``phi -> 2 atan(k tan(phi / 2))``): on an icosphere, small
+    faces in the north and large ones in the south. Returns (n, 3) float64."""
+    phi = np.arccos(np.clip(points[:, 2], -1, 1))
+    lam = np.arctan2(points[:, 1], points[:, 0])
+    phi = 2 * np.arctan(k * np.tan(phi / 2))
+    return np.column_stack([np.sin(phi) * np.cos(lam), np.sin(phi) * np.sin(lam), np.cos(phi)])
+
+
 def bend(vertices, angle, axis_length=None):
     """Bend a bar lying along x into an arc of ``angle`` radians (in the xy plane).
 
