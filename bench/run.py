@@ -221,6 +221,7 @@ def main(argv=None):
     parser.add_argument("--device", default="cpu", help="Warp device for the kernels (cpu, cuda:0)")
     parser.add_argument("--max-faces", type=int, default=1_400_000, help="largest mesh to run")
     parser.add_argument("--min-faces", type=int, default=0, help="smallest mesh to run (the horse always runs)")
+    parser.add_argument("--only", default="", help="comma-separated mesh families to run (horse, bar, icosphere)")
     parser.add_argument("--reference-max-faces", type=int, default=350_000,
                         help="largest mesh for the numpy reference (its full system grows fast)")
     parser.add_argument("--max-batch-face-frames", type=float, default=2.2e8,
@@ -248,6 +249,8 @@ def main(argv=None):
         case = build()
         name = case[0]
         if case[3].shape[0] < args.min_faces and not name.startswith("horse"):
+            continue
+        if args.only and name.split("-")[0] not in args.only.split(","):
             continue
         entry = {"warp": bench_warp(case, device, args, bandwidth)}
         if case[3].shape[0] <= args.reference_max_faces:
