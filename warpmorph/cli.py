@@ -42,16 +42,6 @@ class _Parser(argparse.ArgumentParser):
         self.exit(EXIT_ERROR, f"warpmorph: error: {message} (see '{self.prog} --help')\n")
 
 
-def _frame_count(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a whole number >= 1, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be >= 1, got {value}")
-    return value
-
-
 def _positive_int(minimum):
     def parse(text):
         try:
@@ -63,6 +53,9 @@ def _positive_int(minimum):
         return value
 
     return parse
+
+
+_frame_count = _positive_int(1)
 
 
 def _finite_float(text):
