@@ -5,42 +5,10 @@ import warp as wp
 
 
 @wp.func
-def sin_cos(x: wp.float64) -> wp.vec2d:
-    """``(sin x, cos x)`` to float64 round-off for |x| up to about 1e6.
-
-    Reduction to [-pi/4, pi/4] by multiples of pi/2 (pi/2 split in two parts,
-    Cody-Waite) and Taylor polynomials there; about twice as fast as two libm
-    calls on Warp's CPU backend, where the per-face kernel is bound by them.
-    """
-    q = wp.round(x * wp.float64(0.63661977236758134308))  # 2 / pi
-    r = (x - q * wp.float64(1.5707963267341256)) - q * wp.float64(6.077100506506192e-11)
-    r2 = r * r
-    sn = r * (wp.float64(1.0) + r2 * (wp.float64(-0.16666666666666666) + r2 * (wp.float64(0.008333333333333333) + r2 * (
-        wp.float64(-0.0001984126984126984) + r2 * (wp.float64(2.7557319223985893e-06) + r2 * (
-            wp.float64(-2.505210838544172e-08) + r2 * (wp.float64(1.6059043836821613e-10) + r2 * (
-                wp.float64(-7.647163731819816e-13) + r2 * wp.float64(2.8114572543455206e-15)))))))))
-    cs = wp.float64(1.0) + r2 * (wp.float64(-0.5) + r2 * (wp.float64(0.041666666666666664) + r2 * (
-        wp.float64(-0.001388888888888889) + r2 * (wp.float64(2.48015873015873e-05) + r2 * (wp.float64(-2.755731922398589e-07) + r2 * (
-            wp.float64(2.08767569878681e-09) + r2 * (wp.float64(-1.1470745597729725e-11) + r2 * (
-                wp.float64(4.779477332387385e-14)))))))))
-    k = int(q) % 4
-    if k < 0:
-        k += 4
-    if k == 0:
-        return wp.vec2d(sn, cs)
-    if k == 1:
-        return wp.vec2d(cs, -sn)
-    if k == 2:
-        return wp.vec2d(-sn, -cs)
-    return wp.vec2d(-cs, sn)
-
-
-@wp.func
 def rotation_about_axis(axis: wp.vec3d, angle: wp.float64) -> wp.mat33d:
     """Rodrigues: the rotation by ``angle`` radians about the unit ``axis``."""
-    sc = sin_cos(angle)
-    s = sc[0]
-    c = sc[1]
+    s = wp.sin(angle)
+    c = wp.cos(angle)
     one = wp.float64(1.0)
     x = axis[0]
     y = axis[1]
