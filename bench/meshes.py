@@ -24,10 +24,15 @@ def horse():
 
 
 def suite(max_faces):
-    """Bars at about 1k, 10k, 100k, 200k and 1M faces, icospheres of 1.3k to 1.3M
-    faces, and the horse; those above ``max_faces`` left out."""
+    """Bars at about 1k, 10k, 100k, 200k and 1M faces, icospheres of 1.3k to 82k
+    faces, and the horse; those above ``max_faces`` left out.
+
+    Icospheres stop at 82k faces: SuperLU's minimum-degree ordering fills a
+    closed sphere far more than a bar (46 nonzeros a row at 10k vertices
+    against 25), and the 328k-face sphere had not finished its benchmark after
+    15 minutes here."""
     cases = [horse]
     cases += [lambda n=n: bent_bar(n) for n in (1_000, 10_000, 100_000, 200_000, 1_000_000)]
-    cases += [lambda s=s: twisted_icosphere(s) for s in (3, 5, 7, 8)]
-    estimated = [16843] + [1_000, 10_000, 100_000, 200_000, 1_000_000] + [20 * 4**s for s in (3, 5, 7, 8)]
+    cases += [lambda s=s: twisted_icosphere(s) for s in (3, 5, 6)]
+    estimated = [16843] + [1_000, 10_000, 100_000, 200_000, 1_000_000] + [20 * 4**s for s in (3, 5, 6)]
     return [case for case, f in zip(cases, estimated) if f <= max_faces * 1.1]

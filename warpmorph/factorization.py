@@ -5,12 +5,18 @@ diagonal pivots), the right choice for the symmetric positive definite ``H``:
 it yields ``P H P^T = L U`` with ``U = D L^T``, so only ``L`` and ``D`` are
 kept, copied into Warp arrays; the substitutions run in a Warp kernel on the
 CPU (``warpmorph.kernels.triangular_solve``).
+
+The matrix is first put in reverse Cuthill-McKee order: SuperLU's minimum
+degree ordering is very slow on some vertex orders (17 s instead of 0.2 s for
+a 41k-vertex icosphere in trimesh's order, measured), and RCM's order avoids
+that at a few per cent more fill on other meshes.
 """
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import warp as wp
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .kernels.triangular_solve import ldl_solve_kernel, ldl_solve_one_kernel
 
@@ -45,8 +51,10 @@ class SparseLDL:
 
     def __init__(self, matrix):
         self.size = matrix.shape[0]
+        matrix = sp.csr_matrix(matrix)
+        self._pre_order = reverse_cuthill_mckee(matrix, symmetric_mode=True)
         lu = spla.splu(
-            sp.csc_matrix(matrix),
+            sp.csc_matrix(matrix[self._pre_order][:, self._pre_order]),
             permc_spec="MMD_AT_PLUS_A",
             diag_pivot_thresh=0.0,
             options={"SymmetricMode": True},
@@ -56,7 +64,9 @@ class SparseLDL:
         diag = lu.U.diagonal()
         if not (diag > 0).all():
             raise RuntimeError("the system matrix is not positive definite (a pivot is <= 0)")
-        self.position = lu.perm_r.astype(np.int32)
+        # unknown pre_order[k] is row k of the reordered matrix, which SuperLU puts at perm_r[k]
+        self.position = np.empty(self.size, dtype=np.int32)
+        self.position[self._pre_order] = lu.perm_r
         lower = _strictly_lower(lu.L)
         self.nnz = int(lower.nnz)
         self._superlu = lu
@@ -83,4 +93,7 @@ class SparseLDL:
     def solve_superlu(self, rhs):
         """``H x = rhs`` in the original order with SuperLU's own solver
         (for comparison in tests and benchmarks); rhs (m,) or (m, c) numpy."""
-        return self._superlu.solve(np.asarray(rhs, dtype=np.float64))
+        rhs = np.asarray(rhs, dtype=np.float64)
+        solution = np.empty_like(rhs)
+        solution[self._pre_order] = self._superlu.solve(np.ascontiguousarray(rhs[self._pre_order]))
+        return solution
