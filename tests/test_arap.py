@@ -485,3 +485,17 @@ def test_isometric_bend_keeps_edge_lengths_better_than_linear(bent_bar, bar_morp
     arap_err = np.abs(edge_lengths(bar_morphs["reduced"](0.5), e) - expected) / expected
     linear_err = np.abs(edge_lengths(lerp(src, tgt, 0.5), e) - expected) / expected
     assert arap_err.max() < 0.5 * linear_err.max()
+
+
+def test_extra_vertices_match_the_definition(sphere):
+    # centroid + mean edge length * unit normal, from the reference's numpy code
+    from warpmorph.arap import extra_vertices
+    from warpmorph.reference import extra_vertices as reference_extra_vertices
+
+    src, tgt, faces = sphere
+    np.testing.assert_allclose(extra_vertices(src, faces, device="cpu"), reference_extra_vertices(src, faces),
+                               rtol=0, atol=1e-14)
+    # a right triangle in the xy plane: its extra vertex sits above the centroid by the mean edge length
+    tri = np.array([[0.0, 0, 0], [3, 0, 0], [0, 4, 0]])
+    expected = np.array([[1.0, 4 / 3, (3 + 4 + 5) / 3]])
+    np.testing.assert_allclose(extra_vertices(tri, [[0, 1, 2]], device="cpu"), expected, rtol=0, atol=1e-14)

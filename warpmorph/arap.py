@@ -11,7 +11,7 @@ from . import rotation_branches
 from .errors import InvertedFacesWarning
 from .iterative import ConjugateGradientSolve
 from .kernels import face_setup, frame
-from .mesh_checks import check_anchor, check_pair, check_time, check_times
+from .mesh_checks import check_anchor, check_faces, check_pair, check_points, check_time, check_times
 from .runtime import resolve_device
 from .system import AnchoredSystem, assemble_matrix, unknown_indices
 from .topology import component_anchors, face_components
@@ -326,6 +326,26 @@ def _leading_columns(array2d, k):
     """A view of the first k columns of an (m, K) Warp array."""
     return wp.array(ptr=array2d.ptr, dtype=array2d.dtype, shape=(array2d.shape[0], k),
                     strides=array2d.strides, device=array2d.device)
+
+
+def extra_vertices(points, faces, device=None):
+    """Each face's extra vertex, ``centroid + w * unit normal`` with ``w`` its
+    mean edge length (the Warp kernel the fits use), shape (f, 3) float64.
+
+    Parameters
+    ----------
+    points : (n, 3) array_like
+    faces : (f, 3) array_like of int
+    device : Warp device ("cpu", "cuda:0", None = Warp's default)
+    """
+    points = check_points(points)
+    faces = check_faces(faces, points.shape[0])
+    d = resolve_device(device)
+    out = wp.empty(faces.shape[0], dtype=wp.vec3d, device=d)
+    wp.launch(face_setup.extra_vertices_kernel, dim=faces.shape[0],
+              inputs=[wp.array(points, dtype=wp.vec3d, device=d), wp.array(faces, dtype=wp.vec3i, device=d)],
+              outputs=[out], device=d)
+    return out.numpy()
 
 
 def face_areas(points, faces):
