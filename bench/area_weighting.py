@@ -21,7 +21,6 @@ import platform
 
 import numpy as np
 import warp as wp
-from scipy.spatial import cKDTree
 
 import warpmorph as wm
 from warpmorph import shapes
@@ -29,32 +28,6 @@ from warpmorph.reference import ReferenceARAP
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TIMES = (0.25, 0.5, 0.75)
-
-
-def deform(points):
-    z = points[:, 2]
-    phi = np.radians(100.0) * (z + 1) / 2
-    c, s = np.cos(phi), np.sin(phi)
-    twisted = np.column_stack([c * points[:, 0] - s * points[:, 1], s * points[:, 0] + c * points[:, 1], z])
-    return twisted * np.array([1.4, 1.0, 0.8])
-
-
-def locate(points, vertices, faces):
-    """Face and barycentric coordinates of the central projection of each point onto a sphere mesh."""
-    _, nearest = cKDTree(vertices).query(points)
-    order = np.argsort(faces.ravel(), kind="stable")
-    owner = (order // 3).reshape(-1)
-    starts = np.searchsorted(faces.ravel()[order], np.arange(len(vertices)))
-    counts = np.diff(np.r_[starts, faces.size])
-    slots = np.minimum(np.arange(6)[None, :], counts[nearest, None] - 1)
-    candidates = owner[starts[nearest, None] + slots]  # (p, 6) faces around the nearest vertex
-    corners = vertices[faces[candidates]]
-    rhs = np.broadcast_to(points[:, None, :, None], candidates.shape + (3, 1))
-    coef = np.linalg.solve(np.swapaxes(corners, -1, -2), rhs)[..., 0]
-    coef /= coef.sum(axis=-1, keepdims=True)
-    best = coef.min(axis=-1).argmax(axis=-1)
-    rows = np.arange(len(points))
-    return candidates[rows, best], coef[rows, best]
 
 
 def offsets(a, b):
@@ -65,7 +38,7 @@ def offsets(a, b):
 
 def main():
     Vr, Fr = shapes.icosphere(5)
-    truth = ReferenceARAP(Vr, deform(Vr), Fr, system="reduced", area_weighted=True)
+    truth = ReferenceARAP(Vr, shapes.twisted_sphere(Vr), Fr, system="reduced", area_weighted=True)
     truth_frames = {t: truth(t) for t in TIMES}
     meshes = {f"icosphere {k} (uniform)": shapes.icosphere(k) for k in (2, 3, 4)}
     V3, F3 = shapes.icosphere(3)
@@ -78,17 +51,17 @@ def main():
     ]
     coarse_frames = {}
     for name, (V, F) in meshes.items():
-        face, bary = locate(V, Vr, Fr)
+        face, bary = shapes.locate_on_sphere(V, Vr, Fr)
         areas = wm.arap.face_areas(V, F)
         for weighted in (False, True):
-            ref = ReferenceARAP(V, deform(V), F, system="reduced", area_weighted=weighted)
+            ref = ReferenceARAP(V, shapes.twisted_sphere(V), F, system="reduced", area_weighted=weighted)
             cells = []
             for t in TIMES:
                 frame = ref(t)
                 coarse_frames[name, weighted, t] = frame
                 rms, worst = offsets(frame, np.einsum("pk,pkd->pd", bary, truth_frames[t][Fr[face]]))
                 cells.append(f"{rms:.2e} / {worst:.2e}")
-            warp_diff = np.abs(wm.ARAPMorph(V, deform(V), F, area_weighted=weighted)(0.5) - ref(0.5)).max()
+            warp_diff = np.abs(wm.ARAPMorph(V, shapes.twisted_sphere(V), F, area_weighted=weighted)(0.5) - ref(0.5)).max()
             lines.append(
                 f"| {name} | {len(F)} | {areas.max() / areas.min():.1f} | {'area' if weighted else 'none'} | "
                 + " | ".join(cells) + f" | {warp_diff:.1e} |"

@@ -9,7 +9,6 @@ under a change of length unit, and the no-op on a mesh of equal-area faces.
 
 import numpy as np
 import pytest
-from scipy.spatial import cKDTree
 
 import warpmorph as wm
 from warpmorph import shapes
@@ -26,37 +25,6 @@ def _morph(impl, source, target, faces, **options):
 IMPLS = ["reference", "warp"]
 
 
-def deform(points):
-    """A smooth, non-isometric deformation of the unit sphere: twist about z
-    growing from the south to the north pole, then an anisotropic scale."""
-    z = points[:, 2]
-    phi = np.radians(100.0) * (z + 1) / 2
-    c, s = np.cos(phi), np.sin(phi)
-    twisted = np.column_stack([c * points[:, 0] - s * points[:, 1], s * points[:, 0] + c * points[:, 1], z])
-    return twisted * np.array([1.4, 1.0, 0.8])
-
-
-def locate(points, vertices, faces):
-    """Face and barycentric coordinates of the central projection of each point onto a sphere mesh."""
-    _, nearest = cKDTree(vertices).query(points)
-    incident = np.zeros((len(vertices), 6), dtype=np.int64)
-    count = np.zeros(len(vertices), dtype=np.int64)
-    for j, face in enumerate(faces):  # small test meshes only
-        for v in face:
-            incident[v, count[v]] = j
-            count[v] += 1
-    incident[count == 5, 5] = incident[count == 5, 0]
-    candidates = incident[nearest]  # (p, 6)
-    corners = vertices[faces[candidates]]  # (p, 6, 3 corners, 3)
-    rhs = np.broadcast_to(points[:, None, :, None], candidates.shape + (3, 1))
-    coef = np.linalg.solve(np.swapaxes(corners, -1, -2), rhs)[..., 0]
-    coef /= coef.sum(axis=-1, keepdims=True)
-    best = coef.min(axis=-1).argmax(axis=-1)
-    rows = np.arange(len(points))
-    assert coef[rows, best].min() > -1e-9
-    return candidates[rows, best], coef[rows, best]
-
-
 def _offset(a, b):
     """Largest distance between two point sets after removing the mean offset
     (the anchors of two tessellations are different material points)."""
@@ -68,7 +36,7 @@ def _offset(a, b):
 def fine():
     """The fine, uniform icosphere's area-weighted morph at t = 0.25, 0.5, 0.75."""
     V, F = shapes.icosphere(4)
-    ref = ReferenceARAP(V, deform(V), F, system="reduced", area_weighted=True)
+    ref = ReferenceARAP(V, shapes.twisted_sphere(V), F, system="reduced", area_weighted=True)
     return V, F, {t: ref(t) for t in (0.25, 0.5, 0.75)}
 
 
@@ -79,9 +47,9 @@ def test_a_graded_sphere_morphs_like_a_uniform_one_when_area_weighted(impl, fine
     Vg = shapes.graded_sphere(V)
     areas = wm.arap.face_areas(Vg, F)
     assert areas.max() / areas.min() > 50
-    face, bary = locate(Vg, Vf, Ff)
-    weighted = _morph(impl, Vg, deform(Vg), F, area_weighted=True)
-    plain = _morph(impl, Vg, deform(Vg), F, area_weighted=False)
+    face, bary = shapes.locate_on_sphere(Vg, Vf, Ff)
+    weighted = _morph(impl, Vg, shapes.twisted_sphere(Vg), F, area_weighted=True)
+    plain = _morph(impl, Vg, shapes.twisted_sphere(Vg), F, area_weighted=False)
     for t, frame in frames.items():
         truth = np.einsum("pk,pkd->pd", bary, frame[Ff[face]])
         err_weighted, err_plain = _offset(weighted(t), truth), _offset(plain(t), truth)
@@ -97,7 +65,7 @@ def test_coarse_icosphere_vertices_follow_the_fine_mesh(impl, fine):
     for sub in (2, 3):
         V, F = shapes.icosphere(sub)
         assert np.allclose(V, Vf[: len(V)])
-        m = _morph(impl, V, deform(V), F, area_weighted=True)
+        m = _morph(impl, V, shapes.twisted_sphere(V), F, area_weighted=True)
         errors[sub] = max(_offset(m(t), frame[: len(V)]) for t, frame in frames.items())
     assert errors[2] < 5e-3
     assert errors[3] < 0.4 * errors[2]  # converges as the coarse mesh is refined
@@ -106,7 +74,7 @@ def test_coarse_icosphere_vertices_follow_the_fine_mesh(impl, fine):
 @pytest.mark.parametrize("impl", IMPLS)
 def test_endpoints_are_the_poses(impl):
     V, F = shapes.icosphere(1)
-    T = deform(V)
+    T = shapes.twisted_sphere(V)
     m = _morph(impl, V, T, F, area_weighted=True)
     np.testing.assert_allclose(m(0.0), V, atol=1e-9)
     np.testing.assert_allclose(m(1.0), T, atol=1e-9)
@@ -116,7 +84,7 @@ def test_endpoints_are_the_poses(impl):
 def test_the_length_unit_does_not_matter(impl):
     # areas scale with the unit squared; the frames must only scale with the unit
     V, F = shapes.icosphere(1)
-    T = deform(V)
+    T = shapes.twisted_sphere(V)
     base = _morph(impl, V, T, F, area_weighted=True)(0.4)
     scaled = _morph(impl, 1000.0 * V, 1000.0 * T, F, area_weighted=True)(0.4)
     np.testing.assert_allclose(scaled, 1000.0 * base, rtol=0, atol=1e-6)
@@ -138,7 +106,7 @@ def test_equal_areas_change_nothing(impl):
 def test_warp_matches_the_reference():
     V, F = shapes.icosphere(2)
     Vg = shapes.graded_sphere(V)
-    m = wm.ARAPMorph(Vg, deform(Vg), F, area_weighted=True)
-    ref = ReferenceARAP(Vg, deform(Vg), F, area_weighted=True)
+    m = wm.ARAPMorph(Vg, shapes.twisted_sphere(Vg), F, area_weighted=True)
+    ref = ReferenceARAP(Vg, shapes.twisted_sphere(Vg), F, area_weighted=True)
     for t in (0.25, 0.5):
         np.testing.assert_allclose(m(t), ref(t), atol=1e-9)

@@ -2,6 +2,7 @@
 
 import numpy as np
 import trimesh
+from scipy.spatial import cKDTree
 
 
 def bar(nx=20, ny=3, nz=3, length=10.0, width=1.0):
@@ -67,6 +68,41 @@ def graded_sphere(points, k=0.35):
     lam = np.arctan2(points[:, 1], points[:, 0])
     phi = 2 * np.arctan(k * np.tan(phi / 2))
     return np.column_stack([np.sin(phi) * np.cos(lam), np.sin(phi) * np.sin(lam), np.cos(phi)])
+
+
+def twisted_sphere(points):
+    """A smooth, non-isometric deformation of the unit sphere: a twist about z
+    growing from 0 at the south pole to 100 degrees at the north, then a scale
+    by (1.4, 1.0, 0.8). Returns (n, 3) float64."""
+    z = points[:, 2]
+    phi = np.radians(100.0) * (z + 1) / 2
+    c, s = np.cos(phi), np.sin(phi)
+    twisted = np.column_stack([c * points[:, 0] - s * points[:, 1], s * points[:, 0] + c * points[:, 1], z])
+    return twisted * np.array([1.4, 1.0, 0.8])
+
+
+def locate_on_sphere(points, vertices, faces):
+    """Where points on the unit sphere fall on a sphere mesh (central projection).
+
+    Returns
+    -------
+    face : (p,) int64, the face each point projects into
+    bary : (p, 3) float64, its barycentric coordinates there
+    """
+    _, nearest = cKDTree(vertices).query(points)
+    order = np.argsort(faces.ravel(), kind="stable")
+    owner = (order // 3).reshape(-1)
+    starts = np.searchsorted(faces.ravel()[order], np.arange(len(vertices)))
+    counts = np.diff(np.r_[starts, faces.size])
+    slots = np.minimum(np.arange(6)[None, :], counts[nearest, None] - 1)
+    candidates = owner[starts[nearest, None] + slots]  # (p, 6) faces around the nearest vertex
+    corners = vertices[faces[candidates]]
+    rhs = np.broadcast_to(points[:, None, :, None], candidates.shape + (3, 1))
+    coef = np.linalg.solve(np.swapaxes(corners, -1, -2), rhs)[..., 0]
+    coef /= coef.sum(axis=-1, keepdims=True)
+    best = coef.min(axis=-1).argmax(axis=-1)
+    rows = np.arange(len(points))
+    return candidates[rows, best], coef[rows, best]
 
 
 def bend(vertices, angle, axis_length=None):
