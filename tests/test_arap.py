@@ -499,3 +499,23 @@ def test_extra_vertices_match_the_definition(sphere):
     tri = np.array([[0.0, 0, 0], [3, 0, 0], [0, 4, 0]])
     expected = np.array([[1.0, 4 / 3, (3 + 4 + 5) / 3]])
     np.testing.assert_allclose(extra_vertices(tri, [[0, 1, 2]], device="cpu"), expected, rtol=0, atol=1e-14)
+
+
+@pytest.mark.parametrize("t", [-4.0, 2.5, 6.0])
+def test_extrapolation_clamps_the_stretch_and_keeps_faces_oriented(sphere, t):
+    # target = source shrunk to half: (1-t) + t/2 passes through zero at t = 2, where a plain
+    # blend would turn every face inside out; the floor keeps each principal stretch at or above
+    # 0.1 of its value at the nearer end, so for t >= 2 the frame is the source scaled by 0.05
+    src, _, faces = sphere
+    tgt = 0.5 * src
+    m = wm.ARAPMorph(src, tgt, faces, device="cpu", anchor=0)
+    frame = m(t)
+    scale = max((1 - t) + t * 0.5, 0.1 * (0.5 if t > 1 else 1.0))
+    anchor_path = (1 - t) * src[0] + t * tgt[0]
+    np.testing.assert_allclose(frame, anchor_path + scale * (src - src[0]), rtol=0, atol=1e-9)
+
+    def normals(points):
+        a, b, c = (points[faces[:, i]] for i in range(3))
+        return np.cross(b - a, c - a)
+
+    assert (np.einsum("ij,ij->i", normals(frame), normals(src)) > 0).all()
