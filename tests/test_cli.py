@@ -335,7 +335,7 @@ def test_info(pair, capsys):
 
 
 def test_info_reports_degenerate_faces_instead_of_failing(pair, tmp_path, capsys):
-    V, F = pair["V"], pair["F"]
+    F = pair["F"]
     W = pair["W"].copy()
     a, b, c = F[0]
     W[c] = 0.5 * (W[a] + W[b])  # face 0 collinear in the target

@@ -5,7 +5,6 @@ import pytest
 
 import warpmorph as wm
 from warpmorph import shapes
-from warpmorph.quality import edge_error_stats, edge_length_error
 
 TIMES = [0.0, 1.0, 2.5, 3.0]
 

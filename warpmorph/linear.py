@@ -1,7 +1,5 @@
 """Linear morphing: every vertex on its straight line."""
 
-import numpy as np
-
 from .mesh_checks import check_pair, check_time, check_times
 
 
