@@ -138,7 +138,8 @@ class ARAPMorph:
             fixed_source[:n], fixed_target[:n] = self.source, self.target
             matrix = assemble_matrix(self._coef.numpy(), unknowns, size, weight if area_weighted else None)
         with self._timed("factorize"):
-            self._system = AnchoredSystem(matrix, fixed, unknowns, fixed_source, fixed_target)
+            self._system = AnchoredSystem(matrix, fixed, unknowns, fixed_source, fixed_target,
+                                          keep_matrix=solver == "cg")
         del matrix
         s = self._system
         self._slot_offsets = wp.array(s.slot_offsets, dtype=wp.int32, device=d)
@@ -154,7 +155,7 @@ class ARAPMorph:
         self._cg = None
         if solver == "cg":
             with self._timed("cg_setup"):
-                self._cg = ConjugateGradientSolve(s.matrix_in_factor_order(), d, tolerance=cg_tolerance)
+                self._cg = ConjugateGradientSolve(s.matrix_in_factor_order, d, tolerance=cg_tolerance)
                 self._cg_guess = wp.zeros(s.n_free, dtype=wp.vec3d, device=d)
 
     @contextlib.contextmanager

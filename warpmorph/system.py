@@ -53,6 +53,7 @@ class AnchoredSystem:
     unknowns : (f, rows) int, the unknown of each coefficient row
     fixed_source, fixed_target : (m, 3) float64; rows of fixed unknowns hold
         their source and target positions (other rows are ignored)
+    keep_matrix : bool, keep ``H_ff`` (in the factor's order) after factorising
 
     Attributes
     ----------
@@ -62,9 +63,11 @@ class AnchoredSystem:
     anchor_rhs_source, anchor_rhs_target : (m_free, 3), ``H_fa p`` and ``H_fa q``
         in the factor's row order
     solution_row : (m,) int32, the factor row of each unknown, -1 for fixed ones
+    matrix_in_factor_order : (m_free, m_free) CSR, ``H_ff`` with rows and columns
+        in the factor's order, or None unless ``keep_matrix`` (for the CG solve)
     """
 
-    def __init__(self, matrix, fixed, unknowns, fixed_source, fixed_target):
+    def __init__(self, matrix, fixed, unknowns, fixed_source, fixed_target, keep_matrix=False):
         free = np.flatnonzero(~fixed)
         held = np.flatnonzero(fixed)
         self.n_free = free.size
@@ -75,8 +78,10 @@ class AnchoredSystem:
         position = self.factor.position
         coupling = free_rows[:, held]
         in_factor_order = np.argsort(position)
-        self._free_block = free_block
-        self._in_factor_order = in_factor_order
+        # H_ff in the factor's order, for an iterative solve; kept only when asked for
+        self.matrix_in_factor_order = (
+            sp.csr_matrix(free_block[in_factor_order][:, in_factor_order]) if keep_matrix else None
+        )
         self.anchor_rhs_source = np.asarray(coupling @ fixed_source[held])[in_factor_order]
         self.anchor_rhs_target = np.asarray(coupling @ fixed_target[held])[in_factor_order]
 
@@ -92,8 +97,3 @@ class AnchoredSystem:
 
         self.solution_row = np.full(matrix.shape[0], -1, dtype=np.int32)
         self.solution_row[free] = position
-
-    def matrix_in_factor_order(self):
-        """``H_ff`` with rows and columns in the factor's order, (m_free, m_free) CSR."""
-        order = self._in_factor_order
-        return sp.csr_matrix(self._free_block[order][:, order])
