@@ -128,10 +128,12 @@ def gather_rhs_kernel(
 def scatter_solution_kernel(
     # inputs
     times: wp.array(dtype=wp.float64),  # (k,)
-    solution: wp.array2d(dtype=wp.vec3d),  # (m, k) in the factor's order
-    solution_row: wp.array(dtype=wp.int32),  # (n,) factor row of each vertex, -1: on its linear path
-    source: wp.array(dtype=wp.vec3d),  # (n,)
-    target: wp.array(dtype=wp.vec3d),  # (n,)
+    solution: wp.array2d(dtype=wp.vec3d),  # (m, k) in the solver's order, normalised coordinates
+    solution_row: wp.array(dtype=wp.int32),  # (n,) solver row of each vertex, -1: on its linear path
+    source: wp.array(dtype=wp.vec3d),  # (n,) as given
+    target: wp.array(dtype=wp.vec3d),  # (n,) as given
+    scale: wp.float64,  # normalised coordinates times scale plus offset are the caller's
+    offset: wp.vec3d,
     # outputs
     points_out: wp.array2d(dtype=wp.vec3d),  # (k, n)
 ):
@@ -139,7 +141,7 @@ def scatter_solution_kernel(
     i, frame = wp.tid()
     row = solution_row[i]
     if row >= 0:
-        points_out[frame, i] = solution[row, frame]
+        points_out[frame, i] = scale * solution[row, frame] + offset
     else:
         t = times[frame]
         points_out[frame, i] = (wp.float64(1.0) - t) * source[i] + t * target[i]

@@ -107,7 +107,7 @@ def test_faces_either_side_of_pi_are_put_on_one_branch():
 def test_any_input_branch_gives_the_same_choice():
     V, T, F = _twisted_bar()
     m = wm.ARAPMorph(V, T, F, consistent_rotations=False)
-    axis, angle = m._axis.numpy(), m.rotation_angles
+    axis, angle = m.rotation_axes, m.rotation_angles
     reference = consistent_rotations(F, axis, angle)
     rng = np.random.default_rng(2)
     shifted = angle + TWO_PI * rng.integers(-2, 3, len(F))
@@ -178,10 +178,10 @@ def test_branches_follow_the_known_deformation(case, axis, degrees):
     x = V[F].mean(axis=1)[:, 0] / V[:, 0].max()
     expected = np.radians(degrees * x)[:, None] * np.array(axis)
     plain = wm.ARAPMorph(V, T, F, consistent_rotations=False)
-    assert (_branch_offsets(plain._axis.numpy(), plain.rotation_angles, expected) != 0).sum() > 0.1 * len(F)
+    assert (_branch_offsets(plain.rotation_axes, plain.rotation_angles, expected) != 0).sum() > 0.1 * len(F)
     m = wm.ARAPMorph(V, T, F)
     assert m.consistent_rotations
-    assert (_branch_offsets(m._axis.numpy(), m.rotation_angles, expected) == 0).all()
+    assert (_branch_offsets(m.rotation_axes, m.rotation_angles, expected) == 0).all()
     assert m.rotation_angles.max() > np.radians(degrees - 10)
 
 

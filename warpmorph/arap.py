@@ -1,23 +1,32 @@
 """As-rigid-as-possible morphing (Alexa, Cohen-Or & Levin 2000) with Warp kernels."""
 
 import contextlib
+import threading
 import time
 import warnings
 
 import numpy as np
 import warp as wp
 
-from . import rotation_branches
-from .errors import InvertedFacesWarning
-from .iterative import ConjugateGradientSolve
-from .kernels import face_setup, frame
-from .mesh_checks import check_anchor, check_faces, check_pair, check_points, check_time, check_times
+from . import frame_stages, rotation_branches
+from .errors import InvertedFacesWarning, MeshError
+from .face_data import add_coefficient_rows, affine_fits, polar_decompositions
+from .factorization import NotPositiveDefinite
+from .frame_stages import FrameBuffers
+from .gather import build_gather_plan
+from .kernels import frame as frame_kernels
+from .kernels import face_setup
+from .mesh_checks import check_anchor, check_faces, check_out, check_pair, check_points, check_time, check_times
 from .runtime import resolve_device
+from .solvers import SOLVERS, make_solver
 from .system import AnchoredSystem, assemble_matrix, unknown_indices
 from .topology import component_anchors, face_components
 
 SYSTEMS = ("reduced", "full")
-SOLVERS = ("direct", "cg")
+
+#: The frames at t = 0 and t = 1 must land on the source and target within
+#: this fraction of the bounding-box diagonal, checked in the constructor.
+END_TOLERANCE = 1e-8
 
 
 class ARAPMorph:
@@ -27,17 +36,19 @@ class ARAPMorph:
     interpolated as ``A(t) = R(t) ((1-t) I + t S)``, ``R(t)`` the rotation by
     ``t * theta`` about ``R``'s axis; one sparse least-squares solve glues the
     faces into a mesh. The system matrix is factorised once, here; a frame is
-    two kernel launches and one back-substitution.
+    a few kernel launches and one back-substitution.
 
     Parameters
     ----------
-    source, target : (n, 3) array_like, vertex positions (any length unit)
+    source, target : (n, 3) array_like, vertex positions (any length unit,
+        any scale: the work is done in coordinates normalised to the
+        bounding box)
     faces : (f, 3) array_like of int, shared by both meshes
     anchor : int, vertex that moves on its linear path ``(1-t) p + t q``.
         Every other connected component is anchored at its lowest vertex;
         vertices no face uses follow their linear path.
-    device : str or None, Warp device for the per-face kernels ("cpu",
-        "cuda:0"; None: Warp's default). The solve runs on the CPU.
+    device : str or None, Warp device for the kernels and the solve ("cpu",
+        "cuda:0"; None: Warp's default)
     system : "reduced" (default, extra vertices eliminated, ``n x n``) or
         "full" (the seed's literal ``(n + f) x (n + f)`` system); the
         vertices agree to round-off.
@@ -48,67 +59,75 @@ class ARAPMorph:
         that neighbouring faces agree, per connected component (see
         ``warpmorph.rotation_branches``); False: every face takes the short
         arc, the seed's plain form.
-    solver : "direct" (default): back-substitution with the factor made once,
-        on the CPU, exact to round-off. "cg": conjugate gradients on the
-        kernels' device, warm-started from the previous frame, to a relative
-        residual of ``cg_tolerance`` (a GPU-resident alternative; ``batch``
-        then solves its frames one after another).
-    cg_tolerance : float, see ``solver``
+    solver : one of ``warpmorph.solvers.SOLVERS``: "auto" (default) takes
+        "sequential" on the CPU (SuperLU's factor, a single-thread Warp
+        substitution) and "levels" on CUDA (the same factor in
+        nested-dissection order, substituted level by level on the GPU);
+        "cholmod" needs the optional cholespy (CPU). All are exact to round-off.
 
     Attributes
     ----------
+    n_vertices : int
     n_components : int, connected components that have faces
     anchors : (c,) int array, the anchor vertex of each component
     inverted_faces : (d,) int array, faces whose affine fit has det < 0
+    solver : warpmorph.solvers.Solver, the factorised system
     setup_times : dict, seconds spent in each setup stage ("fits", "polar",
-        "rotation_branches", "build_H", "factorize")
+        "rotation_branches", "build_H", "factorize", "check_ends")
+
+    A morph may be used from several threads at once (each thread gets its
+    own frame buffers), pickled and copied (the copy repeats the setup).
     """
 
+    #: ``batch`` works through its times in chunks of at most this many frames,
+    #: and of at most ``BATCH_CHUNK_BYTES`` of per-face shares, so its buffers
+    #: stay bounded however many times it is given.
+    BATCH_CHUNK = 16
+    BATCH_CHUNK_BYTES = 256 * 2**20
+
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
-                 consistent_rotations=True, solver="direct", cg_tolerance=1e-10):
+                 consistent_rotations=True, solver="auto"):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n = self.source.shape[0]
         self.anchor = check_anchor(anchor, n)
         if system not in SYSTEMS:
             raise ValueError(f"system must be one of {SYSTEMS}, got {system!r}")
+        if solver == "cg":
+            raise ValueError('solver="cg" was removed in warpmorph 0.2: the direct solve runs on the GPU '
+                             f'("levels"); choose one of {SOLVERS}')
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
-        self.solver = solver
         self.system = system
         self.device = resolve_device(device)
+        self.area_weighted = bool(area_weighted)
+        self.consistent_rotations = bool(consistent_rotations)
+        self._arguments = dict(anchor=self.anchor, device=self.device.alias, system=system,
+                               area_weighted=self.area_weighted, consistent_rotations=self.consistent_rotations,
+                               solver=solver)
+        self.n_vertices = n
         f = self.faces.shape[0]
         rows = 3 if system == "reduced" else 4
-
         d = self.device
+        # the method is invariant to translation and uniform scale: work in the
+        # bounding box's frame, so coordinates of any finite size factorise alike
+        self._offset, self._scale = _normalisation(self.source, self.target)
+        source_n = (self.source - self._offset) / self._scale
+        target_n = (self.target - self._offset) / self._scale
+
         self.setup_times = {}
         with self._timed("fits"):
-            source_wp = wp.array(self.source, dtype=wp.vec3d, device=d)
-            target_wp = wp.array(self.target, dtype=wp.vec3d, device=d)
-            faces_wp = wp.array(self.faces, dtype=wp.vec3i, device=d)
-            frame_inv = wp.empty(f, dtype=wp.mat33d, device=d)
-            affine = wp.empty(f, dtype=wp.mat33d, device=d)
-            wp.launch(face_setup.affine_fit_kernel, dim=f, inputs=[source_wp, target_wp, faces_wp],
-                      outputs=[frame_inv, affine], device=d)
+            affine, frame_inv = affine_fits(source_n, target_n, self.faces, d)
         with self._timed("polar"):
-            self._axis = wp.empty(f, dtype=wp.vec3d, device=d)
-            self._angle = wp.empty(f, dtype=wp.float64, device=d)
-            self._stretch = wp.empty(f, dtype=wp.mat33d, device=d)
-            self._stretch_basis = wp.empty(f, dtype=wp.mat33d, device=d)
-            self._stretch_values = wp.empty(f, dtype=wp.vec3d, device=d)
-            det = wp.empty(f, dtype=wp.float64, device=d)
-            wp.launch(face_setup.polar_decomposition_kernel, dim=f, inputs=[affine],
-                      outputs=[self._axis, self._angle, self._stretch, self._stretch_basis,
-                               self._stretch_values, det], device=d)
-        self.consistent_rotations = bool(consistent_rotations)
+            self._faces = polar_decompositions(affine)
         if self.consistent_rotations:
             with self._timed("rotation_branches"):
                 axis, angle = rotation_branches.consistent_rotations(
-                    self.faces, self._axis.numpy(), self._angle.numpy()
+                    self.faces, self._faces.axis.numpy(), self._faces.angle.numpy()
                 )
-                self._axis = wp.array(axis, dtype=wp.vec3d, device=d)
-                self._angle = wp.array(angle, dtype=wp.float64, device=d)
+                self._faces.axis = wp.array(axis, dtype=wp.vec3d, device=d)
+                self._faces.angle = wp.array(angle, dtype=wp.float64, device=d)
 
-        self.inverted_faces = np.flatnonzero(det.numpy() < 0.0)
+        self.inverted_faces = np.flatnonzero(self._faces.det.numpy() < 0.0)
         if self.inverted_faces.size:
             warnings.warn(
                 InvertedFacesWarning(
@@ -119,13 +138,8 @@ class ARAPMorph:
             )
 
         with self._timed("build_H"):
-            weight = face_areas(self.source, self.faces) if area_weighted else np.ones(f)
-            weight_wp = wp.array(weight, dtype=wp.float64, device=d)
-            self._coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
-            self._stretched_coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
-            wp.launch(face_setup.coefficient_rows_kernel, dim=f,
-                      inputs=[frame_inv, self._stretch, weight_wp, int(rows == 3)],
-                      outputs=[self._coef, self._stretched_coef], device=d)
+            weight = face_areas(source_n, self.faces) if self.area_weighted else np.ones(f)
+            add_coefficient_rows(self._faces, frame_inv, weight, rows)
             labels, self.n_components = face_components(self.faces, n)
             self.anchors = component_anchors(labels, self.n_components, self.anchor)
             size = n + (f if rows == 4 else 0)
@@ -135,28 +149,26 @@ class ARAPMorph:
             unknowns = unknown_indices(self.faces, n, rows)
             fixed_source = np.zeros((size, 3))
             fixed_target = np.zeros((size, 3))
-            fixed_source[:n], fixed_target[:n] = self.source, self.target
-            matrix = assemble_matrix(self._coef.numpy(), unknowns, size, weight if area_weighted else None)
+            fixed_source[:n], fixed_target[:n] = source_n, target_n
+            matrix = assemble_matrix(self._faces.coef.numpy(), unknowns, size,
+                                     weight if self.area_weighted else None)
+            anchored = AnchoredSystem(matrix, fixed, fixed_source, fixed_target)
+            del matrix
         with self._timed("factorize"):
-            self._system = AnchoredSystem(matrix, fixed, unknowns, fixed_source, fixed_target,
-                                          keep_matrix=solver == "cg")
-        del matrix
-        s = self._system
-        self._slot_offsets = wp.array(s.slot_offsets, dtype=wp.int32, device=d)
-        self._slots = wp.array(s.slots, dtype=wp.int32, device=d)
-        self._anchor_rhs_source = wp.array(s.anchor_rhs_source, dtype=wp.vec3d, device=d)
-        self._anchor_rhs_target = wp.array(s.anchor_rhs_target, dtype=wp.vec3d, device=d)
-        cpu = "cpu"
-        self._solution_row = wp.array(s.solution_row[:n], dtype=wp.int32, device=cpu)
-        self._source_cpu = wp.array(self.source, dtype=wp.vec3d, device=cpu)
-        self._target_cpu = wp.array(self.target, dtype=wp.vec3d, device=cpu)
-        self._single = self._buffers(1)
-        self._chunk = None
-        self._cg = None
-        if solver == "cg":
-            with self._timed("cg_setup"):
-                self._cg = ConjugateGradientSolve(s.matrix_in_factor_order, d, tolerance=cg_tolerance)
-                self._cg_guess = wp.zeros(s.n_free, dtype=wp.vec3d, device=d)
+            points = _unknown_points(source_n, self.faces, anchored.free)
+            try:
+                self.solver = make_solver(solver, anchored.free_block, d, points=points)
+            except NotPositiveDefinite as exc:
+                raise MeshError(f"the least-squares system cannot be factorised ({exc}): "
+                                "the mesh has faces too thin to fit; area_weighted=True may help") from exc
+        self._plan = build_gather_plan(anchored, unknowns, self.solver.position, n, d)
+        self._source_dev = wp.array(self.source, dtype=wp.vec3d, device=d)
+        self._target_dev = wp.array(self.target, dtype=wp.vec3d, device=d)
+        self._rows = rows
+        self._n_free = anchored.n_free
+        self._local = threading.local()
+        with self._timed("check_ends"):
+            self._check_ends()
 
     @contextlib.contextmanager
     def _timed(self, stage):
@@ -168,141 +180,183 @@ class ARAPMorph:
         wp.synchronize_device(self.device)
         self.setup_times[stage] = time.perf_counter() - start
 
+    def _check_ends(self):
+        """The frames at t = 0 and 1 must be the source and the target: a solve
+        that misses them is ill-conditioned, and every frame would be wrong."""
+        ends = self.batch([0.0, 1.0])
+        diagonal = _bounding_diagonal(self.source, self.target)
+        for frame, pose, name in ((ends[0], self.source, "source"), (ends[1], self.target, "target")):
+            miss = np.linalg.norm(frame - pose, axis=1)
+            worst = np.argsort(miss)[::-1][:5]
+            if not (miss[worst[0]] <= END_TOLERANCE * diagonal):
+                raise MeshError(
+                    f"the morph does not reproduce the {name} (vertex {int(worst[0])} lands "
+                    f"{miss[worst[0]] / diagonal:.2g} of the bounding-box diagonal away; also vertices "
+                    f"{worst[1:].tolist()}): the least-squares system is too ill-conditioned, usually "
+                    "because of nearly flat faces; area_weighted=True may help"
+                )
+
+    # -- pickling: rebuilt from the inputs, so the copy repeats the setup -------
+
+    def __reduce__(self):
+        return _rebuild, (self.source, self.target, self.faces, self._arguments)
+
     # -- per-frame work ---------------------------------------------------
 
-    #: ``batch`` works through its times in chunks of at most this many frames,
-    #: and of at most ``BATCH_CHUNK_BYTES`` of per-face shares, so its buffers
-    #: stay bounded however many times it is given.
-    BATCH_CHUNK = 16
-    BATCH_CHUNK_BYTES = 256 * 2**20
-
     def _buffers(self, k):
-        """Arrays for k frames at once, made once and reused."""
-        d, cpu = self.device, "cpu"
-        f, rows = self._coef.shape
-        m = self._system.n_free
-        on_gpu = d.is_cuda
-        times_cpu = wp.empty(k, dtype=wp.float64, device=cpu, pinned=on_gpu)
-        rhs = wp.empty((m, k), dtype=wp.vec3d, device=d)
-        return {
-            "times": wp.empty(k, dtype=wp.float64, device=d) if on_gpu else times_cpu,
-            "times_cpu": times_cpu,
-            "contrib": wp.empty((f * rows, k), dtype=wp.vec3d, device=d),
-            "rhs": rhs,
-            "rhs_cpu": wp.empty((m, k), dtype=wp.vec3d, device=cpu, pinned=True) if on_gpu else rhs,
-        }
+        """This thread's frame buffers for k frames, made once and reused."""
+        cache = getattr(self._local, "buffers", None)
+        if cache is None:
+            cache = self._local.buffers = {}
+        buffers = cache.get(k)
+        if buffers is None:
+            f = self.faces.shape[0]
+            buffers = cache[k] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
+        return buffers
 
-    def _chunk_buffers(self):
-        if self._chunk is None:
-            f, rows = self._coef.shape
-            k = max(1, min(self.BATCH_CHUNK, self.BATCH_CHUNK_BYTES // (24 * f * rows)))
-            self._chunk = self._buffers(k)
-        return self._chunk
+    def _chunk_size(self):
+        f = self.faces.shape[0]
+        return max(1, min(self.BATCH_CHUNK, self.BATCH_CHUNK_BYTES // (24 * f * self._rows)))
 
-    def _frames(self, times, bufs, out):
-        """Frames for ``times`` (k,) float64, k at most the buffers' size, into
-        ``out`` ((k, n, 3) float64 numpy, C-contiguous)."""
-        bufs = self._stage_times(times, bufs)
-        self._stage_face_rhs(bufs)
-        self._stage_gather(bufs)
-        if self._cg is None:
-            self._stage_to_host(bufs)
-            self._stage_solve(bufs)
-        else:
-            self._stage_solve_cg(bufs)
-        self._stage_scatter(bufs, out)
+    def _stages(self, buffers, points_out):
+        """Every stage of the frames in ``buffers``, written to ``points_out``
+        ((k, n) vec3d on the device); no host synchronisation inside."""
+        d = self.device
+        frame_stages.face_rhs(self._faces, buffers, d)
+        frame_stages.gather(self._plan, buffers, d)
+        self.solver.solve(buffers.rhs)
+        frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev, self._scale,
+                             self._offset, points_out, d)
 
-    # The stages of a frame, apart so that the benchmarks can time each one.
+    def _run(self, times):
+        """Compute the frames of ``times`` ((k,) float64) into this thread's
+        buffers; returns them. On the CPU the caller scatters (see _frames)."""
+        buffers = self._buffers(times.shape[0])
+        buffers.times_host.numpy()[:] = times
+        frame_stages.upload_times(buffers, self.device)
+        if buffers.graph is None:
+            with wp.ScopedCapture(device=self.device) as capture:
+                self._stages(buffers, buffers.points)
+            buffers.graph = capture.graph
+        wp.capture_launch(buffers.graph)
+        return buffers
 
-    def _stage_times(self, times, bufs):
-        """Views of ``bufs`` for ``len(times)`` frames, the times copied in."""
-        k = times.shape[0]
-        if k < bufs["times"].shape[0]:  # a last, short chunk: views of the leading frames
-            bufs = {"times": bufs["times"][:k], "times_cpu": bufs["times_cpu"][:k],
-                    "contrib": _leading_columns(bufs["contrib"], k),
-                    "rhs": _leading_columns(bufs["rhs"], k), "rhs_cpu": _leading_columns(bufs["rhs_cpu"], k)}
-        bufs["times_cpu"].numpy()[:] = times
-        if self.device.is_cuda:
-            wp.copy(bufs["times"], bufs["times_cpu"])
-        return bufs
-
-    def _stage_face_rhs(self, bufs):
-        """A_j(t) applied to each face's coefficient rows (kernel, on the device)."""
-        f = self._coef.shape[0]
-        wp.launch(frame.face_rhs_kernel, dim=(f, bufs["times"].shape[0]),
-                  inputs=[bufs["times"], self._axis, self._angle, self._coef, self._stretched_coef,
-                          self._stretch_basis, self._stretch_values],
-                  outputs=[bufs["contrib"]], device=self.device)
-
-    def _stage_gather(self, bufs):
-        """g(t): each unknown sums its faces' shares (kernel, on the device)."""
-        wp.launch(frame.gather_rhs_kernel, dim=(self._system.n_free, bufs["times"].shape[0]),
-                  inputs=[bufs["times"], bufs["contrib"], self._slot_offsets, self._slots,
-                          self._anchor_rhs_source, self._anchor_rhs_target],
-                  outputs=[bufs["rhs"]], device=self.device)
-
-    def _stage_to_host(self, bufs):
-        """Right-hand sides from the GPU to the host (nothing to do on the CPU)."""
-        if self.device.is_cuda:
-            wp.copy(bufs["rhs_cpu"], bufs["rhs"])
-            wp.synchronize_device(self.device)
-
-    def _stage_solve(self, bufs):
-        """Back-substitution with the factor made once (on the CPU)."""
-        self._system.factor.solve_in_place(bufs["rhs_cpu"])
-
-    def _stage_solve_cg(self, bufs):
-        """Conjugate gradients on the device (one frame), the solution to the host."""
-        m = self._system.n_free
-        rhs = wp.array(ptr=bufs["rhs"].ptr, dtype=wp.vec3d, shape=(m,), device=self.device)
-        self._cg.solve(rhs, self._cg_guess)
-        wp.copy(bufs["rhs_cpu"], wp.array(ptr=self._cg_guess.ptr, dtype=wp.vec3d, shape=(m, 1),
-                                          device=self.device))
-        wp.synchronize_device(self.device)
-
-    def _stage_scatter(self, bufs, out):
-        """Solutions into vertex order, fixed vertices on their linear paths."""
+    def _frames(self, times, out):
+        """Frames for ``times`` ((k,) float64, k at most a chunk) into ``out``
+        ((k, n, 3) float64 numpy, C-contiguous)."""
         points = wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
-        wp.launch(frame.scatter_solution_kernel, dim=(self.source.shape[0], bufs["times"].shape[0]),
-                  inputs=[bufs["times_cpu"], bufs["rhs_cpu"], self._solution_row,
-                          self._source_cpu, self._target_cpu],
-                  outputs=[points], device="cpu")
+        if self.device.is_cuda:
+            wp.copy(points, self._run(times).points)
+            return
+        buffers = self._buffers(times.shape[0])
+        buffers.times_host.numpy()[:] = times
+        self._stages(buffers, points)
 
-    def __call__(self, t):
+    def __call__(self, t, out=None):
         """The frame at time ``t`` (finite; outside [0, 1] extrapolates).
+
+        Parameters
+        ----------
+        t : float
+        out : (n, 3) float64 C-contiguous numpy array or None; if given, the
+            frame is written there and no memory is allocated
 
         Returns
         -------
-        (n, 3) float64 numpy array, a new array
+        (n, 3) float64 numpy array: ``out``, or a new array
         """
         t = check_time(t)
-        out = np.empty((1,) + self.source.shape)
-        self._frames(np.array([t]), self._single, out)
-        return out[0]
+        out = check_out(out, (self.n_vertices, 3))
+        self._frames(np.array([t]), out[None])
+        return out
 
-    def batch(self, ts):
+    def batch(self, ts, out=None):
         """Frames for many times: per chunk of frames, one launch over frames x
         faces and one solve that reads the factor once for all of them.
 
         Parameters
         ----------
         ts : (k,) array_like of finite floats
+        out : (k, n, 3) float64 C-contiguous numpy array or None
 
         Returns
         -------
-        (k, n, 3) float64 numpy array
+        (k, n, 3) float64 numpy array: ``out``, or a new array
         """
         times = check_times(ts)
-        out = np.empty((times.size,) + self.source.shape)
-        if times.size == 1 or self._cg is not None:
-            for i in range(times.size):
-                self._frames(times[i:i + 1], self._single, out[i:i + 1])
-            return out
-        bufs = self._chunk_buffers()
-        step = bufs["times"].shape[0]
+        out = check_out(out, (times.size, self.n_vertices, 3))
+        step = self._chunk_size()
         for start in range(0, times.size, step):
-            self._frames(times[start:start + step], bufs, out[start:start + step])
+            self._frames(times[start:start + step], out[start:start + step])
         return out
+
+    def frame_on_device(self, t, out=None):
+        """The frame at ``t`` as a Warp array on the morph's device, computed
+        there end to end (on CUDA: one graph launch, no copy to the host).
+
+        torch and JAX take it without a copy: ``torch.from_dlpack(frame)``,
+        ``jax.dlpack.from_dlpack(frame)`` (shape (n, 3) float64).
+
+        Parameters
+        ----------
+        t : float
+        out : (n,) vec3d Warp array on the device, or None (a new array)
+
+        Returns
+        -------
+        (n,) vec3d Warp array
+        """
+        t = check_time(t)
+        n = self.n_vertices
+        if out is None:
+            out = wp.empty(n, dtype=wp.vec3d, device=self.device)
+        elif out.shape != (n,) or out.dtype != wp.vec3d or out.device != self.device:
+            raise ValueError(f"out must be a ({n},) vec3d Warp array on {self.device}, "
+                             f"got {out.shape} {wp.types.type_repr(out.dtype)} on {out.device}")
+        if self.device.is_cuda:
+            wp.copy(out, self._run(np.array([t])).points, count=n)
+        else:
+            buffers = self._buffers(1)
+            buffers.times_host.numpy()[0] = t
+            self._stages(buffers, wp.array(ptr=out.ptr, dtype=wp.vec3d, shape=(1, n), device=self.device))
+        return out
+
+    def time_stages(self, t=0.37, repeats=7):
+        """Median wall time of each stage of one frame, in seconds (for
+        benchmarks; kernels compiled first).
+
+        Returns
+        -------
+        dict: "face_rhs", "gather", "solve", "scatter", "whole" (``self(t)``),
+        and on CUDA "whole_on_device" (the graph alone, frame kept on the device)
+        """
+        d = self.device
+        out = np.empty((1, self.n_vertices, 3))
+        self._frames(np.array([t]), out)
+        buffers = self._buffers(1)
+        points = buffers.points if d.is_cuda else wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
+
+        def median(fn):
+            runs = []
+            for _ in range(repeats):
+                wp.synchronize_device(d)
+                start = time.perf_counter()
+                fn()
+                wp.synchronize_device(d)
+                runs.append(time.perf_counter() - start)
+            return float(np.median(runs))
+
+        stages = {
+            "face_rhs": median(lambda: frame_stages.face_rhs(self._faces, buffers, d)),
+            "gather": median(lambda: frame_stages.gather(self._plan, buffers, d)),
+            "solve": median(lambda: self.solver.solve(buffers.rhs)),
+            "scatter": median(lambda: frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev,
+                                                           self._scale, self._offset, points, d)),
+            "whole": median(lambda: self(t, out=out[0])),
+        }
+        if d.is_cuda:
+            stages["whole_on_device"] = median(lambda: self._run(np.array([t])))
+        return stages
 
     def transforms(self, t):
         """The interpolated per-face transforms ``A_j(t)``, shape (f, 3, 3)."""
@@ -311,8 +365,9 @@ class ARAPMorph:
         f = self.faces.shape[0]
         out = wp.empty((1, f), dtype=wp.mat33d, device=d)
         times = wp.array([t], dtype=wp.float64, device=d)
-        wp.launch(frame.interpolated_transforms_kernel, dim=(1, f),
-                  inputs=[times, self._axis, self._angle, self._stretch_basis, self._stretch_values],
+        wp.launch(frame_kernels.interpolated_transforms_kernel, dim=(1, f),
+                  inputs=[times, self._faces.axis, self._faces.angle, self._faces.stretch_basis,
+                          self._faces.stretch_values],
                   outputs=[out], device=d)
         return out.numpy()[0]
 
@@ -320,13 +375,42 @@ class ARAPMorph:
     def rotation_angles(self):
         """Per-face rotation angle of the source-to-target map, radians, shape (f,);
         on the chosen branch (above pi where a face turns the long way round)."""
-        return self._angle.numpy().copy()
+        return self._faces.angle.numpy().copy()
+
+    @property
+    def rotation_axes(self):
+        """Per-face unit rotation axis of the source-to-target map, shape (f, 3)."""
+        return self._faces.axis.numpy().copy()
 
 
-def _leading_columns(array2d, k):
-    """A view of the first k columns of an (m, K) Warp array."""
-    return wp.array(ptr=array2d.ptr, dtype=array2d.dtype, shape=(array2d.shape[0], k),
-                    strides=array2d.strides, device=array2d.device)
+def _rebuild(source, target, faces, arguments):
+    return ARAPMorph(source, target, faces, **arguments)
+
+
+def _bounding_diagonal(*point_sets):
+    stacked = np.concatenate(point_sets)
+    return float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0)))
+
+
+def _normalisation(source, target):
+    """Offset (3,) and scale of the bounding box of both poses: the box's
+    centre and its diagonal (1 where the box is a point)."""
+    stacked = np.concatenate([source, target])
+    low, high = stacked.min(axis=0), stacked.max(axis=0)
+    offset = 0.5 * (low + high)
+    scale = float(np.max(high - low))
+    if not (scale > 0.0) or not np.isfinite(scale):
+        scale = 1.0
+    return offset, scale
+
+
+def _unknown_points(points, faces, free):
+    """A position for each free unknown: the vertex's own, or for an extra
+    vertex (unknown n + j) its face's centroid; shape (len(free), 3)."""
+    n = points.shape[0]
+    centroids = points[faces].mean(axis=1)
+    everything = np.concatenate([points, centroids])
+    return everything[free] if free.max(initial=-1) < everything.shape[0] else points[free]
 
 
 def extra_vertices(points, faces, device=None):

@@ -1,28 +1,29 @@
-"""Factor the system matrix once (scipy's SuperLU) and back-substitute per frame.
+"""Factor the system matrix once on the host: ``P H P^T = L D L^T`` by scipy's SuperLU.
 
-SuperLU runs in its symmetric mode (minimum-degree ordering on ``H + H^T``,
-diagonal pivots), the right choice for the symmetric positive definite ``H``:
-it yields ``P H P^T = L U`` with ``U = D L^T``, so only ``L`` and ``D`` are
-kept, copied into Warp arrays; the substitutions run in a Warp kernel on the
-CPU (``warpmorph.kernels.triangular_solve``).
+SuperLU runs in its symmetric mode (diagonal pivots), the right choice for
+the symmetric positive definite ``H``: it yields ``L U`` with ``U = D L^T``,
+so only ``L`` and ``D`` are kept. The solvers (``warpmorph.solvers``) copy
+them into Warp arrays in the layout their kernels stream.
 
-The matrix is first put in reverse Cuthill-McKee order: SuperLU's minimum
-degree ordering is very slow on some vertex orders (17 s instead of 0.2 s for
-a 41k-vertex icosphere in trimesh's order, measured), and RCM's order avoids
-that at a few per cent more fill on other meshes.
+Orderings:
+
+- ``"mmd"``: reverse Cuthill-McKee first, then SuperLU's minimum degree on
+  ``H + H^T``. MMD alone is very slow on some vertex orders (17 s instead of
+  0.2 s for a 41k-vertex icosphere in trimesh's order, measured); RCM's order
+  avoids that at a few per cent more fill on other meshes.
+- a given permutation (``pre_order``), kept as it is (SuperLU's ``NATURAL``):
+  for the nested-dissection order of ``warpmorph.ordering``, whose shallow
+  elimination tree the level-scheduled GPU solve needs.
 """
 
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
-import warp as wp
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
-from .kernels.triangular_solve import ldl_solve_kernel, ldl_solve_one_kernel
 
-
-def _strictly_lower(factor):
-    """The strictly lower part of a CSC factor, int32 indices, sorted rows."""
+def strictly_lower(factor):
+    """The strictly lower part of a CSC factor, sorted indices."""
     factor = sp.csc_matrix(factor)
     cols = np.repeat(np.arange(factor.shape[1]), np.diff(factor.indptr))
     keep = factor.indices > cols
@@ -35,60 +36,54 @@ def _strictly_lower(factor):
     return lower
 
 
-class SparseLDL:
+class NotPositiveDefinite(RuntimeError):
+    """The system matrix has a pivot <= 0 or made SuperLU pivot off the diagonal."""
+
+
+class LDLFactor:
     """``H = P^T L D L^T P``, factorised once with SuperLU.
 
     Parameters
     ----------
-    matrix : (m, m) scipy sparse matrix, symmetric positive definite
+    matrix : (m, m) scipy sparse matrix, symmetric positive definite, exact
+        zeros already dropped
+    pre_order : (m,) int array or None; None: RCM then minimum degree
 
     Attributes
     ----------
+    size : int, m
     position : (m,) int32, row of the factor that unknown i occupies
         (for the right-hand side and the solution alike)
+    lower : (m, m) CSC, the strictly lower part of L, sorted indices
+    diag : (m,) float64, D
     nnz : int, nonzeros of L below the diagonal
     """
 
-    def __init__(self, matrix):
+    def __init__(self, matrix, pre_order=None):
         self.size = matrix.shape[0]
         matrix = sp.csr_matrix(matrix)
-        self._pre_order = reverse_cuthill_mckee(matrix, symmetric_mode=True)
+        if pre_order is None:
+            pre_order, permc_spec = reverse_cuthill_mckee(matrix, symmetric_mode=True), "MMD_AT_PLUS_A"
+        else:
+            permc_spec = "NATURAL"
+        self._pre_order = np.asarray(pre_order)
         lu = spla.splu(
             sp.csc_matrix(matrix[self._pre_order][:, self._pre_order]),
-            permc_spec="MMD_AT_PLUS_A",
+            permc_spec=permc_spec,
             diag_pivot_thresh=0.0,
             options={"SymmetricMode": True},
         )
         if not np.array_equal(lu.perm_r, lu.perm_c):
-            raise RuntimeError("SuperLU pivoted off the diagonal: the system matrix is not positive definite")
-        diag = lu.U.diagonal()
-        if not (diag > 0).all():
-            raise RuntimeError("the system matrix is not positive definite (a pivot is <= 0)")
+            raise NotPositiveDefinite("SuperLU pivoted off the diagonal: the system matrix is not positive definite")
+        self.diag = lu.U.diagonal()
+        if not (self.diag > 0).all():
+            raise NotPositiveDefinite("the system matrix is not positive definite (a pivot is <= 0)")
         # unknown pre_order[k] is row k of the reordered matrix, which SuperLU puts at perm_r[k]
         self.position = np.empty(self.size, dtype=np.int32)
         self.position[self._pre_order] = lu.perm_r
-        lower = _strictly_lower(lu.L)
-        self.nnz = int(lower.nnz)
+        self.lower = strictly_lower(lu.L)
+        self.nnz = int(self.lower.nnz)
         self._superlu = lu
-        cpu = "cpu"
-        self._kernel_inputs = [
-            wp.array(lower.indptr.astype(np.int32), dtype=wp.int32, device=cpu),
-            wp.array(lower.indices.astype(np.int32), dtype=wp.int32, device=cpu),
-            wp.array(lower.data, dtype=wp.float64, device=cpu),
-            wp.array(1.0 / diag, dtype=wp.float64, device=cpu),
-        ]
-
-    def solve_in_place(self, rhs):
-        """Solve for every frame of ``rhs``, in place, on the CPU.
-
-        Parameters
-        ----------
-        rhs : (m, k) Warp array of vec3d on the CPU, in the factor's order
-            (unknown i at row ``position[i]``); holds the solutions on return,
-            in the same order.
-        """
-        kernel = ldl_solve_one_kernel if rhs.shape[1] == 1 else ldl_solve_kernel
-        wp.launch(kernel, dim=1, inputs=self._kernel_inputs + [rhs], device="cpu")
 
     def solve_superlu(self, rhs):
         """``H x = rhs`` in the original order with SuperLU's own solver

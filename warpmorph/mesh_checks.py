@@ -150,3 +150,33 @@ def check_time(t):
     if not np.isfinite(value):
         raise ValueError(f"t must be finite, got {value}")
     return value
+
+
+def check_out(out, shape):
+    """A caller's output array for frames of ``shape``, or a new one.
+
+    Parameters
+    ----------
+    out : numpy array or None; must be float64, C-contiguous, writeable, of ``shape``
+    shape : tuple of int
+
+    Returns
+    -------
+    numpy array of ``shape``
+    """
+    if out is None:
+        return np.empty(shape)
+    if not isinstance(out, np.ndarray):
+        raise ValueError(f"out must be a numpy array of shape {shape} and dtype float64, got {type(out).__name__}")
+    problems = []
+    if out.shape != tuple(shape):
+        problems.append(f"shape {out.shape}, need {tuple(shape)}")
+    if out.dtype != np.float64:
+        problems.append(f"dtype {out.dtype}, need float64")
+    if not out.flags.c_contiguous:
+        problems.append("not C-contiguous")
+    if not out.flags.writeable:
+        problems.append("read-only")
+    if problems:
+        raise ValueError("out does not fit the frames: " + "; ".join(problems))
+    return out

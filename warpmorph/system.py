@@ -9,7 +9,6 @@ uses are moved to the right-hand side on their linear paths.
 import numpy as np
 import scipy.sparse as sp
 
-from .factorization import SparseLDL
 
 
 def unknown_indices(faces, n_vertices, rows):
@@ -44,56 +43,36 @@ def assemble_matrix(coef, unknowns, size, weight=None):
 
 
 class AnchoredSystem:
-    """``H`` with the fixed unknowns moved to the right-hand side, factorised.
+    """``H`` with the fixed unknowns moved to the right-hand side.
 
     Parameters
     ----------
     matrix : (m, m) CSR, the assembled H
     fixed : (m,) bool, unknowns that follow their linear path (anchors, unused vertices)
-    unknowns : (f, rows) int, the unknown of each coefficient row
     fixed_source, fixed_target : (m, 3) float64; rows of fixed unknowns hold
         their source and target positions (other rows are ignored)
-    keep_matrix : bool, keep ``H_ff`` (in the factor's order) after factorising
 
     Attributes
     ----------
-    factor : SparseLDL of the free block ``H_ff``
-    slot_offsets, slots : CSR, for each row of the factor the entries
-        ``j * rows + k`` of the per-face shares that it sums, in increasing order
-    anchor_rhs_source, anchor_rhs_target : (m_free, 3), ``H_fa p`` and ``H_fa q``
-        in the factor's row order
-    solution_row : (m,) int32, the factor row of each unknown, -1 for fixed ones
-    matrix_in_factor_order : (m_free, m_free) CSR, ``H_ff`` with rows and columns
-        in the factor's order, or None unless ``keep_matrix`` (for the CG solve)
+    n_free : int, number of free unknowns
+    free : (n_free,) int64, the unknown of each free row
+    free_index : (m,) int64, the free row of each unknown, -1 for fixed ones
+    free_block : (n_free, n_free) CSR, ``H_ff``, exact zeros dropped (axis-aligned
+        faces put many there; dropping them cuts the factor's fill by about a
+        third on the bars of bench/, measured)
+    anchor_rhs_source, anchor_rhs_target : (n_free, 3), ``H_fa p`` and ``H_fa q``
     """
 
-    def __init__(self, matrix, fixed, unknowns, fixed_source, fixed_target, keep_matrix=False):
-        free = np.flatnonzero(~fixed)
+    def __init__(self, matrix, fixed, fixed_source, fixed_target):
+        self.free = np.flatnonzero(~fixed)
         held = np.flatnonzero(fixed)
-        self.n_free = free.size
+        self.n_free = self.free.size
         matrix = sp.csr_matrix(matrix)
-        free_rows = matrix[free]
-        free_block = free_rows[:, free].tocsc()
-        self.factor = SparseLDL(free_block)
-        position = self.factor.position
+        free_rows = matrix[self.free]
+        self.free_block = sp.csr_matrix(free_rows[:, self.free])
+        self.free_block.eliminate_zeros()
         coupling = free_rows[:, held]
-        in_factor_order = np.argsort(position)
-        # H_ff in the factor's order, for an iterative solve; kept only when asked for
-        self.matrix_in_factor_order = (
-            sp.csr_matrix(free_block[in_factor_order][:, in_factor_order]) if keep_matrix else None
-        )
-        self.anchor_rhs_source = np.asarray(coupling @ fixed_source[held])[in_factor_order]
-        self.anchor_rhs_target = np.asarray(coupling @ fixed_target[held])[in_factor_order]
-
-        free_index = np.full(matrix.shape[0], -1, dtype=np.int64)
-        free_index[free] = np.arange(self.n_free)
-        slot_free = free_index[unknowns.ravel()]
-        keep = np.flatnonzero(slot_free >= 0)
-        slot_row = position[slot_free[keep]]
-        by_row = np.argsort(slot_row, kind="stable")
-        self.slots = keep[by_row].astype(np.int32)
-        counts = np.bincount(slot_row, minlength=self.n_free)
-        self.slot_offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int32)
-
-        self.solution_row = np.full(matrix.shape[0], -1, dtype=np.int32)
-        self.solution_row[free] = position
+        self.anchor_rhs_source = np.asarray(coupling @ fixed_source[held])
+        self.anchor_rhs_target = np.asarray(coupling @ fixed_target[held])
+        self.free_index = np.full(matrix.shape[0], -1, dtype=np.int64)
+        self.free_index[self.free] = np.arange(self.n_free)

@@ -1,0 +1,60 @@
+"""The gather plan: which per-face shares each row of the solver sums, and
+where each solved row goes, in the solver's own row order."""
+
+from dataclasses import dataclass
+
+import numpy as np
+import warp as wp
+
+
+@dataclass
+class GatherPlan:
+    """Warp arrays on the kernels' device.
+
+    Attributes
+    ----------
+    slot_offsets : (m + 1,) int32, CSR over the solver's rows
+    slots : (s,) int32, the entries ``j * rows + k`` of the per-face shares
+        that each row sums, in increasing order
+    anchor_rhs_source, anchor_rhs_target : (m,) vec3d, ``H_fa p`` and ``H_fa q``
+        of each row (normalised coordinates)
+    solution_row : (n,) int32, the solver row of each vertex, -1 for a vertex
+        on its linear path
+    """
+
+    slot_offsets: wp.array
+    slots: wp.array
+    anchor_rhs_source: wp.array
+    anchor_rhs_target: wp.array
+    solution_row: wp.array
+
+
+def build_gather_plan(system, unknowns, position, n_vertices, device):
+    """The plan for ``system`` (an AnchoredSystem) solved in ``position`` order.
+
+    Parameters
+    ----------
+    system : AnchoredSystem
+    unknowns : (f, rows) int, the unknown of each coefficient row
+    position : (n_free,) int, solver row of each free unknown
+    n_vertices : int
+    device : Warp device
+    """
+    position = np.asarray(position, dtype=np.int64)
+    slot_free = system.free_index[unknowns.ravel()]
+    keep = np.flatnonzero(slot_free >= 0)
+    slot_row = position[slot_free[keep]]
+    by_row = np.argsort(slot_row, kind="stable")
+    counts = np.bincount(slot_row, minlength=system.n_free)
+    in_row_order = np.empty(system.n_free, dtype=np.int64)
+    in_row_order[position] = np.arange(system.n_free)
+    solution_row = np.full(n_vertices, -1, dtype=np.int32)
+    vertex_rows = system.free_index[:n_vertices]
+    solution_row[vertex_rows >= 0] = position[vertex_rows[vertex_rows >= 0]]
+    return GatherPlan(
+        slot_offsets=wp.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), dtype=wp.int32, device=device),
+        slots=wp.array(keep[by_row].astype(np.int32), dtype=wp.int32, device=device),
+        anchor_rhs_source=wp.array(system.anchor_rhs_source[in_row_order], dtype=wp.vec3d, device=device),
+        anchor_rhs_target=wp.array(system.anchor_rhs_target[in_row_order], dtype=wp.vec3d, device=device),
+        solution_row=wp.array(solution_row, dtype=wp.int32, device=device),
+    )
