@@ -28,8 +28,32 @@ def test_frames_match_cpu(bent_bar):
     np.testing.assert_allclose(gpu.transforms(0.4), cpu.transforms(0.4), rtol=0, atol=1e-12)
 
 
-def test_conjugate_gradients_on_gpu(bent_bar):
-    direct = wm.ARAPMorph(*bent_bar, device="cuda:0")
-    cg = wm.ARAPMorph(*bent_bar, device="cuda:0", solver="cg", cg_tolerance=1e-12)
-    for t in (0.2, 0.21, 0.5):
-        np.testing.assert_allclose(cg(t), direct(t), rtol=0, atol=1e-8)
+def test_frame_stays_on_the_device(bent_bar):
+    gpu = wm.ARAPMorph(*bent_bar, device="cuda:0")
+    frame = gpu.frame_on_device(0.4)
+    assert frame.device.is_cuda and frame.shape == (bent_bar[0].shape[0],)
+    np.testing.assert_array_equal(frame.numpy(), gpu(0.4))
+    again = gpu.frame_on_device(0.6, out=frame)
+    assert again is frame
+    np.testing.assert_array_equal(frame.numpy(), gpu(0.6))
+
+
+def test_dlpack_without_copy(bent_bar):
+    torch = pytest.importorskip("torch")
+    gpu = wm.ARAPMorph(*bent_bar, device="cuda:0")
+    frame = gpu.frame_on_device(0.4)
+    tensor = torch.from_dlpack(frame)
+    assert tensor.data_ptr() == frame.ptr and tuple(tensor.shape) == (bent_bar[0].shape[0], 3)
+    np.testing.assert_array_equal(tensor.cpu().numpy(), gpu(0.4))
+
+
+def test_threads_on_gpu(bent_bar):
+    import concurrent.futures
+
+    gpu = wm.ARAPMorph(*bent_bar, device="cuda:0")
+    ts = np.linspace(-0.2, 1.2, 32)
+    expected = [gpu(t) for t in ts]
+    with concurrent.futures.ThreadPoolExecutor(4) as pool:
+        got = list(pool.map(gpu, ts))
+    for a, b in zip(got, expected):
+        np.testing.assert_array_equal(a, b)

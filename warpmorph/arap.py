@@ -161,7 +161,13 @@ class ARAPMorph:
             except NotPositiveDefinite as exc:
                 raise MeshError(f"the least-squares system cannot be factorised ({exc}): "
                                 "the mesh has faces too thin to fit; area_weighted=True may help") from exc
-        self._plan = build_gather_plan(anchored, unknowns, self.solver.position, n, d)
+        # faces in the order of the solver rows they touch, so that the gather
+        # reads the per-face shares front to back
+        order = _faces_in_row_order(unknowns, anchored.free_index, self.solver.position)
+        self._faces = self._faces.reordered(order)
+        self._face_rank = np.empty_like(order)
+        self._face_rank[order] = np.arange(order.size)
+        self._plan = build_gather_plan(anchored, unknowns[order], self.solver.position, n, d)
         self._source_dev = wp.array(self.source, dtype=wp.vec3d, device=d)
         self._target_dev = wp.array(self.target, dtype=wp.vec3d, device=d)
         self._rows = rows
@@ -369,18 +375,18 @@ class ARAPMorph:
                   inputs=[times, self._faces.axis, self._faces.angle, self._faces.stretch_basis,
                           self._faces.stretch_values],
                   outputs=[out], device=d)
-        return out.numpy()[0]
+        return out.numpy()[0][self._face_rank]
 
     @property
     def rotation_angles(self):
         """Per-face rotation angle of the source-to-target map, radians, shape (f,);
         on the chosen branch (above pi where a face turns the long way round)."""
-        return self._faces.angle.numpy().copy()
+        return self._faces.angle.numpy()[self._face_rank]
 
     @property
     def rotation_axes(self):
         """Per-face unit rotation axis of the source-to-target map, shape (f, 3)."""
-        return self._faces.axis.numpy().copy()
+        return self._faces.axis.numpy()[self._face_rank]
 
 
 def _rebuild(source, target, faces, arguments):
@@ -402,6 +408,14 @@ def _normalisation(source, target):
     if not (scale > 0.0) or not np.isfinite(scale):
         scale = 1.0
     return offset, scale
+
+
+def _faces_in_row_order(unknowns, free_index, position):
+    """Faces sorted by the lowest solver row among their unknowns (faces with
+    none last), shape (f,)."""
+    row = free_index[unknowns]
+    row = np.where(row >= 0, np.asarray(position)[np.maximum(row, 0)], np.iinfo(np.int64).max)
+    return np.argsort(row.min(axis=1), kind="stable")
 
 
 def _unknown_points(points, faces, free):

@@ -35,6 +35,14 @@ class FaceTransforms:
     coef: wp.array = None
     stretched_coef: wp.array = None
 
+    def reordered(self, order):
+        """The same faces in the order ``order`` ((f,) int: new face i is old face order[i])."""
+        fields = {}
+        for name, value in vars(self).items():
+            fields[name] = None if value is None else wp.array(value.numpy()[order], dtype=value.dtype,
+                                                               device=value.device)
+        return FaceTransforms(**fields)
+
 
 def affine_fits(source, target, faces, device):
     """Each face's affine fit ``A_j = Q_j P_j^-1``.
