@@ -10,6 +10,7 @@ Precision: OBJ keeps 8 decimals; PLY (binary) and GLB store float32
 coordinates, as those formats usually do.
 """
 
+import contextlib
 import os
 import re
 import tempfile
@@ -93,6 +94,46 @@ def atomic_write_bytes(path, data):
         with os.fdopen(fd, "wb") as fh:
             _write_all(fh, data)
             fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+
+
+@contextlib.contextmanager
+def atomic_output(path, suffix=".tmp"):
+    """A temporary file next to ``path`` that becomes ``path`` when the block ends cleanly.
+
+    For writers that stream to a file of their own, or need a path (USD):
+    write the whole file to the yielded path inside the ``with`` block. On a
+    clean exit the file is fsync'd and renamed onto ``path`` (``os.replace``);
+    on any exception, interruption included, the temporary file is removed and
+    ``path`` is left as it was. Same rules as :func:`atomic_write_bytes`.
+
+    Parameters
+    ----------
+    path : str or os.PathLike, the final file
+    suffix : str, end of the temporary name (for writers that pick a format
+        from the extension)
+
+    Yields
+    ------
+    str, the temporary path (an empty file, already created)
+    """
+    path = os.fspath(path)
+    directory, name = os.path.split(os.path.abspath(path))
+    if not os.path.isdir(directory):
+        raise FileNotFoundError(f"cannot write {path}: folder {directory} does not exist")
+    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=suffix, dir=directory)
+    os.close(fd)
+    try:
+        yield tmp
+        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
+        with open(tmp, "r+b") as fh:  # r+: Windows fsyncs only descriptors open for writing
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException:
