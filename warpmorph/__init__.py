@@ -32,6 +32,7 @@ from .errors import InvertedFacesWarning, MeshError  # noqa: E402
 from .io import load_mesh, load_pair  # noqa: E402
 from .keyframes import KeyframeMorph  # noqa: E402
 from .linear import LinearMorph  # noqa: E402
+from .protocol import Morph  # noqa: E402
 
 __version__ = "0.1.0"
 
@@ -41,6 +42,7 @@ __all__ = [
     "KeyframeMorph",
     "LinearMorph",
     "MeshError",
+    "Morph",
     "load_mesh",
     "load_pair",
 ]

@@ -25,3 +25,8 @@ class LinearMorph:
         """Frames at many ``t``, (k, n, 3) float64."""
         times = check_times(ts)
         return self.source[None] + times[:, None, None] * self._delta[None]
+
+    @property
+    def n_vertices(self):
+        """Number of vertices, n."""
+        return self.source.shape[0]

@@ -16,7 +16,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import connected_components
 from scipy.spatial.transform import Rotation
 
-from .mesh_checks import check_anchor, check_pair, check_time
+from .mesh_checks import check_anchor, check_pair, check_time, check_times
 
 #: Outside [0, 1] no principal stretch drops below this fraction of its value
 #: at the nearer end (the same rule as the kernels').
@@ -165,3 +165,16 @@ class ReferenceARAP:
         """The frame at ``t``, (n, 3) float64."""
         t = check_time(t)
         return self.solve(self.rhs(self.transforms(t)), t)[: self.source.shape[0]]
+
+    def batch(self, ts):
+        """Frames at many ``t`` (one solve each), (k, n, 3) float64."""
+        times = check_times(ts)
+        out = np.empty((times.size,) + self.source.shape)
+        for i, t in enumerate(times):
+            out[i] = self(t)
+        return out
+
+    @property
+    def n_vertices(self):
+        """Number of vertices, n."""
+        return self.source.shape[0]
