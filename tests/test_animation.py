@@ -451,3 +451,51 @@ def test_a_missing_folder_is_an_os_error_naming_it(tmp_path):
     vertices, faces = small_mesh()
     with pytest.raises(FileNotFoundError, match="does not exist"):
         write_animation(tmp_path / "no" / "a.glb", random_frames(2, vertices), faces, [0, 1])
+
+
+# -- the Khronos glTF validator, where it is installed -------------------------------
+
+VALIDATE_JS = """
+const validator = require('gltf-validator'); const fs = require('fs');
+(async () => {
+  const reports = [];
+  for (const f of process.argv.slice(1)) {
+    const r = await validator.validateBytes(new Uint8Array(fs.readFileSync(f)));
+    reports.push({file: f, errors: r.issues.numErrors, warnings: r.issues.numWarnings, messages: r.issues.messages});
+  }
+  console.log(JSON.stringify(reports));
+})();
+"""
+
+
+def khronos_validator():
+    """The ``node`` command when it can load the npm package gltf-validator
+    (e.g. ``npm install gltf-validator`` and NODE_PATH=.../node_modules), else None."""
+    import shutil
+    import subprocess
+
+    node = shutil.which("node")
+    if node is None:
+        return None
+    found = subprocess.run([node, "-e", "require.resolve('gltf-validator')"], capture_output=True)
+    return node if found.returncode == 0 else None
+
+
+def test_khronos_validator_finds_no_error_or_warning(tmp_path):
+    import subprocess
+
+    node = khronos_validator()
+    if node is None:
+        pytest.skip("the Khronos glTF validator is not installed (node and the npm package gltf-validator)")
+    vertices, faces = small_mesh()
+    still = np.repeat(vertices[None], 4, axis=0)
+    still[1:, ::5] += 0.2
+    files = []
+    for name, frames in (("one", random_frames(1, vertices)), ("dense", random_frames(6, vertices)),
+                         ("sparse", still)):
+        files.append(str(tmp_path / f"{name}.glb"))
+        write_animation(files[-1], frames, faces, np.linspace(0, 1, len(frames)))
+    result = subprocess.run([node, "-e", VALIDATE_JS, *files], capture_output=True, text=True, timeout=120)
+    assert result.returncode == 0, result.stderr
+    for report in json.loads(result.stdout):
+        assert (report["errors"], report["warnings"]) == (0, 0), report
