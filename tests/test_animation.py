@@ -426,6 +426,7 @@ def bad_call(tmp_path, **changes):
     ({"path": "anim.obj"}, ValueError, r"\.glb.*\.usd.*\.npz"),
     ({"path": "anim"}, ValueError, "suffix"),
     ({"file_format": "fbx"}, ValueError, "glb, usd, npz"),
+    ({"path": "anim.bin", "file_format": "usd"}, ValueError, r"\.usd, \.usda or \.usdc"),
 ])
 def test_bad_input_is_a_clear_error_and_writes_nothing(tmp_path, changes, error, message):
     with pytest.raises(error, match=message):

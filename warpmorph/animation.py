@@ -56,8 +56,9 @@ def animation_format(path, file_format=None):
 
     Raises
     ------
-    ValueError for an unknown format or suffix; ImportError for "usd" when
-    usd-core is not installed.
+    ValueError for an unknown format or suffix (and for "usd" with a suffix
+    other than .usd, .usda, .usdc); ImportError for "usd" when usd-core is
+    not installed.
     """
     if file_format is None:
         suffix = os.path.splitext(os.fspath(path))[1].lower()
@@ -72,6 +73,10 @@ def animation_format(path, file_format=None):
         if fmt not in ANIMATION_FORMATS:
             raise ValueError(f"unknown animation format {file_format!r}; choose one of {', '.join(ANIMATION_FORMATS)}")
     if fmt == "usd":
+        suffix = os.path.splitext(os.fspath(path))[1].lower()
+        if _SUFFIX_FORMATS.get(suffix) != "usd":
+            # USD picks the reader of a layer by its file name
+            raise ValueError(f"a USD file needs the suffix .usd, .usda or .usdc, got {os.fspath(path)!r}")
         _import_usd()
     return fmt
 
@@ -398,8 +403,7 @@ def _write_usd(path, frames, faces, times, fps, on_frame):
         points.Set(frame, i)
         extent.Set(UsdGeom.PointBased.ComputeExtent(frame), i)
         on_frame(i)
-    suffix = os.path.splitext(path)[1].lower()
-    with atomic_output(path, suffix=suffix if suffix in (".usd", ".usda", ".usdc") else ".usdc") as tmp:
+    with atomic_output(path, suffix=os.path.splitext(path)[1]) as tmp:  # USD writes by the suffix
         if not stage.GetRootLayer().Export(tmp):
             raise OSError(f"usd-core could not write {path}")
 
