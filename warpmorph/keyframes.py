@@ -4,7 +4,7 @@ import numpy as np
 
 from .arap import ARAPMorph
 from .errors import MeshError
-from .mesh_checks import check_faces, check_points, check_time, check_times
+from .mesh_checks import check_faces, check_nondegenerate, check_points, check_time, check_times
 
 TIMINGS = ("linear", "ease")
 
@@ -62,6 +62,8 @@ class KeyframeMorph:
                     f"key {i} has {p.shape[0]} vertices but key 0 has {n}: the poses do not conform"
                 )
         self.faces = check_faces(faces, n)
+        for i, p in enumerate(self.poses):  # here, so that a bad face is reported with its key's number
+            check_nondegenerate(p, self.faces, f"key {i}")
         k = len(self.poses)
         self.times = self._check_key_times(times, k)
 

@@ -9,6 +9,15 @@ from .errors import MeshError
 #: is degenerate (zero area or collinear corners); its frame cannot be inverted.
 DEGENERATE_AREA_RATIO = 1e-12
 
+#: Every morph accepts times with ``|t| <= MAX_ABS_TIME`` (key times of a
+#: keyframe morph too). Up to here an ARAP frame is finite and matches the
+#: numpy reference to about 2e-11 relative (measured on a rotated, stretched
+#: icosphere); beyond it the rotation angle ``t * theta`` keeps fewer and
+#: fewer correct digits (5e-8 at 1e9, 6 % at 1e15) and at about 1e307 the
+#: frame overflows to NaN. A linear frame ``p + t (q - p)`` is finite here
+#: for any coordinates below about 1e300.
+MAX_ABS_TIME = 1e6
+
 _MAX_LISTED = 10
 
 
@@ -71,6 +80,21 @@ def check_faces(faces, n_vertices):
     return arr
 
 
+def check_nondegenerate(points, faces, name="points"):
+    """Raise a MeshError naming ``name`` and the faces when any face of
+    ``points`` has zero area or collinear corners (see :func:`degenerate_faces`).
+
+    Parameters
+    ----------
+    points : (n, 3) float64, checked vertex positions
+    faces : (f, 3) int, checked faces
+    name : str, the mesh in error messages ("source", "key 2")
+    """
+    bad = degenerate_faces(points, faces)
+    if bad.size:
+        raise MeshError(f"{name}: zero-area or collinear face {_listing(bad)}")
+
+
 def degenerate_faces(points, faces):
     """Indices of faces with zero area or collinear corners, shape (d,)."""
     a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
@@ -81,31 +105,32 @@ def degenerate_faces(points, faces):
     return np.flatnonzero(~(doubled_area > DEGENERATE_AREA_RATIO * longest_sq))
 
 
-def check_pair(source, target, faces):
+def check_pair(source, target, faces, names=("source", "target")):
     """Check a conforming pair and return it as float64, float64, int32 arrays.
 
     Parameters
     ----------
     source, target : (n, 3) array_like, vertex positions
     faces : (f, 3) array_like of int, shared by both meshes
+    names : (str, str), what error messages call the two meshes
+        (a keyframe morph passes "key 1", "key 2")
 
     Raises
     ------
     MeshError
         for any problem, naming the faces or vertices concerned.
     """
-    source = check_points(source, "source")
-    target = check_points(target, "target")
+    source_name, target_name = names
+    source = check_points(source, source_name)
+    target = check_points(target, target_name)
     if source.shape != target.shape:
         raise MeshError(
-            f"source has {source.shape[0]} vertices but target has {target.shape[0]}: "
+            f"{source_name} has {source.shape[0]} vertices but {target_name} has {target.shape[0]}: "
             "the meshes do not conform"
         )
     faces = check_faces(faces, source.shape[0])
-    for name, pts in (("source", source), ("target", target)):
-        bad = degenerate_faces(pts, faces)
-        if bad.size:
-            raise MeshError(f"{name}: zero-area or collinear face {_listing(bad)}")
+    check_nondegenerate(source, faces, source_name)
+    check_nondegenerate(target, faces, target_name)
     return source, target, faces
 
 
@@ -118,8 +143,16 @@ def check_anchor(anchor, n_vertices):
     return int(anchor)
 
 
+def _out_of_range(value):
+    return ValueError(
+        f"t = {value:g} is outside the accepted range [-{MAX_ABS_TIME:g}, {MAX_ABS_TIME:g}] "
+        "(|t| <= warpmorph.mesh_checks.MAX_ABS_TIME)"
+    )
+
+
 def check_times(ts):
-    """Times as a 1-D float64 array of finite numbers (ValueError otherwise)."""
+    """Times as a 1-D float64 array of finite numbers with ``|t| <= MAX_ABS_TIME``
+    (ValueError otherwise, naming the first bad position)."""
     try:
         arr = np.asarray(ts)
     except (ValueError, TypeError) as exc:
@@ -132,11 +165,14 @@ def check_times(ts):
     bad = np.flatnonzero(~np.isfinite(arr))
     if bad.size:
         raise ValueError(f"t must be finite, got {arr[bad[0]]} at position {bad[0]}")
+    far = np.flatnonzero(np.abs(arr) > MAX_ABS_TIME)
+    if far.size:
+        raise ValueError(f"{_out_of_range(arr[far[0]])} at position {far[0]}")
     return arr
 
 
 def check_time(t):
-    """One finite time as float (ValueError otherwise)."""
+    """One finite time with ``|t| <= MAX_ABS_TIME``, as float (ValueError otherwise)."""
     if isinstance(t, (bool, np.bool_, str, bytes)):
         raise ValueError(f"t must be a real number, got {t!r}")
     if np.ndim(t) != 0:
@@ -149,4 +185,6 @@ def check_time(t):
         raise ValueError(f"t must be a real number, got {t!r}") from None
     if not np.isfinite(value):
         raise ValueError(f"t must be finite, got {value}")
+    if abs(value) > MAX_ABS_TIME:
+        raise _out_of_range(value)
     return value
