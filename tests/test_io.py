@@ -1,6 +1,7 @@
-"""Loading meshes: every format keeps the file's vertices as they are (no
-merging, no reordering), and load_pair says clearly when two files do not
-conform."""
+"""Loading meshes: every indexed format keeps the file's vertices as they are
+(no merging, no reordering); STL triangle soups are merged at coincident
+corners with one map for both poses; load_pair says clearly when two files do
+not conform."""
 
 import re
 
@@ -19,7 +20,7 @@ INDEXED_FORMATS = [
     pytest.param("off", {}, id="off"),
     pytest.param("glb", {}, id="glb"),
 ]
-ALL_FORMATS = INDEXED_FORMATS + [
+STL_FORMATS = [
     pytest.param("stl", {}, id="stl-binary"),
     pytest.param("stl", {"file_type": "stl_ascii"}, id="stl-ascii"),
 ]
@@ -78,7 +79,17 @@ def test_round_trip_keeps_vertices_and_faces(tmp_path, ext, options):
     np.testing.assert_array_equal(loaded_f, f)
 
 
-@pytest.mark.parametrize("ext, options", ALL_FORMATS)
+def merged_by_hand(v, f):
+    """The soup ``v, f`` with vertices at one position made one, numbered by first
+    appearance: a plain dictionary walk, apart from the numpy code under test."""
+    number = {}
+    for p in v:
+        number.setdefault(tuple(float(x) + 0.0 for x in p), len(number))
+    labels = np.array([number[tuple(float(x) + 0.0 for x in p)] for p in v])
+    return np.array(list(number), dtype=float).reshape(-1, 3), labels[f]
+
+
+@pytest.mark.parametrize("ext, options", INDEXED_FORMATS)
 def test_round_trip_of_a_triangle_soup(tmp_path, ext, options):
     v, f = awkward_mesh()
     v, f = soup(v, f[np.random.default_rng(1).permutation(len(f))])  # faces in no particular order
@@ -109,7 +120,7 @@ def test_load_pair_round_trip(tmp_path, ext, options):
     np.testing.assert_array_equal(m(0.5)[-1], 0.5 * v[-1] + 0.5 * w[-1])
 
 
-@pytest.mark.parametrize("ext, options", ALL_FORMATS)
+@pytest.mark.parametrize("ext, options", INDEXED_FORMATS)
 def test_load_pair_of_soups(tmp_path, ext, options):
     v, f = awkward_mesh()
     sv, sf = soup(v, f)
@@ -119,6 +130,54 @@ def test_load_pair_of_soups(tmp_path, ext, options):
     np.testing.assert_array_equal(src, sv)
     np.testing.assert_array_equal(tgt, sw)
     np.testing.assert_array_equal(faces, sf)
+
+
+# -- STL: triangle soups, merged at coincident corners ---------------------------------
+
+
+@pytest.mark.parametrize("ext, options", STL_FORMATS)
+def test_stl_is_merged_at_coincident_corners(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    f = f[np.random.default_rng(1).permutation(len(f))]  # faces in no particular order
+    path = write(tmp_path / f"mesh.{ext}", v, f, options)
+    loaded_v, loaded_f = wm.load_mesh(path)
+    expected_v, expected_f = merged_by_hand(*soup(v, f))
+    np.testing.assert_array_equal(loaded_v, expected_v)
+    np.testing.assert_array_equal(loaded_f, expected_f)
+    # the same triangles, in file order, on one vertex per distinct position used
+    np.testing.assert_array_equal(loaded_v[loaded_f], v[f])
+    assert len(loaded_v) == len(np.unique(v[np.unique(f)], axis=0)) < len(v)
+
+
+@pytest.mark.parametrize("ext, options", STL_FORMATS)
+def test_stl_pair_is_merged_with_one_map_and_morphs_in_one_piece(tmp_path, ext, options):
+    v, f = awkward_mesh()
+    w = deformed(v)
+    a = write(tmp_path / f"a.{ext}", v, f, options)
+    b = write(tmp_path / f"b.{ext}", w, f, options)
+    src, tgt, faces = wm.load_pair(a, b)
+    expected_v, expected_f = merged_by_hand(*soup(v, f))
+    np.testing.assert_array_equal(src, expected_v)
+    np.testing.assert_array_equal(faces, expected_f)
+    np.testing.assert_array_equal(tgt[faces], w[f])  # the target's corners, merged by the source's map
+    m = wm.ARAPMorph(src, tgt, faces, device="cpu")
+    assert m.n_components == 1  # an unmerged soup falls apart into one piece per triangle
+    np.testing.assert_allclose(m(1.0), tgt, rtol=0, atol=1e-9 * np.ptp(w, axis=0).max())
+    # the same pair through load_mesh, one file at a time, agrees
+    for path, pose in ((a, src), (b, tgt)):
+        one_v, one_f = wm.load_mesh(path)
+        np.testing.assert_array_equal(one_v, pose)
+        np.testing.assert_array_equal(one_f, faces)
+
+
+def test_stl_corner_order_within_each_file_is_what_counts(tmp_path):
+    # a target whose triangles are listed in another order does not conform, even though
+    # each file alone merges cleanly
+    v, f = awkward_mesh()
+    a = write(tmp_path / "a.stl", v, f)
+    b = write(tmp_path / "b.stl", deformed(v), f[::-1])
+    with pytest.raises(wm.MeshError, match=_all("conform", re.escape(str(a)), re.escape(str(b)))):
+        wm.load_pair(a, b)
 
 
 def test_mixed_formats_conform(tmp_path):
@@ -167,12 +226,13 @@ def test_different_face_counts(tmp_path, ext, options):
         wm.load_pair(a, b)
 
 
-def test_indexed_mesh_and_its_soup_do_not_conform(tmp_path):
+def test_indexed_mesh_and_an_stl_file_are_refused_together(tmp_path):
     v, f = awkward_mesh()
     a = write(tmp_path / "a.obj", v, f)
     b = write(tmp_path / "b.stl", v, f)  # STL keeps no shared vertices
-    with pytest.raises(wm.MeshError, match=_all(rf"\b{len(v)}\b", rf"\b{3 * len(f)}\b", "conform")):
-        wm.load_pair(a, b)
+    for pair in ((a, b), (b, a)):
+        with pytest.raises(wm.MeshError, match=_all(re.escape(str(b)), "STL", "soup", "one format")):
+            wm.load_pair(*pair)
 
 
 def test_same_files_with_shuffled_vertices_do_not_conform(tmp_path):

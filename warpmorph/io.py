@@ -1,19 +1,57 @@
-"""Reading and writing meshes with trimesh, vertex order kept."""
+"""Reading meshes: indexed formats keep the file's vertex order; STL triangle
+soups are merged at coincident corners, the same way in every pose."""
 
+import codecs
 import os
 
 import numpy as np
 import trimesh
 
 from .errors import MeshError
-from .mesh_checks import check_pair
+from .mesh_checks import check_pair, check_points
 
 #: File extensions trimesh can read (OBJ, PLY, OFF, STL, GLB and more).
 READABLE = tuple(sorted(trimesh.available_formats()))
 
+#: Formats that store every triangle's corners apart (no shared vertices):
+#: what they hold is a triangle soup, merged here at coincident corners.
+UNINDEXED = ("stl",)
+
+
+def is_unindexed(path):
+    """True when ``path`` names a format that keeps no shared vertices (STL)."""
+    return os.path.splitext(os.fspath(path))[1].lower().lstrip(".") in UNINDEXED
+
 
 def load_mesh(path):
-    """Vertices and faces of one mesh file, order as in the file.
+    """Vertices and faces of one mesh file.
+
+    Indexed formats (OBJ, PLY, OFF, GLB, ...) come back exactly as in the
+    file: no vertex merged, moved or dropped. An STL file is a triangle soup
+    (three corners of its own per triangle); its corners at exactly the same
+    position are merged into one vertex, numbered in order of first
+    appearance (see :func:`merge_coincident`).
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (f, 3) int64
+
+    Raises
+    ------
+    MeshError if the file is missing, unreadable or holds no triangles.
+    """
+    vertices, faces = read_mesh_file(path)
+    if is_unindexed(path):
+        check_points(vertices, os.fspath(path))  # NaN corners named before merging renumbers them
+        labels = coincident_labels(vertices)
+        vertices, faces = merge_coincident(vertices, faces, labels)
+    return vertices, faces
+
+
+def read_mesh_file(path):
+    """Vertices and faces of one mesh file as stored, nothing merged (an STL
+    file gives its soup: three vertices per triangle).
 
     Returns
     -------
@@ -25,15 +63,25 @@ def load_mesh(path):
     MeshError if the file is missing, unreadable or holds no triangles.
     """
     path = os.fspath(path)
-    if not os.path.isfile(path):
+    if not os.path.exists(path):
         raise MeshError(f"{path}: no such file")
+    if os.path.isdir(path):
+        raise MeshError(f"{path}: is a directory, not a mesh file")
+    if not os.path.isfile(path):
+        raise MeshError(f"{path}: not a regular file")
     if path.lower().endswith(".obj"):
         # trimesh splits OBJ files by material and re-indexes textured ones;
         # a morph needs the file's own vertex list, so OBJ is read here.
         return read_obj(path)
+    if path.lower().endswith(".stl"):
+        _check_stl(path)
     options = {"fix_texture": False} if path.lower().endswith(".ply") else {}
     try:
         loaded = trimesh.load(path, process=False, force="mesh", maintain_order=True, **options)
+    except ImportError as exc:
+        # trimesh reaches for optional modules (charset_normalizer, ...) on files it cannot parse
+        raise MeshError(f"{path}: cannot read as a mesh (damaged or unsupported file; trimesh "
+                        f"needed the missing module {exc.name!r} to go on)") from None
     except Exception as exc:  # trimesh raises many types for bad files
         raise MeshError(f"{path}: cannot read as a mesh ({type(exc).__name__}: {exc})") from None
     vertices = np.asarray(getattr(loaded, "vertices", np.empty((0, 3))), dtype=np.float64)
@@ -43,14 +91,53 @@ def load_mesh(path):
     return vertices, faces
 
 
+_STL_HEADER = 84  # 80 bytes of header text, then the triangle count (uint32)
+_STL_TRIANGLE = 50  # normal, three corners (12 float32) and a 2-byte attribute
+
+
+def _check_stl(path):
+    """MeshError unless ``path`` is a whole binary STL (its size matches the
+    triangle count in its header) or ASCII text that starts with ``solid``.
+
+    trimesh reads a binary STL whose size does not match as ASCII, and fails
+    on the bytes with an unrelated message: this says what is wrong instead.
+    """
+    size = os.path.getsize(path)
+    with open(path, "rb") as fh:
+        head = fh.read(1024)
+    count = int.from_bytes(head[80:84], "little") if len(head) >= _STL_HEADER else None
+    if count is not None and _STL_HEADER + _STL_TRIANGLE * count == size:
+        return
+    if head.lstrip()[:5].lower() == b"solid" and _is_utf8_text(head):
+        return
+    if count is None:
+        raise MeshError(f"{path}: not an STL file ({size} bytes: shorter than a binary STL header, "
+                        "and not ASCII STL text)")
+    raise MeshError(
+        f"{path}: damaged or truncated STL file: its binary header announces {count} triangles "
+        f"({_STL_HEADER + _STL_TRIANGLE * count} bytes) but the file has {size} bytes, "
+        "and it is not ASCII STL text"
+    )
+
+
+def _is_utf8_text(head):
+    """Whether the leading bytes of a file decode as UTF-8 (a character cut at the end allowed)."""
+    try:
+        codecs.getincrementaldecoder("utf-8")().decode(head, final=False)
+    except UnicodeDecodeError:
+        return False
+    return True
+
+
 def read_obj(path):
     """Vertices and triangles of a Wavefront OBJ file, exactly in file order.
 
     ``v`` lines give the vertices (extra numbers such as colours are ignored),
     ``f`` lines the faces: ``v``, ``v/vt``, ``v//vn`` and ``v/vt/vn`` forms,
-    negative indices counted back from the vertices read so far, polygons
-    split into a fan of triangles from their first corner. Everything else
-    (textures, normals, groups, materials) is ignored.
+    indices counted from 1, negative indices counted back from the vertices
+    read so far, polygons split into a fan of triangles from their first
+    corner. Everything else (textures, normals, groups, materials) is
+    ignored. A UTF-8 byte-order mark at the start is skipped.
 
     Returns
     -------
@@ -59,38 +146,143 @@ def read_obj(path):
 
     Raises
     ------
-    MeshError naming the line of a malformed entry.
+    MeshError naming the file and line of a malformed entry.
     """
-    vertices, faces = [], []
+    vertices, faces, face_lines = [], [], []
     try:
-        with open(path, encoding="utf-8", errors="replace") as fh:
+        with open(path, encoding="utf-8-sig", errors="replace") as fh:
             for number, line in enumerate(fh, start=1):
                 parts = line.split()
                 if not parts:
                     continue
+                where = f"{path}, line {number}"
                 if parts[0] == "v":
                     if len(parts) < 4:
-                        raise MeshError(f"{path}, line {number}: a vertex needs three coordinates")
-                    vertices.append((float(parts[1]), float(parts[2]), float(parts[3])))
+                        raise MeshError(f"{where}: a vertex needs three coordinates")
+                    vertices.append(tuple(_obj_number(where, token) for token in parts[1:4]))
                 elif parts[0] == "f":
                     if len(parts) < 4:
-                        raise MeshError(f"{path}, line {number}: a face needs at least three corners")
-                    corners = []
-                    for token in parts[1:]:
-                        index = int(token.split("/", 1)[0])
-                        corners.append(index - 1 if index > 0 else len(vertices) + index)
-                    faces.extend((corners[0], corners[i], corners[i + 1]) for i in range(1, len(corners) - 1))
-    except ValueError as exc:
-        raise MeshError(f"{path}, line {number}: not a number ({exc})") from None
+                        raise MeshError(f"{where}: a face needs at least three corners")
+                    corners = [_obj_corner(where, token, len(vertices)) for token in parts[1:]]
+                    fan = [(corners[0], corners[i], corners[i + 1]) for i in range(1, len(corners) - 1)]
+                    faces.extend(fan)
+                    face_lines.extend([number] * len(fan))
     except UnicodeError as exc:
         raise MeshError(f"{path}: cannot read as text ({exc})") from None
     if not vertices or not faces:
         raise MeshError(f"{path}: holds no triangle mesh")
-    return np.array(vertices, dtype=np.float64), np.array(faces, dtype=np.int64)
+    faces = np.array(faces, dtype=np.int64)
+    beyond = np.flatnonzero((faces >= len(vertices)).any(axis=1))
+    if beyond.size:
+        j = beyond[0]
+        raise MeshError(
+            f"{path}, line {face_lines[j]}: vertex index {int(faces[j].max()) + 1} is beyond the "
+            f"{len(vertices)} vertices of the file"
+        )
+    return np.array(vertices, dtype=np.float64), faces
+
+
+def _obj_number(where, token):
+    try:
+        return float(token)
+    except ValueError:
+        raise MeshError(f"{where}: {token!r} is not a number") from None
+
+
+def _obj_corner(where, token, n_read):
+    """0-based vertex index of one face corner (``v``, ``v/vt``, ``v//vn``, ``v/vt/vn``)."""
+    text = token.split("/", 1)[0]
+    try:
+        index = int(text)
+    except ValueError:
+        raise MeshError(f"{where}: face corner {token!r} does not start with a vertex index") from None
+    if index > 0:
+        return index - 1
+    if index == 0:
+        raise MeshError(f"{where}: vertex index 0 in face corner {token!r} (OBJ counts vertices from 1)")
+    if -index > n_read:
+        raise MeshError(
+            f"{where}: relative vertex index {index} reaches before the first vertex "
+            f"(only {n_read} vertices read so far)"
+        )
+    return n_read + index
+
+
+def coincident_labels(vertices):
+    """Which vertices share a position: the merged vertex of each vertex.
+
+    Vertices at exactly the same position (bit for bit, ``-0.0`` and ``0.0``
+    alike) get the same label; labels count 0, 1, 2, ... in order of first
+    appearance, so two vertex lists with the same coincidences get the same
+    labels.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64, finite
+
+    Returns
+    -------
+    (n,) int64
+    """
+    key = np.asarray(vertices, dtype=np.float64) + 0.0  # turns -0.0 into 0.0
+    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    rank = np.empty(first.size, dtype=np.int64)
+    rank[np.argsort(first, kind="stable")] = np.arange(first.size)
+    return rank[inverse.ravel()]
+
+
+def merge_coincident(vertices, faces, labels):
+    """The mesh with every group of vertices sharing a label merged into one.
+
+    Parameters
+    ----------
+    vertices : (n, 3) float64
+    faces : (f, 3) int
+    labels : (n,) int, from :func:`coincident_labels` (0, 1, ... by first appearance)
+
+    Returns
+    -------
+    vertices : (m, 3) float64, the first vertex of each group
+    faces : (f, 3) int64, renumbered
+    """
+    _, first = np.unique(labels, return_index=True)
+    return np.asarray(vertices)[first], labels[np.asarray(faces)].astype(np.int64)
+
+
+def _corner_of(faces, vertex):
+    j, k = np.argwhere(faces == vertex)[0]
+    return f"triangle {j} corner {k}"
+
+
+def _merge_soups(source_path, target_path, src, tgt, faces):
+    """Merge two conforming triangle soups with one map, or say why they cannot be."""
+    source_labels, target_labels = coincident_labels(src), coincident_labels(tgt)
+    differ = np.flatnonzero(source_labels != target_labels)
+    if differ.size:
+        i = differ[0]
+        # labels agree before i, so in one pose i joins an earlier vertex j and in the other it does not
+        for here, there, labels, other in ((source_path, target_path, source_labels, target_labels),
+                                           (target_path, source_path, target_labels, source_labels)):
+            j = np.flatnonzero(labels == labels[i])[0]
+            if j != i and other[j] != other[i]:
+                break
+        raise MeshError(
+            f"{source_path} and {target_path} are STL triangle soups, whose corners at the same place are "
+            f"merged into one vertex; but {_corner_of(faces, j)} and {_corner_of(faces, i)} are at one "
+            f"place in {here} and apart in {there}, so the two files would give different meshes: "
+            "the meshes do not conform (save them in an indexed format such as OBJ or PLY)"
+        )
+    src, merged_faces = merge_coincident(src, faces, source_labels)
+    tgt, _ = merge_coincident(tgt, faces, source_labels)
+    return src, tgt, merged_faces
 
 
 def load_pair(source_path, target_path):
     """Read two conforming meshes (same faces, same vertex order).
+
+    Two STL files (triangle soups) must hold their triangles in the same order
+    with corners that coincide in both files alike; they are merged with the
+    same map (:func:`load_mesh`).
 
     Returns
     -------
@@ -102,8 +294,14 @@ def load_pair(source_path, target_path):
     ------
     MeshError naming the first difference when the files do not conform.
     """
-    src, src_faces = load_mesh(source_path)
-    tgt, tgt_faces = load_mesh(target_path)
+    if is_unindexed(source_path) != is_unindexed(target_path):
+        soup, indexed = (source_path, target_path) if is_unindexed(source_path) else (target_path, source_path)
+        raise MeshError(
+            f"{soup} is an STL triangle soup (no shared vertices) and {indexed} an indexed mesh: their "
+            "vertices cannot be matched; save both in one format (OBJ or PLY keep the vertex order)"
+        )
+    src, src_faces = read_mesh_file(source_path)
+    tgt, tgt_faces = read_mesh_file(target_path)
     if src.shape[0] != tgt.shape[0]:
         raise MeshError(
             f"{source_path} has {src.shape[0]} vertices but {target_path} has {tgt.shape[0]}: "
@@ -121,4 +319,9 @@ def load_pair(source_path, target_path):
             f"face {j} differs: {src_faces[j].tolist()} in {source_path}, {tgt_faces[j].tolist()} in "
             f"{target_path} ({differ.size} faces differ): the meshes do not conform"
         )
-    return check_pair(src, tgt, src_faces)
+    names = (f"source {source_path}", f"target {target_path}")
+    if is_unindexed(source_path):
+        src = check_points(src, names[0])
+        tgt = check_points(tgt, names[1])
+        src, tgt, src_faces = _merge_soups(source_path, target_path, src, tgt, src_faces)
+    return check_pair(src, tgt, src_faces, names=names)
