@@ -84,10 +84,19 @@ def atomic_write_bytes(path, data):
     ----------
     path : str or os.PathLike
     data : bytes
+
+    Raises
+    ------
+    OSError with ``filename`` set to ``path`` (a full disk, no permission, a
+    missing directory, ...), its ``errno`` kept: the message names the file
+    that could not be written, not the temporary one.
     """
     path = os.fspath(path)
     directory, name = os.path.split(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
+    except OSError as exc:
+        raise _naming(exc, path) from exc
     try:
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
         with os.fdopen(fd, "wb") as fh:
@@ -95,12 +104,24 @@ def atomic_write_bytes(path, data):
             fh.flush()
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise _naming(exc, path) from exc
         raise
+
+
+def _naming(exc, path):
+    """An OSError like ``exc`` (same type and errno) whose message names ``path``:
+    ``[Errno 28] No space left on device: 'out/frame_0003.obj'``."""
+    strerror = exc.strerror or str(exc) or type(exc).__name__
+    try:
+        return type(exc)(exc.errno, strerror, path)
+    except TypeError:  # an OSError subclass with another constructor
+        return OSError(exc.errno, strerror, path)
 
 
 def write_mesh(path, vertices, faces, file_format=None, comment=None):
