@@ -1,0 +1,443 @@
+"""Bad inputs and faults, as one table.
+
+Each row of ``CASES`` is an input (an ``action``: a function of a
+:class:`Context`, which gives a temporary directory, ``monkeypatch`` and a
+way to run the command line) and what must come of it:
+
+- ``raises(ErrorType, *fragments, absent=(...))``: that error, its message
+  matching every regex in ``fragments`` and none in ``absent``;
+- ``returns(check)``: a result, which ``check(result)`` asserts on;
+- ``exits(code, *fragments, absent=(...))``: the command line's exit status
+  and one line on stderr (use with ``ctx.cli(...)``).
+
+``{tmp}`` in a fragment stands for the temporary directory (regex-escaped).
+To hold a new behaviour in place, add a row with ``case(id, action, expect)``.
+Every mesh here is tiny (a tetrahedron, an octahedron): the whole table runs
+in a few seconds.
+"""
+
+import copy
+import dataclasses
+import errno
+import os
+import pickle
+import re
+
+import numpy as np
+import pytest
+import trimesh
+
+import warpmorph as wm
+from warpmorph import cli, export
+from warpmorph.mesh_checks import MAX_ABS_TIME
+from warpmorph.reference import ReferenceARAP
+
+# -- meshes ----------------------------------------------------------------------------
+
+#: A unit tetrahedron, faces outward.
+TETRA = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+TETRA_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+
+
+def _rotation_z(angle):
+    c, s = np.cos(angle), np.sin(angle)
+    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+
+
+def _target(points):
+    """Stretched, turned by 2.5 rad about z and moved: far from a rigid motion."""
+    return (points * np.array([1.3, 0.8, 1.1])) @ _rotation_z(2.5).T + np.array([0.5, -1.0, 2.0])
+
+
+#: An octahedron and its target, for the t rows (every vertex free but the anchor).
+OCTA = np.array([[1.0, 0, 0], [-1.0, 0, 0], [0, 1.0, 0], [0, -1.0, 0], [0, 0, 1.0], [0, 0, -1.0]])
+OCTA_FACES = np.array([[0, 2, 4], [2, 1, 4], [1, 3, 4], [3, 0, 4], [2, 0, 5], [1, 2, 5], [3, 1, 5], [0, 3, 5]])
+OCTA_TARGET = _target(OCTA)
+
+
+def pair(**changes):
+    """The tetrahedron pair (source, target, faces) with entries changed:
+    ``pair(source={2: [nan, 0, 0]})`` sets source vertex 2; ``faces=`` replaces the faces."""
+    src, tgt, faces = TETRA.copy(), _target(TETRA), TETRA_FACES.copy()
+    for vertex, value in changes.get("source", {}).items():
+        src[vertex] = value
+    for vertex, value in changes.get("target", {}).items():
+        tgt[vertex] = value
+    return src, tgt, changes.get("faces", faces)
+
+
+def keys(bad_key=None, value=None):
+    """Three conforming poses of the tetrahedron; pose ``bad_key`` given ``value``
+    (a function of the pose returning the new pose)."""
+    poses = [TETRA.copy(), _target(TETRA), _target(_target(TETRA))]
+    if bad_key is not None:
+        poses[bad_key] = value(poses[bad_key])
+    return poses
+
+
+def collapse(vertex, onto):
+    """A pose change that puts ``vertex`` halfway between the vertices ``onto``:
+    every face holding all three becomes collinear."""
+    def change(pose):
+        pose = pose.copy()
+        pose[vertex] = 0.5 * (pose[onto[0]] + pose[onto[1]])
+        return pose
+    return change
+
+
+def arap(*args, **kwargs):
+    return wm.ARAPMorph(*args, device="cpu", **kwargs)
+
+
+_MORPHS = {}
+
+
+def morph(kind):
+    """One morph of each kind on the octahedron, made once for the t rows."""
+    if kind not in _MORPHS:
+        make = {"linear": wm.LinearMorph, "arap": arap, "reference": ReferenceARAP,
+                "keyframes": lambda s, t, f: wm.KeyframeMorph([s, t, _target(t)], f, device="cpu")}[kind]
+        _MORPHS[kind] = make(OCTA, OCTA_TARGET, OCTA_FACES)
+    return _MORPHS[kind]
+
+
+# -- files -------------------------------------------------------------------------------
+
+
+def text_file(ctx, name, content):
+    path = ctx.tmp / name
+    path.write_bytes(content if isinstance(content, bytes) else content.encode())
+    return str(path)
+
+
+def mesh_file(ctx, name, vertices, faces, **options):
+    """A mesh file written by trimesh (not by warpmorph)."""
+    path = ctx.tmp / name
+    trimesh.Trimesh(vertices, faces, process=False).export(str(path), **options)
+    return str(path)
+
+
+_OBJ_TETRA = "v 0 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n"
+
+
+def truncated_stl(ctx, keep):
+    path = mesh_file(ctx, "whole.stl", TETRA, TETRA_FACES)
+    with open(path, "rb") as fh:
+        data = fh.read()
+    return text_file(ctx, "cut.stl", data[:keep])
+
+
+def stl_pair_with_a_corner_moved(ctx):
+    """Two STL soups of the tetrahedron; in the target one corner of triangle 3
+    moves off the vertex it shares with the other triangles."""
+    a = mesh_file(ctx, "a.stl", TETRA, TETRA_FACES)
+    soup = _target(TETRA)[TETRA_FACES].reshape(-1, 3)
+    soup[9] += 0.25  # triangle 3 corner 0: vertex 1, also corner 2 of triangle 0
+    b = mesh_file(ctx, "b.stl", soup, np.arange(12).reshape(-1, 3))
+    return wm.load_pair(a, b)
+
+
+def write_on_a_full_disk(ctx):
+    def full(fh, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    ctx.monkeypatch.setattr(export, "_write_all", full)
+    export.write_mesh(ctx.tmp / "frame_0003.obj", TETRA, TETRA_FACES)
+
+
+def full_disk_error_names_the_file(ctx):
+    try:
+        write_on_a_full_disk(ctx)
+    except OSError as exc:
+        return exc
+    raise AssertionError("no error on a full disk")
+
+
+# -- expectations ----------------------------------------------------------------------------
+
+
+@dataclasses.dataclass
+class Context:
+    tmp: "os.PathLike"
+    monkeypatch: pytest.MonkeyPatch
+    capsys: pytest.CaptureFixture
+
+    def cli(self, *argv):
+        """Run ``warpmorph argv...`` in-process: (exit status, stderr)."""
+        code = cli.main([str(a) for a in argv])
+        return code, self.capsys.readouterr().err
+
+
+def _fill(pattern, ctx):
+    return pattern.replace("{tmp}", re.escape(str(ctx.tmp)))
+
+
+def _check_message(message, fragments, absent, ctx):
+    for fragment in fragments:
+        assert re.search(_fill(fragment, ctx), message), f"{fragment!r} not in {message!r}"
+    for fragment in absent:
+        assert not re.search(_fill(fragment, ctx), message), f"{fragment!r} should not be in {message!r}"
+
+
+@dataclasses.dataclass
+class raises:
+    error: type
+    fragments: tuple
+    absent: tuple
+
+    def __init__(self, error, *fragments, absent=()):
+        self.error, self.fragments, self.absent = error, fragments, tuple(absent)
+
+    def check(self, action, ctx):
+        with pytest.raises(self.error) as info:
+            action(ctx)
+        _check_message(str(info.value), self.fragments, self.absent, ctx)
+
+
+@dataclasses.dataclass
+class returns:
+    assertion: object  # callable(result) that asserts
+
+    def check(self, action, ctx):
+        self.assertion(action(ctx))
+
+
+@dataclasses.dataclass
+class exits:
+    code: int
+    fragments: tuple
+    absent: tuple
+
+    def __init__(self, code, *fragments, absent=()):
+        self.code, self.fragments, self.absent = code, fragments, tuple(absent)
+
+    def check(self, action, ctx):
+        code, err = action(ctx)
+        assert code == self.code, err
+        lines = err.strip().splitlines()
+        assert len(lines) == 1, err
+        _check_message(lines[0], self.fragments, self.absent, ctx)
+
+
+def case(id, action, expect, marks=()):
+    return pytest.param(action, expect, id=id, marks=marks)
+
+
+# -- what a result must be ----------------------------------------------------------------------
+
+
+def finite_frame(shape):
+    def check(frame):
+        assert frame.shape == shape
+        assert np.isfinite(frame).all()
+    return check
+
+
+def linear_frame(t):
+    """The linear frame at t of the octahedron pair, computed here."""
+    def check(frame):
+        np.testing.assert_allclose(frame, OCTA + t * (OCTA_TARGET - OCTA), rtol=1e-15, atol=0)
+    return check
+
+
+def arap_frame_like_the_reference(t, rtol):
+    """A finite frame within ``rtol`` (relative to its size) of the numpy reference at t."""
+    def check(frame):
+        assert np.isfinite(frame).all()
+        expected = morph("reference")(t)
+        np.testing.assert_allclose(frame, expected, rtol=0, atol=rtol * np.abs(expected).max())
+    return check
+
+
+def equals(expected):
+    def check(result):
+        np.testing.assert_array_equal(result, expected)
+    return check
+
+
+def mesh_equals(vertices, faces):
+    def check(result):
+        np.testing.assert_array_equal(result[0], vertices)
+        np.testing.assert_array_equal(result[1], faces)
+    return check
+
+
+def same_frames_after(copier, kind):
+    """``copier(morph)`` gives a morph whose frames equal the original's, bitwise."""
+    def action(ctx):
+        original = morph(kind)
+        clone = copier(original)
+        return original.batch([-0.5, 0.0, 0.3, 1.0, 2.0]), clone.batch([-0.5, 0.0, 0.3, 1.0, 2.0])
+
+    def check(frames):
+        np.testing.assert_array_equal(frames[1], frames[0])
+    return action, returns(check)
+
+
+def named_full_disk_error(exc):
+    assert exc.errno == errno.ENOSPC
+    assert exc.filename.endswith("frame_0003.obj")
+    assert "frame_0003.obj" in str(exc) and "No space left" in str(exc)
+    assert os.listdir(os.path.dirname(exc.filename)) == []  # no temporary file left behind
+
+
+_PICKLE = lambda m: pickle.loads(pickle.dumps(m))  # noqa: E731
+_ARAP_PICKLING = pytest.mark.xfail(strict=False, reason="ARAPMorph pickling lands with the lead's branch")
+
+NAN, INF = float("nan"), float("inf")
+BEYOND = np.nextafter(MAX_ABS_TIME, np.inf)
+RANGE = r"outside the accepted range \[-1e\+06, 1e\+06\]"
+
+# -- the table -------------------------------------------------------------------------------------
+
+CASES = [
+    # coordinates, faces, conformity (LinearMorph and ARAPMorph check alike)
+    case("nan-source-vertex", lambda c: wm.LinearMorph(*pair(source={2: [NAN, 0, 0]})),
+         raises(wm.MeshError, "source", "NaN or infinite", r"vertex 2\b")),
+    case("inf-target-vertex-arap", lambda c: arap(*pair(target={3: [0, INF, 0]})),
+         raises(wm.MeshError, "target", "NaN or infinite", r"vertex 3\b")),
+    case("zero-area-face-source", lambda c: arap(*pair(source={3: [0.5, 0.5, 0.0]})),
+         raises(wm.MeshError, "source", "zero-area or collinear", r"face 3\b")),
+    case("collinear-face-target", lambda c: wm.LinearMorph(*pair(target={2: _target(TETRA)[[0, 1]].mean(0)})),
+         raises(wm.MeshError, "target", "zero-area or collinear", r"face 0$")),
+    case("face-index-out-of-range", lambda c: arap(*pair(faces=[[0, 2, 1], [0, 1, 4], [0, 3, 2], [1, 2, 3]])),
+         raises(wm.MeshError, r"face 1\b", r"out of range \[0, 4\)", r"\[0, 1, 4\]")),
+    case("negative-face-index", lambda c: wm.LinearMorph(*pair(faces=[[0, 2, -1], [0, 1, 3]])),
+         raises(wm.MeshError, r"face 0\b", "out of range")),
+    case("face-repeats-a-vertex", lambda c: arap(*pair(faces=[[0, 2, 1], [0, 1, 1]])),
+         raises(wm.MeshError, r"face 1\b", "repeats a vertex")),
+    case("float-faces", lambda c: wm.LinearMorph(*pair(faces=TETRA_FACES.astype(float))),
+         raises(wm.MeshError, "faces must be an integer array")),
+    case("no-faces", lambda c: wm.LinearMorph(TETRA, TETRA, np.empty((0, 3), int)),
+         raises(wm.MeshError, "no faces")),
+    case("vertex-counts-differ", lambda c: arap(TETRA, np.vstack([TETRA, [[5.0, 5, 5]]]), TETRA_FACES),
+         raises(wm.MeshError, "4 vertices", "has 5", "do not conform")),
+    case("ragged-coordinates", lambda c: wm.LinearMorph([[0, 0, 0], [1, 0], [0, 1, 0]], TETRA[:3], [[0, 1, 2]]),
+         raises(wm.MeshError, "source", "not a rectangular array")),
+    case("string-coordinates", lambda c: wm.LinearMorph(TETRA.astype(str), TETRA, TETRA_FACES),
+         raises(wm.MeshError, "source", "real numbers")),
+    case("anchor-out-of-range", lambda c: arap(*pair(), anchor=4),
+         raises(wm.MeshError, "anchor 4", r"out of range \[0, 4\)")),
+    # keyframes: a bad key is named by its number, never as "source" / "target" (issue 10, item 11)
+    case("keyframe-third-key-collinear", lambda c: wm.KeyframeMorph(keys(2, collapse(2, (0, 1))), TETRA_FACES),
+         raises(wm.MeshError, r"^key 2: ", "zero-area or collinear", r"face 0$", absent=("target",))),
+    case("keyframe-first-key-collinear", lambda c: wm.KeyframeMorph(keys(0, collapse(3, (1, 2))), TETRA_FACES),
+         raises(wm.MeshError, r"^key 0: ", "zero-area or collinear", absent=("source",))),
+    case("keyframe-nan-in-second-key",
+         lambda c: wm.KeyframeMorph(keys(1, lambda p: np.where(np.arange(4)[:, None] == 1, NAN, p)), TETRA_FACES),
+         raises(wm.MeshError, r"^key 1: ", r"vertex 1\b")),
+    case("keyframe-key-vertex-count",
+         lambda c: wm.KeyframeMorph(keys(2, lambda p: np.vstack([p, [[9.0, 9, 9]]])), TETRA_FACES),
+         raises(wm.MeshError, "key 2 has 5 vertices", "do not conform")),
+    case("keyframe-times-not-increasing", lambda c: wm.KeyframeMorph(keys(), TETRA_FACES, times=[0, 2, 1]),
+         raises(ValueError, "increase strictly", "key 2")),
+    # t: real, finite, |t| <= MAX_ABS_TIME for every morph (issue 10, item 4)
+    case("t-string", lambda c: morph("linear")("0.5"), raises(ValueError, "real number")),
+    case("t-nan-arap", lambda c: morph("arap")(NAN), raises(ValueError, "finite")),
+    case("t-huge-linear", lambda c: morph("linear")(1e307), raises(ValueError, r"t = 1e\+307", RANGE)),
+    case("t-huge-arap", lambda c: morph("arap")(1e307), raises(ValueError, r"t = 1e\+307", RANGE)),
+    case("t-huge-negative-arap", lambda c: morph("arap")(-1e307), raises(ValueError, r"t = -1e\+307", RANGE)),
+    case("t-huge-keyframes", lambda c: morph("keyframes")(1e307), raises(ValueError, RANGE)),
+    case("t-huge-reference", lambda c: morph("reference")(1e307), raises(ValueError, RANGE)),
+    case("t-huge-in-batch", lambda c: morph("arap").batch([0.0, 0.5, 1e200]), raises(ValueError, RANGE, "position 2")),
+    case("t-huge-transforms", lambda c: morph("arap").transforms(1e307), raises(ValueError, RANGE)),
+    case("t-just-beyond-bound-arap", lambda c: morph("arap")(BEYOND), raises(ValueError, RANGE)),
+    case("t-just-beyond-bound-linear", lambda c: morph("linear").batch([-BEYOND]), raises(ValueError, RANGE)),
+    case("t-at-bound-linear", lambda c: morph("linear")(MAX_ABS_TIME), returns(linear_frame(MAX_ABS_TIME))),
+    case("t-at-minus-bound-linear", lambda c: morph("linear")(-MAX_ABS_TIME), returns(linear_frame(-MAX_ABS_TIME))),
+    case("t-at-bound-arap", lambda c: morph("arap")(MAX_ABS_TIME),
+         returns(arap_frame_like_the_reference(MAX_ABS_TIME, 1e-9))),
+    case("t-at-minus-bound-arap", lambda c: morph("arap")(-MAX_ABS_TIME),
+         returns(arap_frame_like_the_reference(-MAX_ABS_TIME, 1e-9))),
+    case("t-near-bound-arap-batch", lambda c: morph("arap").batch([-MAX_ABS_TIME, -0.75e6, 0.9e6, MAX_ABS_TIME]),
+         returns(finite_frame((4, 6, 3)))),
+    case("t-at-bound-keyframes-holds-last-key", lambda c: morph("keyframes")(MAX_ABS_TIME),
+         returns(equals(_target(OCTA_TARGET)))),
+    # OBJ files (issue 10, item 10)
+    case("obj-with-utf8-bom", lambda c: wm.load_mesh(text_file(c, "bom.obj", b"\xef\xbb\xbf" + _OBJ_TETRA.encode())),
+         returns(mesh_equals(TETRA, TETRA_FACES))),
+    case("obj-index-zero",
+         lambda c: wm.load_mesh(text_file(c, "zero.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 0 1 2\nv 0 0 1\n")),
+         raises(wm.MeshError, r"{tmp}/zero\.obj, line 4", "index 0", "counts vertices from 1")),
+    case("obj-index-beyond-the-vertices",
+         lambda c: wm.load_mesh(text_file(c, "beyond.obj", _OBJ_TETRA + "f 2 3 7\n")),
+         raises(wm.MeshError, r"{tmp}/beyond\.obj, line 9", "index 7", "4 vertices")),
+    case("obj-relative-index-before-the-first",
+         lambda c: wm.load_mesh(text_file(c, "relative.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf -1 -2 -4\n")),
+         raises(wm.MeshError, r"relative\.obj, line 4", "-4", "before the first vertex")),
+    case("obj-short-vertex-not-wrapped",
+         lambda c: wm.load_mesh(text_file(c, "short.obj", "v 0 0 0\nv 1 0 0\nv 0 1\nf 1 2 3\n")),
+         raises(wm.MeshError, r"short\.obj, line 3: a vertex needs three coordinates$",
+                absent=("not a number", r"short\.obj.*short\.obj"))),
+    case("obj-short-face-not-wrapped",
+         lambda c: wm.load_mesh(text_file(c, "face.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2\n")),
+         raises(wm.MeshError, r"face\.obj, line 4: a face needs at least three corners$", absent=("not a number",))),
+    case("obj-coordinate-not-a-number",
+         lambda c: wm.load_mesh(text_file(c, "word.obj", "v 0 0 zero\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")),
+         raises(wm.MeshError, r"word\.obj, line 1", "'zero' is not a number")),
+    case("obj-corner-not-an-index",
+         lambda c: wm.load_mesh(text_file(c, "corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 x/1 3\n")),
+         raises(wm.MeshError, r"corner\.obj, line 4", "'x/1'", "vertex index")),
+    # files in general
+    case("missing-file", lambda c: wm.load_mesh(c.tmp / "missing.obj"),
+         raises(wm.MeshError, r"{tmp}/missing\.obj: no such file")),
+    case("directory-for-a-file", lambda c: wm.load_mesh(c.tmp), raises(wm.MeshError, r"{tmp}: is a directory")),
+    # STL (issue 10, items 8 and 11)
+    case("stl-truncated", lambda c: wm.load_mesh(truncated_stl(c, 84 + 50 * 2 + 7)),
+         raises(wm.MeshError, r"{tmp}/cut\.stl", "truncated", "4 triangles", r"\b191 bytes",
+                absent=("charset_normalizer", "No module"))),
+    case("stl-cut-in-header", lambda c: wm.load_mesh(truncated_stl(c, 60)),
+         raises(wm.MeshError, r"cut\.stl: not an STL file", absent=("charset_normalizer",))),
+    case("stl-binary-garbage", lambda c: wm.load_mesh(text_file(c, "junk.stl", bytes(range(256)) * 3)),
+         raises(wm.MeshError, r"junk\.stl", "damaged or truncated", absent=("charset_normalizer",))),
+    case("stl-soup-is-merged", lambda c: wm.load_mesh(mesh_file(c, "t.stl", TETRA, TETRA_FACES)),
+         returns(lambda mesh: np.testing.assert_array_equal(mesh[0][mesh[1]], TETRA[TETRA_FACES])
+                 or np.testing.assert_equal(mesh[0].shape, (4, 3)))),
+    case("stl-ascii-pair-is-merged-alike",
+         lambda c: wm.load_pair(mesh_file(c, "a.stl", TETRA, TETRA_FACES, file_type="stl_ascii"),
+                                mesh_file(c, "b.stl", _target(TETRA), TETRA_FACES, file_type="stl_ascii")),
+         returns(lambda p: np.testing.assert_array_equal(p[1][p[2]], _target(TETRA)[TETRA_FACES])
+                 or np.testing.assert_equal(p[1].shape, (4, 3)))),
+    case("stl-pair-merging-differently", stl_pair_with_a_corner_moved,
+         raises(wm.MeshError, r"{tmp}/a\.stl", r"{tmp}/b\.stl", "triangle 0 corner 2", "triangle 3 corner 0",
+                r"one place in \S*a\.stl and apart in \S*b\.stl", "do not conform")),
+    case("stl-with-obj", lambda c: wm.load_pair(mesh_file(c, "a.obj", TETRA, TETRA_FACES),
+                                                mesh_file(c, "b.stl", TETRA, TETRA_FACES)),
+         raises(wm.MeshError, r"b\.stl is an STL triangle soup", r"a\.obj", "one format")),
+    # writing (issue 10, item 11)
+    case("full-disk-names-the-file", full_disk_error_names_the_file, returns(named_full_disk_error)),
+    case("full-disk-through-the-cli", lambda c: (write_on_a_full_disk_cli(c)),
+         exits(2, r"frame_0000\.obj: No space left on device")),
+    # command line: library errors come out as one line naming the file
+    case("cli-info-truncated-stl", lambda c: c.cli("info", truncated_stl(c, 150), truncated_stl(c, 150)),
+         exits(2, r"^warpmorph: error: ", r"cut\.stl", "truncated", absent=("charset_normalizer",))),
+    case("cli-morph-huge-t", lambda c: c.cli("morph", mesh_file(c, "a.obj", TETRA, TETRA_FACES),
+                                             mesh_file(c, "b.obj", _target(TETRA), TETRA_FACES),
+                                             "--out", c.tmp / "out", "--t", "0,1e307", "-q"),
+         exits(2, r"^warpmorph: error: ", RANGE)),
+    # pickling and deepcopy (issue 10, item 12)
+    case("pickle-linear", *same_frames_after(_PICKLE, "linear")),
+    case("deepcopy-linear", *same_frames_after(copy.deepcopy, "linear")),
+    case("pickle-arap", *same_frames_after(_PICKLE, "arap"), marks=_ARAP_PICKLING),
+    case("deepcopy-arap", *same_frames_after(copy.deepcopy, "arap"), marks=_ARAP_PICKLING),
+    case("pickle-keyframes", *same_frames_after(_PICKLE, "keyframes"), marks=_ARAP_PICKLING),
+    case("deepcopy-keyframes", *same_frames_after(copy.deepcopy, "keyframes"), marks=_ARAP_PICKLING),
+]
+
+
+def write_on_a_full_disk_cli(ctx):
+    def full(fh, data):
+        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+    a = mesh_file(ctx, "a.obj", TETRA, TETRA_FACES)
+    b = mesh_file(ctx, "b.obj", _target(TETRA), TETRA_FACES)
+    ctx.monkeypatch.setattr(export, "_write_all", full)
+    return ctx.cli("morph", a, b, "--out", ctx.tmp / "out", "--frames", 2, "-q")
+
+
+@pytest.mark.parametrize("action, expect", CASES)
+def test_fault(action, expect, tmp_path, monkeypatch, capsys):
+    expect.check(action, Context(tmp_path, monkeypatch, capsys))
+
+
+def test_case_ids_are_unique():
+    ids = [c.id for c in CASES]
+    assert len(ids) == len(set(ids))
