@@ -285,7 +285,7 @@ def test_loaded_pair_is_checked(tmp_path):
     j = 30
     w[f[j, 2]] = 0.5 * (w[f[j, 0]] + w[f[j, 1]])  # corner onto the midpoint of the opposite edge
     a, b = write(tmp_path / "a.off", v, f), write(tmp_path / "b.off", w, f)
-    with pytest.raises(wm.MeshError, match=_all("target", "zero-area|collinear", rf"\b{j}\b")):
+    with pytest.raises(wm.MeshError, match=_all("target", re.escape(str(b)), "zero-area|collinear", rf"\b{j}\b")):
         wm.load_pair(a, b)
 
 
@@ -377,3 +377,14 @@ def test_obj_with_relative_indices(tmp_path):
                                                       "f -4 -1 -2"]) + "\n")
     v, f = wm.load_mesh(path)
     np.testing.assert_array_equal(f, _SQUARE_AND_TAIL_FACES)
+
+
+def test_degenerate_faces_can_be_allowed(tmp_path):
+    # what `warpmorph info` uses to report degenerate faces instead of failing
+    v, f = awkward_mesh()
+    w = deformed(v)
+    w[f[30, 2]] = 0.5 * (w[f[30, 0]] + w[f[30, 1]])
+    src, tgt, faces = wm.load_pair(write(tmp_path / "a.ply", v, f), write(tmp_path / "b.ply", w, f),
+                                   allow_degenerate=True)
+    np.testing.assert_array_equal(tgt, w)
+    np.testing.assert_array_equal(faces, f)

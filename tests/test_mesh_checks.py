@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 import warpmorph as wm
-from warpmorph import shapes
+from warpmorph import mesh_checks, shapes
+from warpmorph.mesh_checks import MAX_ABS_TIME
 from warpmorph.reference import ReferenceARAP
 
 MORPHS = [
@@ -351,6 +352,100 @@ def test_batch_of_bad_times(morphs, ts):
             with pytest.raises((ValueError, TypeError)):
                 m.batch(ts)
 
+
+
+BEYOND = float(np.nextafter(MAX_ABS_TIME, np.inf))
+
+
+@pytest.mark.parametrize("t", [BEYOND, -BEYOND, 1e7, 1e307, -1e307, np.finfo(float).max, np.float32(1e30)],
+                         ids=["just-beyond", "just-below", "1e7", "1e307", "-1e307", "max", "float32"])
+def test_t_beyond_the_accepted_range(morphs, t):
+    for m in morphs:
+        with pytest.raises(ValueError, match=_all("outside the accepted range", r"\[-1e\+06, 1e\+06\]")):
+            m(t)
+        if hasattr(m, "batch"):
+            with pytest.raises(ValueError, match=_all("accepted range", "position 1")):
+                m.batch([0.5, t])
+        if hasattr(m, "transforms"):
+            with pytest.raises(ValueError, match="accepted range"):
+                m.transforms(t)
+
+
+def _rotation(axis, angle):
+    axis = np.asarray(axis, dtype=float) / np.linalg.norm(axis)
+    k = np.array([[0, -axis[2], axis[1]], [axis[2], 0, -axis[0]], [-axis[1], axis[0], 0]])
+    return np.eye(3) + np.sin(angle) * k + (1 - np.cos(angle)) * k @ k
+
+
+# targets far from the source: turned by nearly pi, grown 1000 times, shrunk 1000 times
+FAR_TARGETS = {
+    "turned": lambda v: (v * [1.5, 0.7, 1.0]) @ _rotation([1, 2, 3], 3.1).T + 4.0,
+    "grown": lambda v: 1e3 * v @ _rotation([0, 0, 1], 1.0).T,
+    "shrunk": lambda v: 1e-3 * (v + 0.1 * np.sin(3 * v)),
+}
+
+
+@pytest.mark.parametrize("target", sorted(FAR_TARGETS))
+@pytest.mark.parametrize("make", MORPHS)
+def test_every_t_in_the_range_gives_a_finite_frame(make, target):
+    src, faces = shapes.icosphere(1)
+    tgt = FAR_TARGETS[target](src)
+    m = make(src, tgt, faces)
+    edge = [-MAX_ABS_TIME, float(np.nextafter(-MAX_ABS_TIME, 0)), -0.999e6, 0.999e6,
+            float(np.nextafter(MAX_ABS_TIME, 0)), MAX_ABS_TIME]
+    frames = np.stack([m(t) for t in edge])
+    assert np.isfinite(frames).all()
+    if hasattr(m, "batch"):
+        assert np.isfinite(m.batch(edge)).all()
+    if isinstance(m, wm.LinearMorph):
+        expected = src + np.array(edge)[:, None, None] * (tgt - src)
+    else:  # the numpy reference, in the seed's full system
+        reference = ReferenceARAP(src, tgt, faces)
+        expected = np.stack([reference(t) for t in edge])
+    size = np.abs(expected).max(axis=(1, 2))[:, None, None]
+    assert (np.abs(frames - expected) <= 1e-9 * size).all()
+
+
+@pytest.mark.parametrize("scale", [1e-300, 1e-150, 1e150, 1e300])
+def test_degenerate_faces_do_not_depend_on_scale(scale):
+    src, tgt, faces = _with_extra_face(GOOD_TRIANGLE, DEGENERATE["nearly-collinear"])
+    np.testing.assert_array_equal(mesh_checks.degenerate_faces(scale * src, faces), [])
+    np.testing.assert_array_equal(mesh_checks.degenerate_faces(scale * tgt, faces), [80])
+    m = wm.LinearMorph(scale * src, scale * src, faces)  # accepted: no false zero-area face
+    np.testing.assert_array_equal(m(0.5), scale * src)
+
+
+def test_linear_frames_at_the_bound_stay_finite_for_huge_coordinates():
+    src, faces = shapes.icosphere(1)
+    m = wm.LinearMorph(1e295 * src, 2e295 * src, faces)
+    for t in (-MAX_ABS_TIME, MAX_ABS_TIME):
+        frame = m(t)
+        assert np.isfinite(frame).all()
+        np.testing.assert_allclose(frame, (1 + t) * 1e295 * src, rtol=1e-12)
+
+
+# -- naming the meshes ------------------------------------------------------------------
+
+
+def test_check_pair_names_the_meshes_it_is_told():
+    src, tgt, faces = _with_extra_face(GOOD_TRIANGLE, DEGENERATE["collinear"])
+    names = ("key 1", "key 2")
+    with pytest.raises(wm.MeshError, match=r"^key 2: zero-area or collinear face 80$"):
+        mesh_checks.check_pair(src, tgt, faces, names=names)
+    with pytest.raises(wm.MeshError, match=r"^key 1: zero-area or collinear face 80$"):
+        mesh_checks.check_pair(tgt, src, faces, names=names)
+    src[3, 0] = np.nan
+    with pytest.raises(wm.MeshError, match=r"^key 1: NaN or infinite coordinates at vertex 3$"):
+        mesh_checks.check_pair(src, tgt, faces, names=names)
+    with pytest.raises(wm.MeshError, match=r"^key 1 has 45 vertices but key 2 has 44"):
+        mesh_checks.check_pair(tgt, tgt[:-1], faces, names=names)
+
+
+def test_check_nondegenerate():
+    src, tgt, faces = _with_extra_face(DEGENERATE["one-point"], GOOD_TRIANGLE)
+    mesh_checks.check_nondegenerate(tgt, faces, "pose 7")  # no error
+    with pytest.raises(wm.MeshError, match=r"^pose 7: zero-area or collinear face 80$"):
+        mesh_checks.check_nondegenerate(src, faces, "pose 7")
 
 # -- inverted faces -----------------------------------------------------------------
 

@@ -8,7 +8,7 @@ import numpy as np
 import trimesh
 
 from .errors import MeshError
-from .mesh_checks import check_pair, check_points
+from .mesh_checks import check_faces, check_pair, check_points
 
 #: File extensions trimesh can read (OBJ, PLY, OFF, STL, GLB and more).
 READABLE = tuple(sorted(trimesh.available_formats()))
@@ -277,12 +277,19 @@ def _merge_soups(source_path, target_path, src, tgt, faces):
     return src, tgt, merged_faces
 
 
-def load_pair(source_path, target_path):
+def load_pair(source_path, target_path, allow_degenerate=False):
     """Read two conforming meshes (same faces, same vertex order).
 
     Two STL files (triangle soups) must hold their triangles in the same order
     with corners that coincide in both files alike; they are merged with the
     same map (:func:`load_mesh`).
+
+    Parameters
+    ----------
+    source_path, target_path : str or os.PathLike
+    allow_degenerate : bool, return meshes with zero-area or collinear faces
+        too (``warpmorph info`` reports them); by default they are refused,
+        since no morph can use them
 
     Returns
     -------
@@ -324,4 +331,6 @@ def load_pair(source_path, target_path):
         src = check_points(src, names[0])
         tgt = check_points(tgt, names[1])
         src, tgt, src_faces = _merge_soups(source_path, target_path, src, tgt, src_faces)
+    if allow_degenerate:
+        return check_points(src, names[0]), check_points(tgt, names[1]), check_faces(src_faces, src.shape[0])
     return check_pair(src, tgt, src_faces, names=names)

@@ -96,12 +96,20 @@ def check_nondegenerate(points, faces, name="points"):
 
 
 def degenerate_faces(points, faces):
-    """Indices of faces with zero area or collinear corners, shape (d,)."""
+    """Indices of faces with zero area or collinear corners, shape (d,).
+
+    The test is scale-free: each face's edges are divided by their largest
+    coordinate difference first, so a mesh scaled by 1e-150 or 1e150 has the
+    same degenerate faces as the mesh itself (no false alarm from underflow
+    or overflow of the squared lengths).
+    """
     a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
-    doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    longest_sq = np.max(
-        [np.einsum("ij,ij->i", e, e) for e in (b - a, c - b, a - c)], axis=0
-    )
+    edges = (b - a, c - b, a - c)
+    scale = np.max([np.abs(e).max(axis=1) for e in edges], axis=0)
+    scale = np.where(scale > 0, scale, 1.0)[:, None]  # all corners on one point: edges stay 0
+    ab, bc, ca = (e / scale for e in edges)
+    doubled_area = np.linalg.norm(np.cross(ab, -ca), axis=1)
+    longest_sq = np.max([np.einsum("ij,ij->i", e, e) for e in (ab, bc, ca)], axis=0)
     return np.flatnonzero(~(doubled_area > DEGENERATE_AREA_RATIO * longest_sq))
 
 
