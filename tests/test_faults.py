@@ -19,6 +19,7 @@ in a few seconds.
 import copy
 import dataclasses
 import errno
+import inspect
 import os
 import pickle
 import re
@@ -96,7 +97,8 @@ def morph(kind):
     """One morph of each kind on the octahedron, made once for the t rows."""
     if kind not in _MORPHS:
         make = {"linear": wm.LinearMorph, "arap": arap, "reference": ReferenceARAP,
-                "keyframes": lambda s, t, f: wm.KeyframeMorph([s, t, _target(t)], f, device="cpu")}[kind]
+                "keyframes": lambda s, t, f: wm.KeyframeMorph([s, t, _target(t)], f, device="cpu"),
+                "keyframes-linear": lambda s, t, f: wm.KeyframeMorph([s, t, _target(t)], f, method="linear")}[kind]
         _MORPHS[kind] = make(OCTA, OCTA_TARGET, OCTA_FACES)
     return _MORPHS[kind]
 
@@ -282,6 +284,8 @@ def named_full_disk_error(exc):
 
 _PICKLE = lambda m: pickle.loads(pickle.dumps(m))  # noqa: E731
 _ARAP_PICKLING = pytest.mark.xfail(strict=False, reason="ARAPMorph pickling lands with the lead's branch")
+_LINEAR_KEYFRAMES = pytest.mark.skipif("method" not in inspect.signature(wm.KeyframeMorph).parameters,
+                                       reason="KeyframeMorph(method='linear') lands with h12b's branch")
 
 NAN, INF = float("nan"), float("inf")
 BEYOND = np.nextafter(MAX_ABS_TIME, np.inf)
@@ -419,6 +423,8 @@ CASES = [
     case("deepcopy-linear", *same_frames_after(copy.deepcopy, "linear")),
     case("pickle-arap", *same_frames_after(_PICKLE, "arap"), marks=_ARAP_PICKLING),
     case("deepcopy-arap", *same_frames_after(copy.deepcopy, "arap"), marks=_ARAP_PICKLING),
+    case("pickle-keyframes-linear", *same_frames_after(_PICKLE, "keyframes-linear"), marks=_LINEAR_KEYFRAMES),
+    case("deepcopy-keyframes-linear", *same_frames_after(copy.deepcopy, "keyframes-linear"), marks=_LINEAR_KEYFRAMES),
     case("pickle-keyframes", *same_frames_after(_PICKLE, "keyframes"), marks=_ARAP_PICKLING),
     case("deepcopy-keyframes", *same_frames_after(copy.deepcopy, "keyframes"), marks=_ARAP_PICKLING),
 ]

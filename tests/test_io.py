@@ -388,3 +388,12 @@ def test_degenerate_faces_can_be_allowed(tmp_path):
                                    allow_degenerate=True)
     np.testing.assert_array_equal(tgt, w)
     np.testing.assert_array_equal(faces, f)
+
+
+def test_coincident_labels():
+    from warpmorph.io import coincident_labels
+
+    v = np.array([[1.0, 2, 3], [0.0, -0.0, 1], [1.0, 2, 3], [-0.0, 0.0, 1], [1.0, 2, 3 + 1e-15], [5.0, 5, 5]])
+    # numbered by first appearance; -0.0 and 0.0 are one place; a difference of 1e-15 is not
+    np.testing.assert_array_equal(coincident_labels(v), [0, 1, 0, 1, 2, 3])
+    np.testing.assert_array_equal(coincident_labels(v[::-1]), [0, 1, 2, 3, 2, 3])

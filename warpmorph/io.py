@@ -148,64 +148,81 @@ def read_obj(path):
     ------
     MeshError naming the file and line of a malformed entry.
     """
-    vertices, faces, face_lines = [], [], []
+    vertices, faces = [], []  # faces 1-based while reading
+    face_starts, face_line_numbers = [], []  # where each f line's triangles begin, for messages
     try:
         with open(path, encoding="utf-8-sig", errors="replace") as fh:
             for number, line in enumerate(fh, start=1):
                 parts = line.split()
                 if not parts:
                     continue
-                where = f"{path}, line {number}"
                 if parts[0] == "v":
-                    if len(parts) < 4:
-                        raise MeshError(f"{where}: a vertex needs three coordinates")
-                    vertices.append(tuple(_obj_number(where, token) for token in parts[1:4]))
+                    try:
+                        vertices.append((float(parts[1]), float(parts[2]), float(parts[3])))
+                    except (ValueError, IndexError):
+                        raise _bad_vertex(path, number, parts) from None
                 elif parts[0] == "f":
-                    if len(parts) < 4:
-                        raise MeshError(f"{where}: a face needs at least three corners")
-                    corners = [_obj_corner(where, token, len(vertices)) for token in parts[1:]]
-                    fan = [(corners[0], corners[i], corners[i + 1]) for i in range(1, len(corners) - 1)]
-                    faces.extend(fan)
-                    face_lines.extend([number] * len(fan))
+                    try:
+                        corners = [int(token.split("/", 1)[0]) for token in parts[1:]]
+                    except ValueError:
+                        raise _bad_corner(path, number, parts) from None
+                    if len(corners) < 3:
+                        raise MeshError(f"{path}, line {number}: a face needs at least three corners")
+                    if min(corners) <= 0:
+                        corners = [_absolute_index(path, number, c, len(vertices)) for c in corners]
+                    face_starts.append(len(faces))
+                    face_line_numbers.append(number)
+                    first = corners[0]
+                    faces.extend((first, corners[i], corners[i + 1]) for i in range(1, len(corners) - 1))
     except UnicodeError as exc:
         raise MeshError(f"{path}: cannot read as text ({exc})") from None
     if not vertices or not faces:
         raise MeshError(f"{path}: holds no triangle mesh")
-    faces = np.array(faces, dtype=np.int64)
+    faces = np.array(faces, dtype=np.int64) - 1
     beyond = np.flatnonzero((faces >= len(vertices)).any(axis=1))
     if beyond.size:
         j = beyond[0]
+        number = face_line_numbers[np.searchsorted(face_starts, j, side="right") - 1]
         raise MeshError(
-            f"{path}, line {face_lines[j]}: vertex index {int(faces[j].max()) + 1} is beyond the "
+            f"{path}, line {number}: vertex index {int(faces[j].max()) + 1} is beyond the "
             f"{len(vertices)} vertices of the file"
         )
     return np.array(vertices, dtype=np.float64), faces
 
 
-def _obj_number(where, token):
-    try:
-        return float(token)
-    except ValueError:
-        raise MeshError(f"{where}: {token!r} is not a number") from None
+def _bad_vertex(path, number, parts):
+    if len(parts) < 4:
+        return MeshError(f"{path}, line {number}: a vertex needs three coordinates")
+    for token in parts[1:4]:
+        try:
+            float(token)
+        except ValueError:
+            return MeshError(f"{path}, line {number}: {token!r} is not a number")
+    return MeshError(f"{path}, line {number}: cannot read the vertex")  # not reached
 
 
-def _obj_corner(where, token, n_read):
-    """0-based vertex index of one face corner (``v``, ``v/vt``, ``v//vn``, ``v/vt/vn``)."""
-    text = token.split("/", 1)[0]
-    try:
-        index = int(text)
-    except ValueError:
-        raise MeshError(f"{where}: face corner {token!r} does not start with a vertex index") from None
+def _bad_corner(path, number, parts):
+    for token in parts[1:]:
+        try:
+            int(token.split("/", 1)[0])
+        except ValueError:
+            return MeshError(f"{path}, line {number}: face corner {token!r} does not start with a vertex index")
+    return MeshError(f"{path}, line {number}: cannot read the face")  # not reached
+
+
+def _absolute_index(path, number, index, n_read):
+    """The 1-based index of a face corner: positive as given, negative counted
+    back from the ``n_read`` vertices read so far; 0 is refused."""
     if index > 0:
-        return index - 1
+        return index
     if index == 0:
-        raise MeshError(f"{where}: vertex index 0 in face corner {token!r} (OBJ counts vertices from 1)")
+        raise MeshError(f"{path}, line {number}: vertex index 0 in a face (OBJ counts vertices from 1)")
     if -index > n_read:
         raise MeshError(
-            f"{where}: relative vertex index {index} reaches before the first vertex "
+            f"{path}, line {number}: relative vertex index {index} reaches before the first vertex "
             f"(only {n_read} vertices read so far)"
         )
-    return n_read + index
+    return n_read + index + 1
 
 
 def coincident_labels(vertices):
@@ -224,8 +241,11 @@ def coincident_labels(vertices):
     -------
     (n,) int64
     """
-    key = np.asarray(vertices, dtype=np.float64) + 0.0  # turns -0.0 into 0.0
-    _, first, inverse = np.unique(key, axis=0, return_index=True, return_inverse=True)
+    key = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64) + 0.0)  # + 0.0: -0.0 becomes 0.0
+    # one 24-byte word per vertex: equal bytes are equal positions (NaN aside), and sorting
+    # bytes is about 3 times faster than np.unique(axis=0)
+    rows = key.view(np.dtype((np.void, key.dtype.itemsize * 3))).ravel()
+    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
     rank = np.empty(first.size, dtype=np.int64)
     rank[np.argsort(first, kind="stable")] = np.arange(first.size)
     return rank[inverse.ravel()]
