@@ -407,7 +407,11 @@ CASES = [
     case("stl-with-obj", lambda c: wm.load_pair(mesh_file(c, "a.obj", TETRA, TETRA_FACES),
                                                 mesh_file(c, "b.stl", TETRA, TETRA_FACES)),
          raises(wm.MeshError, r"b\.stl is an STL triangle soup", r"a\.obj", "one format")),
+    case("stl-with-missing-obj", lambda c: wm.load_pair(mesh_file(c, "a.stl", TETRA, TETRA_FACES), c.tmp / "b.obj"),
+         raises(wm.MeshError, r"{tmp}/b\.obj: no such file")),
     # writing (issue 10, item 11)
+    case("write-into-a-missing-directory", lambda c: export.write_mesh(c.tmp / "gone" / "f.obj", TETRA, TETRA_FACES),
+         raises(FileNotFoundError, r"No such file or directory: '{tmp}/gone/f\.obj'$")),
     case("full-disk-names-the-file", full_disk_error_names_the_file, returns(named_full_disk_error)),
     case("full-disk-through-the-cli", lambda c: (write_on_a_full_disk_cli(c)),
          exits(2, r"frame_0000\.obj: No space left on device")),

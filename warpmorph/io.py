@@ -321,14 +321,14 @@ def load_pair(source_path, target_path, allow_degenerate=False):
     ------
     MeshError naming the first difference when the files do not conform.
     """
+    src, src_faces = read_mesh_file(source_path)
+    tgt, tgt_faces = read_mesh_file(target_path)
     if is_unindexed(source_path) != is_unindexed(target_path):
         soup, indexed = (source_path, target_path) if is_unindexed(source_path) else (target_path, source_path)
         raise MeshError(
             f"{soup} is an STL triangle soup (no shared vertices) and {indexed} an indexed mesh: their "
             "vertices cannot be matched; save both in one format (OBJ or PLY keep the vertex order)"
         )
-    src, src_faces = read_mesh_file(source_path)
-    tgt, tgt_faces = read_mesh_file(target_path)
     if src.shape[0] != tgt.shape[0]:
         raise MeshError(
             f"{source_path} has {src.shape[0]} vertices but {target_path} has {tgt.shape[0]}: "
