@@ -139,10 +139,13 @@ def stl_pair_with_a_corner_moved(ctx):
     return wm.load_pair(a, b)
 
 
+def _disk_full(fh, data):
+    """In place of export._write_all: the write fails as on a full disk."""
+    raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+
+
 def write_on_a_full_disk(ctx):
-    def full(fh, data):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-    ctx.monkeypatch.setattr(export, "_write_all", full)
+    ctx.monkeypatch.setattr(export, "_write_all", _disk_full)
     export.write_mesh(ctx.tmp / "frame_0003.obj", TETRA, TETRA_FACES)
 
 
@@ -152,6 +155,28 @@ def full_disk_error_names_the_file(ctx):
     except OSError as exc:
         return exc
     raise AssertionError("no error on a full disk")
+
+
+def write_on_a_full_disk_cli(ctx):
+    a = mesh_file(ctx, "a.obj", TETRA, TETRA_FACES)
+    b = mesh_file(ctx, "b.obj", _target(TETRA), TETRA_FACES)
+    ctx.monkeypatch.setattr(export, "_write_all", _disk_full)
+    return ctx.cli("morph", a, b, "--out", ctx.tmp / "out", "--frames", 2, "-q")
+
+
+def morph_stl_pair_with_the_cli(ctx):
+    a = mesh_file(ctx, "a.stl", TETRA, TETRA_FACES)
+    b = mesh_file(ctx, "b.stl", _target(TETRA), TETRA_FACES)
+    code, err = ctx.cli("morph", a, b, "--out", ctx.tmp / "out", "--frames", 3, "-q")
+    assert code == 0, err
+    return [trimesh.load(ctx.tmp / "out" / f"frame_000{k}.obj", process=False) for k in range(3)]
+
+
+def frames_on_the_merged_tetrahedron(frames):
+    # 4 vertices, 4 faces (not a soup of 12 corners); the last frame is the target to OBJ precision
+    assert [(len(m.vertices), len(m.faces)) for m in frames] == [(4, 4)] * 3
+    last = frames[-1]
+    np.testing.assert_allclose(np.asarray(last.vertices)[last.faces], _target(TETRA)[TETRA_FACES], atol=1e-6)
 
 
 # -- expectations ----------------------------------------------------------------------------
@@ -382,6 +407,14 @@ CASES = [
          lambda c: wm.load_mesh(text_file(c, "corner.obj", "v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 x/1 3\n")),
          raises(wm.MeshError, r"corner\.obj, line 4", "'x/1'", "vertex index")),
     # files in general
+    case("obj-faces-differ", lambda c: wm.load_pair(text_file(c, "a.obj", _OBJ_TETRA),
+                                                    text_file(c, "b.obj", _OBJ_TETRA.replace("f 1 2 4", "f 2 1 4"))),
+         raises(wm.MeshError, r"face 1 differs", r"a\.obj", r"b\.obj", "do not conform")),
+    case("obj-vertex-counts-differ", lambda c: wm.load_pair(text_file(c, "a.obj", _OBJ_TETRA),
+                                                            text_file(c, "b.obj", "v 2 2 2\n" + _OBJ_TETRA)),
+         raises(wm.MeshError, r"a\.obj has 4 vertices but \S*b\.obj has 5", "do not conform")),
+    case("ply-garbage", lambda c: wm.load_mesh(text_file(c, "junk.ply", b"ply\nformat nonsense\n")),
+         raises(wm.MeshError, r"{tmp}/junk\.ply")),
     case("missing-file", lambda c: wm.load_mesh(c.tmp / "missing.obj"),
          raises(wm.MeshError, r"{tmp}/missing\.obj: no such file")),
     case("directory-for-a-file", lambda c: wm.load_mesh(c.tmp), raises(wm.MeshError, r"{tmp}: is a directory")),
@@ -413,9 +446,10 @@ CASES = [
     case("write-into-a-missing-directory", lambda c: export.write_mesh(c.tmp / "gone" / "f.obj", TETRA, TETRA_FACES),
          raises(FileNotFoundError, r"No such file or directory: '{tmp}/gone/f\.obj'$")),
     case("full-disk-names-the-file", full_disk_error_names_the_file, returns(named_full_disk_error)),
-    case("full-disk-through-the-cli", lambda c: (write_on_a_full_disk_cli(c)),
+    case("full-disk-through-the-cli", write_on_a_full_disk_cli,
          exits(2, r"frame_0000\.obj: No space left on device")),
     # command line: library errors come out as one line naming the file
+    case("cli-morph-stl-pair", morph_stl_pair_with_the_cli, returns(frames_on_the_merged_tetrahedron)),
     case("cli-info-truncated-stl", lambda c: c.cli("info", truncated_stl(c, 150), truncated_stl(c, 150)),
          exits(2, r"^warpmorph: error: ", r"cut\.stl", "truncated", absent=("charset_normalizer",))),
     case("cli-morph-huge-t", lambda c: c.cli("morph", mesh_file(c, "a.obj", TETRA, TETRA_FACES),
@@ -432,15 +466,6 @@ CASES = [
     case("pickle-keyframes", *same_frames_after(_PICKLE, "keyframes"), marks=_ARAP_PICKLING),
     case("deepcopy-keyframes", *same_frames_after(copy.deepcopy, "keyframes"), marks=_ARAP_PICKLING),
 ]
-
-
-def write_on_a_full_disk_cli(ctx):
-    def full(fh, data):
-        raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
-    a = mesh_file(ctx, "a.obj", TETRA, TETRA_FACES)
-    b = mesh_file(ctx, "b.obj", _target(TETRA), TETRA_FACES)
-    ctx.monkeypatch.setattr(export, "_write_all", full)
-    return ctx.cli("morph", a, b, "--out", ctx.tmp / "out", "--frames", 2, "-q")
 
 
 @pytest.mark.parametrize("action, expect", CASES)
