@@ -450,7 +450,7 @@ def test_nan_names_the_frame_and_the_vertex(tmp_path):
 
 def test_a_missing_folder_is_an_os_error_naming_it(tmp_path):
     vertices, faces = small_mesh()
-    with pytest.raises(FileNotFoundError, match="does not exist"):
+    with pytest.raises(FileNotFoundError, match="No such file or directory"):
         write_animation(tmp_path / "no" / "a.glb", random_frames(2, vertices), faces, [0, 1])
 
 

@@ -37,7 +37,6 @@ def test_reference_arap_is_a_morph_and_its_batch_matches_its_frames():
     assert ref.batch([]).shape == (0, len(src), 3)
 
 
-@pytest.mark.xfail(strict=True, reason="ARAPMorph.n_vertices is added with the lead's arap.py changes (issue 12)")
 def test_arap_morph_is_a_morph():
     src, tgt, faces = bent_bar()
     check_morph(wm.ARAPMorph(src, tgt, faces), len(src), faces)

@@ -74,45 +74,27 @@ def _write_all(fh, data):
 
 
 def atomic_write_bytes(path, data):
-    """Write ``data`` to ``path`` all or nothing.
-
-    The bytes go to a temporary file next to ``path``, are flushed and
-    fsync'd, then the file is renamed onto ``path`` (``os.replace``, atomic on
-    POSIX and Windows). On any failure, interruption included, the temporary
-    file is removed and ``path`` is left as it was.
+    """Write ``data`` to ``path`` all or nothing (see :func:`atomic_output`).
 
     Parameters
     ----------
     path : str or os.PathLike
     data : bytes
     """
-    path = os.fspath(path)
-    directory, name = os.path.split(os.path.abspath(path))
-    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=".tmp", dir=directory)
-    try:
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
-        with os.fdopen(fd, "wb") as fh:
+    with atomic_output(path) as tmp:
+        with open(tmp, "wb") as fh:
             _write_all(fh, data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
 
 
 @contextlib.contextmanager
 def atomic_output(path, suffix=".tmp"):
     """A temporary file next to ``path`` that becomes ``path`` when the block ends cleanly.
 
-    For writers that stream to a file of their own, or need a path (USD):
-    write the whole file to the yielded path inside the ``with`` block. On a
-    clean exit the file is fsync'd and renamed onto ``path`` (``os.replace``);
-    on any exception, interruption included, the temporary file is removed and
-    ``path`` is left as it was. Same rules as :func:`atomic_write_bytes`.
+    Write the whole file to the yielded path inside the ``with`` block (a
+    writer that streams, or needs a path, as USD does). On a clean exit the
+    file is fsync'd and renamed onto ``path`` (``os.replace``, atomic on POSIX
+    and Windows); on any exception, interruption included, the temporary file
+    is removed and ``path`` is left as it was.
 
     Parameters
     ----------
@@ -123,12 +105,19 @@ def atomic_output(path, suffix=".tmp"):
     Yields
     ------
     str, the temporary path (an empty file, already created)
+
+    Raises
+    ------
+    OSError with ``filename`` set to ``path`` (a full disk, no permission, a
+    missing directory, ...), its ``errno`` kept: the message names the file
+    that could not be written, not the temporary one.
     """
     path = os.fspath(path)
     directory, name = os.path.split(os.path.abspath(path))
-    if not os.path.isdir(directory):
-        raise FileNotFoundError(f"cannot write {path}: folder {directory} does not exist")
-    fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=suffix, dir=directory)
+    try:
+        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=suffix, dir=directory)
+    except OSError as exc:
+        raise _naming(exc, path) from exc
     os.close(fd)
     try:
         yield tmp
@@ -136,12 +125,24 @@ def atomic_output(path, suffix=".tmp"):
         with open(tmp, "r+b") as fh:  # r+: Windows fsyncs only descriptors open for writing
             os.fsync(fh.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError):
+            raise _naming(exc, path) from exc
         raise
+
+
+def _naming(exc, path):
+    """An OSError like ``exc`` (same type and errno) whose message names ``path``:
+    ``[Errno 28] No space left on device: 'out/frame_0003.obj'``."""
+    strerror = exc.strerror or str(exc) or type(exc).__name__
+    try:
+        return type(exc)(exc.errno, strerror, path)
+    except TypeError:  # an OSError subclass with another constructor
+        return OSError(exc.errno, strerror, path)
 
 
 def write_mesh(path, vertices, faces, file_format=None, comment=None):
