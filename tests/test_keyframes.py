@@ -153,3 +153,34 @@ def test_bad_times_are_refused(morph):
         morph(np.inf)
     with pytest.raises(ValueError):
         morph.batch([0.0, np.nan])
+
+
+@pytest.mark.parametrize("timing", ["linear", "ease"])
+def test_linear_method_blends_neighbouring_keys(poses, timing):
+    P, F = poses
+    m = wm.KeyframeMorph(P, F, times=TIMES, timing=timing, method="linear")
+    assert m.method == "linear" and m.n_vertices == P[0].shape[0]
+    np.testing.assert_array_equal(m.faces, F)
+    for i in range(3):
+        for u in (0.0, 0.3, 0.9):
+            s = 6 * u**5 - 15 * u**4 + 10 * u**3 if timing == "ease" else u
+            t = TIMES[i] + u * (TIMES[i + 1] - TIMES[i])
+            np.testing.assert_allclose(m(t), (1 - s) * P[i] + s * P[i + 1], atol=1e-12)
+    np.testing.assert_array_equal(m.batch([-5.0, 9.0]), np.stack([P[0], P[-1]]))  # held outside the keys
+    np.testing.assert_array_equal(m.batch(TIMES), np.stack(P))
+
+
+def test_arap_keyframes_report_their_size(poses):
+    P, F = poses
+    m = wm.KeyframeMorph(P[:2], F)
+    assert m.method == "arap" and m.n_vertices == P[0].shape[0] and m.faces.shape == F.shape
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [({"method": "spline"}, "method must be one of"), ({"method": "linear", "anchor": 3}, "anchor.*method='linear'")],
+)
+def test_bad_method_options_are_refused(poses, kwargs, match):
+    P, F = poses
+    with pytest.raises(ValueError, match=match):
+        wm.KeyframeMorph(P, F, **kwargs)

@@ -1,21 +1,24 @@
-"""Keyframe sequences: piecewise ARAP through K >= 2 conforming poses."""
+"""Keyframe sequences: piecewise ARAP (or linear) through K >= 2 conforming poses."""
 
 import numpy as np
 
 from .arap import ARAPMorph
 from .errors import MeshError
+from .linear import LinearMorph
 from .mesh_checks import check_faces, check_points, check_time, check_times
 
 TIMINGS = ("linear", "ease")
+METHODS = ("arap", "linear")
 
 
 class KeyframeMorph:
-    """As-rigid-as-possible animation through a sequence of conforming poses.
+    """Animation through a sequence of conforming poses, ARAP or linear.
 
-    Between neighbouring keys ``i`` and ``i + 1`` the frame is the ARAP morph
-    of that pair (one :class:`ARAPMorph` per segment, set up and factorised
-    once) at the segment's local time ``s`` in [0, 1]; at every key time the
-    frame is that key's pose exactly.
+    Between neighbouring keys ``i`` and ``i + 1`` the frame is the morph of
+    that pair (``method="arap"``: one :class:`ARAPMorph` per segment, set up
+    and factorised once; ``"linear"``: one :class:`LinearMorph`, every vertex
+    on the straight line between the two keys) at the segment's local time
+    ``s`` in [0, 1]; at every key time the frame is that key's pose exactly.
 
     Parameters
     ----------
@@ -32,8 +35,10 @@ class KeyframeMorph:
         into each key and out again. (No change of timing alone can do
         better: the two segments meeting at a key generally leave it in
         different directions, so any velocity that is continuous there is zero.)
+    method : "arap" (default) or "linear", the morph of each segment
     **arap_options : passed to every segment's :class:`ARAPMorph` (anchor,
-        device, system, area_weighted, consistent_rotations)
+        device, system, area_weighted, consistent_rotations); none are
+        accepted with ``method="linear"``
 
     Times before the first key hold the first pose, times after the last hold
     the last.
@@ -41,10 +46,13 @@ class KeyframeMorph:
     Attributes
     ----------
     times : (K,) float64
-    segments : list of K - 1 :class:`ARAPMorph`
+    method : str
+    faces : (f, 3) int32
+    n_vertices : int
+    segments : list of K - 1 :class:`ARAPMorph` (or :class:`LinearMorph`)
     """
 
-    def __init__(self, poses, faces, times=None, timing="linear", **arap_options):
+    def __init__(self, poses, faces, times=None, timing="linear", method="arap", **arap_options):
         if isinstance(poses, np.ndarray) and poses.ndim == 3:
             poses = list(poses)
         if not isinstance(poses, (list, tuple)):
@@ -53,7 +61,12 @@ class KeyframeMorph:
             raise ValueError(f"a keyframe morph needs at least 2 poses, got {len(poses)}")
         if timing not in TIMINGS:
             raise ValueError(f"timing must be one of {TIMINGS}, got {timing!r}")
+        if method not in METHODS:
+            raise ValueError(f"method must be one of {METHODS}, got {method!r}")
+        if method == "linear" and arap_options:
+            raise ValueError(f"ARAP options {sorted(arap_options)} do not apply to method='linear'")
         self.timing = timing
+        self.method = method
         self.poses = [check_points(p, f"key {i}") for i, p in enumerate(poses)]
         n = self.poses[0].shape[0]
         for i, p in enumerate(self.poses):
@@ -65,9 +78,12 @@ class KeyframeMorph:
         k = len(self.poses)
         self.times = self._check_key_times(times, k)
 
-        self.segments = [
-            ARAPMorph(self.poses[i], self.poses[i + 1], self.faces, **arap_options) for i in range(k - 1)
-        ]
+        if method == "arap":
+            self.segments = [
+                ARAPMorph(self.poses[i], self.poses[i + 1], self.faces, **arap_options) for i in range(k - 1)
+            ]
+        else:
+            self.segments = [LinearMorph(self.poses[i], self.poses[i + 1], self.faces) for i in range(k - 1)]
 
     @staticmethod
     def _check_key_times(times, k):
@@ -122,4 +138,10 @@ class KeyframeMorph:
 
     @property
     def n_keys(self):
+        """Number of key poses, K."""
         return len(self.poses)
+
+    @property
+    def n_vertices(self):
+        """Vertices of every pose (and frame), n."""
+        return self.poses[0].shape[0]
