@@ -1,11 +1,10 @@
 """warpmorph: linear and as-rigid-as-possible morphs between conforming
 triangle meshes, with the per-face work in NVIDIA Warp kernels."""
 
+import importlib as _importlib
 import importlib.util as _importlib_util
 import os as _os
 import sys as _sys
-
-from .runtime import init_warp
 
 
 def _kernels_from_source_tree():
@@ -25,22 +24,35 @@ def _kernels_from_source_tree():
 
 
 _kernels_from_source_tree()
-init_warp()
-
-from .arap import ARAPMorph  # noqa: E402
-from .errors import InvertedFacesWarning, MeshError  # noqa: E402
-from .io import load_mesh, load_pair  # noqa: E402
-from .keyframes import KeyframeMorph  # noqa: E402
-from .linear import LinearMorph  # noqa: E402
 
 __version__ = "0.1.0"
 
-__all__ = [
-    "ARAPMorph",
-    "InvertedFacesWarning",
-    "KeyframeMorph",
-    "LinearMorph",
-    "MeshError",
-    "load_mesh",
-    "load_pair",
-]
+#: Public name -> the module that defines it. They are imported on first use
+#: (PEP 562), so ``import warpmorph`` stays light and the ``warpmorph`` command
+#: can set up its signal handling before Warp and trimesh load (about 2 s).
+#: Warp is initialised (quietly, kernel cache from ``$WARPMORPH_KERNEL_CACHE``)
+#: when ``warpmorph.runtime`` is first imported, before any kernel runs.
+_PUBLIC = {
+    "ARAPMorph": "arap",
+    "InvertedFacesWarning": "errors",
+    "KeyframeMorph": "keyframes",
+    "LinearMorph": "linear",
+    "MeshError": "errors",
+    "load_mesh": "io",
+    "load_pair": "io",
+}
+
+__all__ = sorted(_PUBLIC)
+
+
+def __getattr__(name):
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
+    value = getattr(_importlib.import_module(f"{__name__}.{module}"), name)
+    globals()[name] = value
+    return value
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_PUBLIC))

@@ -6,7 +6,7 @@ import numpy as np
 import trimesh
 
 from .errors import MeshError
-from .mesh_checks import check_pair
+from .mesh_checks import check_faces, check_pair, check_points
 
 #: File extensions trimesh can read (OBJ, PLY, OFF, STL, GLB and more).
 READABLE = tuple(sorted(trimesh.available_formats()))
@@ -25,6 +25,8 @@ def load_mesh(path):
     MeshError if the file is missing, unreadable or holds no triangles.
     """
     path = os.fspath(path)
+    if os.path.isdir(path):
+        raise MeshError(f"{path}: is a directory, not a mesh file")
     if not os.path.isfile(path):
         raise MeshError(f"{path}: no such file")
     if path.lower().endswith(".obj"):
@@ -89,8 +91,15 @@ def read_obj(path):
     return np.array(vertices, dtype=np.float64), np.array(faces, dtype=np.int64)
 
 
-def load_pair(source_path, target_path):
+def load_pair(source_path, target_path, allow_degenerate=False):
     """Read two conforming meshes (same faces, same vertex order).
+
+    Parameters
+    ----------
+    source_path, target_path : str or os.PathLike
+    allow_degenerate : bool, return meshes with zero-area or collinear faces
+        too (``warpmorph info`` reports them); by default they are refused,
+        since no morph can use them
 
     Returns
     -------
@@ -121,4 +130,6 @@ def load_pair(source_path, target_path):
             f"face {j} differs: {src_faces[j].tolist()} in {source_path}, {tgt_faces[j].tolist()} in "
             f"{target_path} ({differ.size} faces differ): the meshes do not conform"
         )
+    if allow_degenerate:
+        return check_points(src, "source"), check_points(tgt, "target"), check_faces(src_faces, src.shape[0])
     return check_pair(src, tgt, src_faces)
