@@ -1,6 +1,5 @@
 """The warpmorph command end to end, in temporary directories, on a small bent bar."""
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -154,12 +153,9 @@ def test_three_files_go_through_the_middle_key(pair, tmp_path, capsys):
     out = tmp_path / "arap3"
     code, _, err = _run(capsys, "morph", pair["src"], pair["mid"], pair["tgt"], "--frames", 3,
                         "--out", out, "--device", "cpu")
-    if importlib.util.find_spec("warpmorph.keyframes") is None:
-        _assert_error(code, err, "more than two")
-    else:
-        assert code == 0, err
-        for k, e in enumerate([V, T, W]):
-            assert np.allclose(_load(out / f"frame_{k:04d}.obj")[0], e, atol=1e-6)
+    assert code == 0, err
+    for k, e in enumerate([V, T, W]):
+        assert np.allclose(_load(out / f"frame_{k:04d}.obj")[0], e, atol=1e-6)
 
 
 def _fail_on_third_write(monkeypatch, exc):

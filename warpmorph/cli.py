@@ -704,7 +704,6 @@ def cmd_render(args):
 
     methods = ("linear", "arap") if args.method == "both" else (args.method,)
     _check_method_options(args)
-    render.parse_axis(args.up)  # fail on a bad --up before the work
     if os.path.splitext(args.out)[1].lower() == ".png" and args.t is None and args.frames is None:
         import numpy as np
 
@@ -713,6 +712,7 @@ def cmd_render(args):
     else:
         times = _times(args, DEFAULT_GIF_FRAMES, _key_range(args))
     ext, height = _check_picture(args, times, methods)
+    render.parse_axis(args.up)  # fail on a bad --up before the work
     camera = {"up": args.up, "azimuth": args.azimuth, "elevation": args.elevation}
     poses, faces = load_poses(args.meshes)
     if "arap" in methods:

@@ -21,6 +21,8 @@ import trimesh
 FORMATS = ("obj", "ply", "glb")
 
 _FRAME_NAME = re.compile(r"^frame_(\d{4,})\.(obj|ply|glb)$")
+# what atomic_write_bytes names a frame while writing it: .frame_0003.obj.<random>.tmp
+_FRAME_TEMP_NAME = re.compile(r"^\.frame_(\d{4,})\.(obj|ply|glb)\.[A-Za-z0-9_]+\.tmp$")
 
 
 def check_format(file_format):
@@ -133,6 +135,16 @@ def existing_frames(directory):
     return sorted(n for n in names if _FRAME_NAME.match(n))
 
 
+def leftover_temporary_frames(directory):
+    """Names of temporary frame files (``.frame_NNNN.obj.XXXX.tmp``) that a
+    killed run left in ``directory``, sorted."""
+    try:
+        names = os.listdir(directory)
+    except FileNotFoundError:
+        return []
+    return sorted(n for n in names if _FRAME_TEMP_NAME.match(n))
+
+
 def check_directory(directory, force=False):
     """Raise FileExistsError if ``directory`` may not receive frames (see :func:`prepare_directory`); no side effects."""
     directory = os.fspath(directory)
@@ -147,8 +159,9 @@ def prepare_directory(directory, force=False):
 
     Creates it (and its parents) when missing. A non-empty directory is
     refused unless ``force``; with ``force``, frame files of an earlier run
-    (``frame_NNNN.obj|ply|glb``) are removed, so the directory holds one
-    animation, and any other file is left alone.
+    (``frame_NNNN.obj|ply|glb``) and the temporary frame files a killed run
+    left (``.frame_NNNN.obj.XXXX.tmp``) are removed, so the directory holds
+    one animation, and any other file is left alone.
 
     Raises
     ------
@@ -157,7 +170,7 @@ def prepare_directory(directory, force=False):
     directory = os.fspath(directory)
     check_directory(directory, force)
     os.makedirs(directory, exist_ok=True)
-    for name in existing_frames(directory):
+    for name in existing_frames(directory) + leftover_temporary_frames(directory):
         os.unlink(os.path.join(directory, name))
 
 
