@@ -297,7 +297,8 @@ def test_force_removes_temporary_files_a_killed_run_left(meshes, tmp_path, capsy
 
 def test_compiling_is_announced_and_not_counted(meshes, tmp_path, capsys, monkeypatch):
     real = runtime.load_kernels
-    pause = cli.COMPILE_NOTE_AFTER_S + 0.5
+    monkeypatch.setattr(cli, "COMPILE_NOTE_AFTER_S", 0.2)
+    pause = 0.6
 
     def slow_first_load(device=None):  # what a cold kernel cache looks like from the command
         import time

@@ -607,17 +607,22 @@ def _output_kind(args):
     if suffix in ANIMATION_SUFFIXES and not args.out.endswith(("/", os.sep)):
         fmt = ANIMATION_SUFFIXES[suffix]
         if args.format is not None and args.format != fmt:
+            fix = (f"for one {args.format} file per frame give --out a directory" if args.format in FRAME_FORMATS
+                   else f"end --out in {_suffixes(args.format)} for a {args.format} file")
             raise ValueError(f"--out {args.out} names one {fmt} animation file (by its suffix) but --format is "
-                             f"{args.format}; for one {args.format} file per frame give --out a directory")
+                             f"{args.format}; {fix}")
         return "animation", fmt
     fmt = args.format or "obj"
     if fmt not in FRAME_FORMATS:
-        raise ValueError(f"--format {fmt} writes one animation file: give --out a name ending in "
-                         f"{' or '.join(s for s, f in ANIMATION_SUFFIXES.items() if f == fmt)}")
+        raise ValueError(f"--format {fmt} writes one animation file: give --out a name ending in {_suffixes(fmt)}")
     if args.fps is not None:
         raise ValueError("--fps applies to an animation file (--out FILE.glb, .usd or .npz), "
                          "not to one file per frame")
     return "frames", fmt
+
+
+def _suffixes(fmt):
+    return " or ".join(s for s, f in ANIMATION_SUFFIXES.items() if f == fmt)
 
 
 def _check_animation_path(path, fmt, force):
