@@ -150,3 +150,17 @@ def test_handlers_are_restored_after_a_run(pair, tmp_path, capsys):
     before = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM, signal.SIGHUP)}
     assert cli.main(["morph", *pair, "--frames", 1, "--out", str(tmp_path / "o"), "--method", "linear"]) == 0
     assert {s: signal.getsignal(s) for s in before} == before
+
+
+@pytest.mark.slow
+def test_first_run_on_a_cold_kernel_cache(pair, tmp_path):
+    env = dict(os.environ, WARPMORPH_KERNEL_CACHE=str(tmp_path / "empty-cache"))
+    run = subprocess.run([sys.executable, "-m", "warpmorph", "morph", *pair, "--frames", "3", "--out",
+                          str(tmp_path / "o"), "--device", "cpu"], capture_output=True, text=True, env=env,
+                         cwd=tmp_path, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert "warpmorph: compiling kernels, once" in run.stderr
+    summary = run.stdout.strip().splitlines()[-1]
+    compiled = float(summary.split("not counted: ")[1].split(" s")[0])
+    setup = float(summary.split("setup ")[1].split(" s")[0])
+    assert compiled > 1.0 and setup < 0.5 * compiled
