@@ -396,3 +396,17 @@ def test_info_caps_the_holes_of_an_open_mesh(tmp_path, capsys):
     # a uniform scale: linear keeps edges on their blended lengths
     row = next(ln.split() for ln in out.splitlines() if ln.strip().startswith("linear"))
     assert float(row[5]) < 1e-9 and row[6] == "%"  # max edge error, percent
+
+
+def test_info_keeps_sentences_out_of_the_table(pair, tmp_path, capsys):
+    # two vertices on one spot in both meshes: an edge of zero length, no edge error for it
+    F = pair["F"]
+    a, b, _ = F[0]
+    V, W = pair["V"].copy(), pair["W"].copy()
+    V[b], W[b] = V[a], W[a]
+    src, tgt = _write_obj(tmp_path / "a.obj", V, F), _write_obj(tmp_path / "b.obj", W, F)
+    code, out, err = _run(capsys, "info", src, tgt, "--device", "cpu")
+    assert code == 0, err
+    row = next(ln for ln in out.splitlines() if ln.strip().startswith("linear"))
+    assert row.split()[1:4] == ["n/a", "n/a", "n/a"]
+    assert any(ln.strip().startswith("n/a: linear: ") and "rest length" in ln for ln in out.splitlines())

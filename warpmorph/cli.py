@@ -243,9 +243,9 @@ def _add_times(p, what, default_help):
                        help=f"number of {what}, t evenly spaced from the first key time to the last "
                             f"(0 to 1 unless --times) inclusive; N = 1 gives the first ({default_help})")
     group.add_argument("--t", type=parse_times, default=None, metavar="T1,T2,...",
-                       help=f"exactly these times instead of --frames, e.g. 0.25,0.5 or --t -0.5,0,1 "
-                            f"(two meshes: t outside [0, 1] goes on past the source or target; "
-                            f"a key sequence holds its end poses)")
+                       help="exactly these times instead of --frames, e.g. 0.25,0.5 or --t -0.5,0,1 "
+                            "(two meshes: t outside [0, 1] goes on past the source or target; "
+                            "a key sequence holds its end poses)")
 
 
 def _add_keys(p):
@@ -746,7 +746,7 @@ def cmd_render(args):
 
 def _demo_directory_ok(out):
     """True when ``out`` is missing, empty, or holds only an earlier demo's output."""
-    from .export import existing_frames
+    from .export import existing_frames, leftover_temporary_frames
 
     if not os.path.exists(out):
         return True
@@ -757,7 +757,7 @@ def _demo_directory_ok(out):
         if name == DEMO_GIF_NAME and os.path.isfile(full):
             continue
         if name == DEMO_FRAMES_DIR and os.path.isdir(full):
-            if set(os.listdir(full)) <= set(existing_frames(full)):
+            if set(os.listdir(full)) <= set(existing_frames(full) + leftover_temporary_frames(full)):
                 continue
         return False
     return True
@@ -820,6 +820,16 @@ def _listing(indices, limit=10):
     return f"{len(indices)}, first: {shown}" + (" ..." if len(indices) > limit else "")
 
 
+def _capped_volume(points, faces):
+    """Enclosed volume with holes capped, or None where it has none (see quality.enclosed_volume)."""
+    from .quality import enclosed_volume
+
+    try:
+        return enclosed_volume(points, faces, cap_holes=True)
+    except ValueError:
+        return None
+
+
 def cmd_info(args):
     """``warpmorph info``: checks and quality numbers."""
     import numpy as np
@@ -840,8 +850,8 @@ def cmd_info(args):
     _print(f"faces:       {faces.shape[0]}")
     _, n_components = face_components(faces, src.shape[0])
     _print(f"components:  {n_components}")
-    ends = [frame_quality(p, src, tgt, faces, t0) for p, t0 in ((src, 0.0), (tgt, 1.0))]
-    has_volume = ends[0]["volume"] is not None
+    end_volumes = [_capped_volume(p, faces) for p in (src, tgt)]
+    has_volume = end_volumes[0] is not None
     if is_closed(faces):
         _print("closed:      yes")
     elif has_volume:
@@ -876,7 +886,7 @@ def cmd_info(args):
     else:
         _print("inverted faces, rotations: not available (ARAP cannot be built)")
 
-    rows = [("linear", (1.0 - t) * src + t * tgt)]
+    rows = [("linear", (1.0 - t) * src + t * tgt)]  # LinearMorph's frame; it would refuse degenerate faces
     if arap is not None:
         rows.append(("arap", arap(t)))
     _print()
@@ -888,7 +898,7 @@ def cmd_info(args):
     _print(header)
     blend_volume = None
     if has_volume:
-        blend_volume = (1.0 - t) * ends[0]["volume"] + t * ends[1]["volume"]
+        blend_volume = (1.0 - t) * end_volumes[0] + t * end_volumes[1]
     notes = []
     for name, frame in rows:
         try:
@@ -904,7 +914,7 @@ def cmd_info(args):
             line += f"{q['volume']:>14.6g}{100 * change:>+9.2f}%"
         _print(line)
     if has_volume:
-        _print(f"  (volume: source {ends[0]['volume']:.6g}, target {ends[1]['volume']:.6g}, "
+        _print(f"  (volume: source {end_volumes[0]:.6g}, target {end_volumes[1]:.6g}, "
                f"blend {blend_volume:.6g}; cubic units of the files)")
     for note in notes:
         _print(f"  n/a: {note}")
