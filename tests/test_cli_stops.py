@@ -14,7 +14,7 @@ import sys
 import pytest
 import trimesh
 
-from warpmorph import cli, shapes
+from warpmorph import cli, shapes, stops
 
 # argv: HOOK SIGNAL warpmorph-args...; HOOK is "write:K" (the K-th low-level
 # frame write) or "import:NAME" (when module NAME is looked up).
@@ -138,7 +138,7 @@ def test_an_ignored_signal_stays_ignored():
     # nohup and background jobs ignore SIGHUP / SIGINT: the command must not undo that
     previous = signal.signal(signal.SIGHUP, signal.SIG_IGN)
     try:
-        with cli._StopSignals():
+        with stops.StopSignals():
             assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN
             assert signal.getsignal(signal.SIGTERM) is not signal.SIG_DFL
         assert signal.getsignal(signal.SIGHUP) is signal.SIG_IGN

@@ -26,13 +26,12 @@ import warnings
 
 from . import __version__
 from .errors import InvertedFacesWarning, MeshError
+from .stops import EXIT_PIPE_CLOSED, StdoutClosed, Stopped, StopSignals, print_line, stdout_to_devnull, stop_message
 
 # numpy, Warp, trimesh and the morph modules are imported once the signal
 # handlers are in place (see main): together they take about 2 s to load.
 
 EXIT_ERROR = 2
-EXIT_PIPE_CLOSED = 128 + 13  # SIGPIPE
-STOP_SIGNALS = ("SIGINT", "SIGTERM", "SIGHUP")
 
 DEFAULT_GIF_FRAMES = 24
 DEFAULT_STRIP_TIMES = (0.0, 0.25, 0.5, 0.75, 1.0)
@@ -59,81 +58,12 @@ MAX_PICTURE_PIXELS = 200_000_000
 COMPILE_NOTE_AFTER_S = 1.0
 
 
-# -- stopping: signals and a closed stdout ---------------------------------
-
-
-class Stopped(BaseException):
-    """SIGTERM or SIGHUP asked the command to stop (SIGINT raises KeyboardInterrupt).
-
-    A BaseException, like KeyboardInterrupt, so that ``except Exception`` in
-    a library lets it through while ``finally`` blocks and the atomic writers
-    still clean up.
-    """
-
-    def __init__(self, signum):
-        super().__init__(signum)
-        self.signum = signum
-
-
-class StdoutClosed(Exception):
-    """The reader of stdout went away (a closed pipe)."""
-
-
-class _StopSignals:
-    """Turn SIGINT, SIGTERM and SIGHUP into exceptions while the command runs.
-
-    Each signal is also remembered, because some libraries swallow the
-    exception (trimesh's optional imports catch BaseException): :meth:`check`
-    raises it again. A signal that was ignored when the command started
-    (``nohup``, a background job) stays ignored. Outside the main thread
-    nothing is installed.
-    """
-
-    def __init__(self):
-        self.received = None
-        self._previous = {}
-
-    def __enter__(self):
-        if threading.current_thread() is threading.main_thread():
-            for name in STOP_SIGNALS:
-                signum = getattr(signal, name, None)  # no SIGHUP on Windows
-                if signum is not None and signal.getsignal(signum) is not signal.SIG_IGN:
-                    self._previous[signum] = signal.signal(signum, self._handle)
-        return self
-
-    def __exit__(self, *exc_info):
-        for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
-        self._previous.clear()
-        return False
-
-    def _handle(self, signum, frame):
-        if self.received is None:
-            self.received = signum
-        if signum == signal.SIGINT:
-            raise KeyboardInterrupt
-        raise Stopped(signum)
-
-    def check(self):
-        """Raise the stop a library swallowed, if any."""
-        if self.received is not None:
-            raise Stopped(self.received)
-
-
-_stop = _StopSignals()
-
-
-def _print(*parts, file=None):
-    """print, flushed; a closed stdout becomes :class:`StdoutClosed`."""
-    try:
-        print(*parts, file=file or sys.stdout, flush=True)
-    except BrokenPipeError:
-        raise StdoutClosed from None
+_stop = StopSignals()
 
 
 def _say(args, *parts):
     if not getattr(args, "quiet", False):
-        _print(*parts)
+        print_line(*parts)
 
 
 def _warn(message):
@@ -843,28 +773,28 @@ def cmd_info(args):
     path_a, path_b = args.meshes
     src, tgt, faces = load_pair(path_a, path_b, allow_degenerate=True)  # degenerate faces are reported here
     t = args.t
-    _print(f"source:      {path_a}")
-    _print(f"target:      {path_b}")
-    _print("conform:     yes (same faces, same vertex order)")
-    _print(f"vertices:    {src.shape[0]}")
-    _print(f"faces:       {faces.shape[0]}")
+    print_line(f"source:      {path_a}")
+    print_line(f"target:      {path_b}")
+    print_line("conform:     yes (same faces, same vertex order)")
+    print_line(f"vertices:    {src.shape[0]}")
+    print_line(f"faces:       {faces.shape[0]}")
     _, n_components = face_components(faces, src.shape[0])
-    _print(f"components:  {n_components}")
+    print_line(f"components:  {n_components}")
     end_volumes = [_capped_volume(p, faces) for p in (src, tgt)]
     has_volume = end_volumes[0] is not None
     if is_closed(faces):
-        _print("closed:      yes")
+        print_line("closed:      yes")
     elif has_volume:
         holes = hole_count(faces)
-        _print(f"closed:      no, {holes} hole{'s' * (holes != 1)} ({len(boundary_edges(faces))} boundary edges); "
+        print_line(f"closed:      no, {holes} hole{'s' * (holes != 1)} ({len(boundary_edges(faces))} boundary edges); "
                f"volumes below cap each hole with a fan from the mean of its boundary vertices")
     else:
-        _print("closed:      no (inconsistent orientation or non-manifold edges: no enclosed volume)")
+        print_line("closed:      no (inconsistent orientation or non-manifold edges: no enclosed volume)")
     degenerate = 0
     for name, pts in (("source", src), ("target", tgt)):
         bad = degenerate_faces(pts, faces)
         degenerate += bad.size
-        _print(f"degenerate faces ({name}): {_listing(bad)}")
+        print_line(f"degenerate faces ({name}): {_listing(bad)}")
 
     arap = None
     arap_note = None
@@ -878,24 +808,24 @@ def cmd_info(args):
         arap_note = "ARAP cannot morph zero-area or collinear faces"
     if arap is not None:
         inv = arap.inverted_faces
-        _print(f"inverted faces (det < 0 from source to target): {_listing(inv) if inv.size else 0}")
+        print_line(f"inverted faces (det < 0 from source to target): {_listing(inv) if inv.size else 0}")
         angles = arap.rotation_angles
         j = int(np.argmax(angles))
-        _print(f"largest per-face rotation: {np.degrees(angles[j]):.1f} deg ({angles[j]:.3f} rad) at face {j}; "
+        print_line(f"largest per-face rotation: {np.degrees(angles[j]):.1f} deg ({angles[j]:.3f} rad) at face {j}; "
                f"median {np.degrees(np.median(angles)):.1f} deg")
     else:
-        _print("inverted faces, rotations: not available (ARAP cannot be built)")
+        print_line("inverted faces, rotations: not available (ARAP cannot be built)")
 
     rows = [("linear", (1.0 - t) * src + t * tgt)]  # LinearMorph's frame; it would refuse degenerate faces
     if arap is not None:
         rows.append(("arap", arap(t)))
-    _print()
-    _print(f"quality at t = {t:g}: edge length error |l - L| / L against blended rest lengths "
+    print_line()
+    print_line(f"quality at t = {t:g}: edge length error |l - L| / L against blended rest lengths "
            f"L = (1-t) l0 + t l1" + (", enclosed volume" if has_volume else ""))
     header = f"  {'method':<8}{'mean':>12}{'p99':>12}{'max':>12}"
     if has_volume:
         header += f"{'volume':>14}{'vs blend':>10}"
-    _print(header)
+    print_line(header)
     blend_volume = None
     if has_volume:
         blend_volume = (1.0 - t) * end_volumes[0] + t * end_volumes[1]
@@ -904,7 +834,7 @@ def cmd_info(args):
         try:
             q = frame_quality(frame, src, tgt, faces, t)
         except ValueError as exc:  # e.g. an edge of zero length in both meshes
-            _print(f"  {name:<8}{'n/a':>12}{'n/a':>12}{'n/a':>12}")
+            print_line(f"  {name:<8}{'n/a':>12}{'n/a':>12}{'n/a':>12}")
             notes.append(f"{name}: {exc}")
             continue
         stats = q["edge_error"]
@@ -912,14 +842,14 @@ def cmd_info(args):
         if has_volume and q["volume"] is not None:
             change = (q["volume"] - blend_volume) / abs(blend_volume) if blend_volume else float("nan")
             line += f"{q['volume']:>14.6g}{100 * change:>+9.2f}%"
-        _print(line)
+        print_line(line)
     if has_volume:
-        _print(f"  (volume: source {end_volumes[0]:.6g}, target {end_volumes[1]:.6g}, "
+        print_line(f"  (volume: source {end_volumes[0]:.6g}, target {end_volumes[1]:.6g}, "
                f"blend {blend_volume:.6g}; cubic units of the files)")
     for note in notes:
-        _print(f"  n/a: {note}")
+        print_line(f"  n/a: {note}")
     if arap is None:
-        _print(f"  arap: skipped, {arap_note}")
+        print_line(f"  arap: skipped, {arap_note}")
     return 0
 
 
@@ -931,23 +861,6 @@ def _one_line(exc):
     if isinstance(exc, OSError) and exc.filename and exc.strerror:
         text = f"{exc.filename}: {exc.strerror}"
     return " ".join(text.split())
-
-
-def _stdout_to_devnull():
-    """After the reader of stdout left: send what is still buffered nowhere, so
-    Python's own flush at exit does not complain."""
-    try:
-        devnull = os.open(os.devnull, os.O_WRONLY)
-        os.dup2(devnull, sys.stdout.fileno())
-        os.close(devnull)
-    except (OSError, ValueError, AttributeError):  # stdout without a descriptor (captured in tests)
-        pass
-
-
-def _stop_message(signum):
-    if signum == signal.SIGINT:
-        return "warpmorph: interrupted"
-    return f"warpmorph: stopped by {signal.Signals(signum).name}"
 
 
 def _run(args):
@@ -974,10 +887,10 @@ def _run(args):
             signum = _stop.received or getattr(exc, "signum", signal.SIGINT)
             if debug:
                 traceback.print_exc()
-            print(_stop_message(signum), file=sys.stderr, flush=True)
+            print(stop_message(signum), file=sys.stderr, flush=True)
             return 128 + int(signum)
         if isinstance(exc, StdoutClosed):
-            _stdout_to_devnull()
+            stdout_to_devnull()
             return EXIT_PIPE_CLOSED
         if isinstance(exc, (MeshError, ValueError, OSError)):
             if debug:
@@ -1001,7 +914,7 @@ def main(argv=None):
         args = parser.parse_args(argv)
     except SystemExit as exc:  # --help, --version, usage errors
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_ERROR)
-    _stop = _StopSignals()
+    _stop = StopSignals()
     with _stop:
         return _run(args)
 
