@@ -164,3 +164,12 @@ def test_first_run_on_a_cold_kernel_cache(pair, tmp_path):
     compiled = float(summary.split("not counted: ")[1].split(" s")[0])
     setup = float(summary.split("setup ")[1].split(" s")[0])
     assert compiled > 1.0 and setup < 0.5 * compiled
+
+
+def test_the_command_starts_before_the_heavy_libraries():
+    # the stop handlers go in before Warp, trimesh and numpy load: none may come with the command's own import
+    probe = ("import sys, warpmorph.cli, warpmorph as wm; "
+             "heavy = [m for m in ('warp', 'trimesh', 'numpy', 'scipy') if m in sys.modules]; "
+             "assert not heavy, heavy; assert wm.shapes.bar and wm.ARAPMorph; print('ok')")
+    run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
+    assert run.stdout.strip() == "ok", run.stderr

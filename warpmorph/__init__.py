@@ -46,10 +46,14 @@ __all__ = sorted(_PUBLIC)
 
 
 def __getattr__(name):
+    """A public name, or a submodule (``warpmorph.arap``), imported on first use."""
     module = _PUBLIC.get(name)
-    if module is None:
+    if module is not None:
+        value = getattr(_importlib.import_module(f"{__name__}.{module}"), name)
+    elif not name.startswith("_") and _importlib_util.find_spec(f"{__name__}.{name}") is not None:
+        value = _importlib.import_module(f"{__name__}.{name}")
+    else:
         raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
-    value = getattr(_importlib.import_module(f"{__name__}.{module}"), name)
     globals()[name] = value
     return value
 
