@@ -170,6 +170,6 @@ def test_the_command_starts_before_the_heavy_libraries():
     # the stop handlers go in before Warp, trimesh and numpy load: none may come with the command's own import
     probe = ("import sys, warpmorph.cli, warpmorph as wm; "
              "heavy = [m for m in ('warp', 'trimesh', 'numpy', 'scipy') if m in sys.modules]; "
-             "assert not heavy, heavy; assert wm.shapes.bar and wm.ARAPMorph; print('ok')")
+             "assert not heavy, heavy; assert wm.MeshError is wm.errors.MeshError; print('ok')")
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
     assert run.stdout.strip() == "ok", run.stderr
