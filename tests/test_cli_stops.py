@@ -14,6 +14,8 @@ import sys
 import pytest
 import trimesh
 
+import warpmorph as wm
+
 from warpmorph import cli, shapes, stops
 
 # argv: HOOK SIGNAL warpmorph-args...; HOOK is "write:K" (the K-th low-level
@@ -173,3 +175,9 @@ def test_the_command_starts_before_the_heavy_libraries():
              "assert not heavy, heavy; assert wm.MeshError is wm.errors.MeshError; print('ok')")
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)
     assert run.stdout.strip() == "ok", run.stderr
+
+
+def test_package_attributes_load_on_first_use():
+    assert wm.arap.ARAPMorph is wm.ARAPMorph and wm.keyframes.KeyframeMorph is wm.KeyframeMorph
+    with pytest.raises(AttributeError, match="no attribute 'Nothing'"):
+        wm.Nothing

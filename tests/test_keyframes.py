@@ -184,9 +184,3 @@ def test_bad_method_options_are_refused(poses, kwargs, match):
     P, F = poses
     with pytest.raises(ValueError, match=match):
         wm.KeyframeMorph(P, F, **kwargs)
-
-
-def test_package_attributes_load_on_first_use():
-    assert wm.arap.ARAPMorph is wm.ARAPMorph and wm.keyframes.KeyframeMorph is wm.KeyframeMorph
-    with pytest.raises(AttributeError, match="no attribute 'Nothing'"):
-        wm.Nothing
