@@ -15,7 +15,6 @@ import pytest
 import trimesh
 
 import warpmorph as wm
-
 from warpmorph import cli, shapes, stops
 
 # argv: HOOK SIGNAL warpmorph-args...; HOOK is "write:K" (the K-th low-level

@@ -26,7 +26,15 @@ import warnings
 
 from . import __version__
 from .errors import InvertedFacesWarning, MeshError
-from .stops import EXIT_PIPE_CLOSED, StdoutClosed, Stopped, StopSignals, print_line, stdout_to_devnull, stop_message
+from .stops import (
+    EXIT_PIPE_CLOSED,
+    StdoutClosed,
+    Stopped,
+    StopSignals,
+    print_line,
+    stdout_to_devnull,
+    stop_message,
+)
 
 # numpy, Warp, trimesh and the morph modules are imported once the signal
 # handlers are in place (see main): together they take about 2 s to load.
