@@ -599,7 +599,7 @@ def cmd_morph(args):
         k = len(paths)
         _say(args, f"wrote {k} frame{'s' * (k != 1)}: {_span(paths)}")
     else:
-        k, compute, write = _write_animation(morph, times, faces, args, fmt)
+        k, compute, write = _write_animation(morph, times, poses[0].shape[0], faces, args, fmt)
         _say(args, f"wrote {args.out}: {k} frame{'s' * (k != 1)}, {fmt}, {args.fps or DEFAULT_FPS:g} fps, "
                    f"{os.path.getsize(args.out) / 1024:.0f} KiB")
     _say(args, f"{args.method}: setup {setup:.2f} s, {1e3 * compute / k:.1f} ms per frame to compute, "
@@ -607,16 +607,25 @@ def cmd_morph(args):
     return 0
 
 
-def _write_animation(morph, times, faces, args, fmt):
+def _write_animation(morph, times, n_vertices, faces, args, fmt, chunk=16):
     """Every frame, then one animation file; returns (frames, compute seconds, write seconds)."""
     from .animation import write_animation
+
+    import numpy as np
 
     parent = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(parent, exist_ok=True)
     t0 = time.perf_counter()
-    frames = morph.batch(times)
+    frames = np.empty((len(times), n_vertices, 3))
+    bar = _progress(len(times), args, "computing")
+    try:
+        for start in range(0, len(times), chunk):
+            frames[start:start + chunk] = morph.batch(times[start:start + chunk])
+            bar.update(len(times[start:start + chunk]))
+            _stop.check()
+    finally:
+        bar.close()
     t1 = time.perf_counter()
-    _stop.check()
     bar = _progress(len(times), args, f"writing {fmt}")
     try:
         write_animation(args.out, frames, faces, times, fps=args.fps or DEFAULT_FPS, file_format=fmt,
