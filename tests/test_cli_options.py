@@ -191,6 +191,7 @@ def test_render_method(meshes, tmp_path, capsys, method):
         (["--t", "0.5", "--frames", "3"], ["--frames", "not allowed with", "--t"]),
         (["--fps", "30"], ["--fps", "animation file"]),
         (["--fps", "0"], ["--fps", "> 0"]),
+        (["--frames", "-3"], ["--frames", ">= 1", "-3"]),
         (["--format", "npz"], ["--format npz", ".npz"]),
         (["--format", "usd"], ["--format usd", ".usd"]),
     ],

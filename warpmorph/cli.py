@@ -150,8 +150,10 @@ def parse_times(text):
     return values
 
 
-#: Options whose value may start with a minus sign ("--t -0.5,0,1").
-_NUMBER_OPTIONS = ("--t", "--times", "--azimuth", "--elevation", "--anchor")
+#: Options that take numbers: a value with a minus sign ("--t -0.5,0,1") is
+#: theirs, not an option (and a negative count gets the count's own message).
+_NUMBER_OPTIONS = ("--t", "--times", "--azimuth", "--elevation", "--anchor", "--frames", "--gif-frames", "--size",
+                   "--fps")
 _LOOKS_NEGATIVE = re.compile(r"^-(\d|\.\d)")
 
 
