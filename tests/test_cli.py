@@ -319,6 +319,8 @@ def test_info(pair, capsys):
     assert "components:  1" in out
     assert "degenerate faces (source): none" in out
     assert "inverted faces (det < 0 from source to target): 0" in out
+    assert "folded faces (folded over between source and target): 0" in out  # a smooth bend folds nothing
+    assert "robust faces (" in out
     # a 1.5 rad bend: the end faces turn by about 1.5 rad
     line = next(ln for ln in out.splitlines() if ln.startswith("largest per-face rotation"))
     assert 1.4 < float(line.split("(")[1].split()[0]) < 1.6

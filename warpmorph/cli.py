@@ -828,6 +828,10 @@ def cmd_info(args):
     if arap is not None:
         inv = arap.inverted_faces
         print_line(f"inverted faces (det < 0 from source to target): {_listing(inv) if inv.size else 0}")
+        folded, robust = arap.folded_faces, arap.robust_faces
+        print_line(f"folded faces (folded over between source and target): {_listing(folded) if folded.size else 0}")
+        print_line(f"robust faces (folded, thin or stretched: transform blended linearly, weight lowered): "
+                   f"{_listing(robust) if robust.size else 0}")
         angles = arap.rotation_angles
         j = int(np.argmax(angles))
         print_line(f"largest per-face rotation: {np.degrees(angles[j]):.1f} deg ({angles[j]:.3f} rad) at face {j}; "
