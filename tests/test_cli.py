@@ -1,6 +1,5 @@
 """The warpmorph command end to end, in temporary directories, on a small bent bar."""
 
-import importlib.util
 import os
 import subprocess
 import sys
@@ -154,12 +153,9 @@ def test_three_files_go_through_the_middle_key(pair, tmp_path, capsys):
     out = tmp_path / "arap3"
     code, _, err = _run(capsys, "morph", pair["src"], pair["mid"], pair["tgt"], "--frames", 3,
                         "--out", out, "--device", "cpu")
-    if importlib.util.find_spec("warpmorph.keyframes") is None:
-        _assert_error(code, err, "more than two")
-    else:
-        assert code == 0, err
-        for k, e in enumerate([V, T, W]):
-            assert np.allclose(_load(out / f"frame_{k:04d}.obj")[0], e, atol=1e-6)
+    assert code == 0, err
+    for k, e in enumerate([V, T, W]):
+        assert np.allclose(_load(out / f"frame_{k:04d}.obj")[0], e, atol=1e-6)
 
 
 def _fail_on_third_write(monkeypatch, exc):
@@ -323,6 +319,8 @@ def test_info(pair, capsys):
     assert "components:  1" in out
     assert "degenerate faces (source): none" in out
     assert "inverted faces (det < 0 from source to target): 0" in out
+    assert "folded faces (folded over between source and target): 0" in out  # a smooth bend folds nothing
+    assert "robust faces (" in out
     # a 1.5 rad bend: the end faces turn by about 1.5 rad
     line = next(ln for ln in out.splitlines() if ln.startswith("largest per-face rotation"))
     assert 1.4 < float(line.split("(")[1].split()[0]) < 1.6
@@ -400,3 +398,17 @@ def test_info_caps_the_holes_of_an_open_mesh(tmp_path, capsys):
     # a uniform scale: linear keeps edges on their blended lengths
     row = next(ln.split() for ln in out.splitlines() if ln.strip().startswith("linear"))
     assert float(row[5]) < 1e-9 and row[6] == "%"  # max edge error, percent
+
+
+def test_info_keeps_sentences_out_of_the_table(pair, tmp_path, capsys):
+    # two vertices on one spot in both meshes: an edge of zero length, no edge error for it
+    F = pair["F"]
+    a, b, _ = F[0]
+    V, W = pair["V"].copy(), pair["W"].copy()
+    V[b], W[b] = V[a], W[a]
+    src, tgt = _write_obj(tmp_path / "a.obj", V, F), _write_obj(tmp_path / "b.obj", W, F)
+    code, out, err = _run(capsys, "info", src, tgt, "--device", "cpu")
+    assert code == 0, err
+    row = next(ln for ln in out.splitlines() if ln.strip().startswith("linear"))
+    assert row.split()[1:4] == ["n/a", "n/a", "n/a"]
+    assert any(ln.strip().startswith("n/a: linear: ") and "rest length" in ln for ln in out.splitlines())

@@ -42,7 +42,6 @@ def test_arap_morph_is_a_morph():
     check_morph(wm.ARAPMorph(src, tgt, faces), len(src), faces)
 
 
-@pytest.mark.xfail(strict=True, reason="KeyframeMorph.n_vertices is added with h12b's keyframes.py changes (issue 12)")
 def test_keyframe_morph_is_a_morph():
     src, tgt, faces = bent_bar()
     check_morph(wm.KeyframeMorph([src, tgt, src], faces), len(src), faces)
