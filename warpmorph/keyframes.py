@@ -5,7 +5,7 @@ import numpy as np
 from .arap import ARAPMorph
 from .errors import MeshError
 from .linear import LinearMorph
-from .mesh_checks import check_faces, check_nondegenerate, check_points, check_time, check_times
+from .mesh_checks import check_faces, check_nondegenerate, check_out, check_points, check_time, check_times
 
 TIMINGS = ("linear", "ease")
 METHODS = ("arap", "linear")
@@ -112,13 +112,15 @@ class KeyframeMorph:
         u = (t - self.times[seg]) / (self.times[seg + 1] - self.times[seg])
         return seg, np.clip(u, 0.0, 1.0)
 
-    def _frames(self, times):
+    def _frames(self, times, out):
         seg, u = self._locate(times)
         s = u * u * u * (u * (6.0 * u - 15.0) + 10.0) if self.timing == "ease" else u
-        out = np.empty((times.shape[0],) + self.poses[0].shape)
         for i in np.unique(seg):
             pick = np.flatnonzero(seg == i)
-            out[pick] = self.segments[i].batch(s[pick])
+            if pick.size == times.size:  # one segment: straight into out, no copy
+                self.segments[i].batch(s, out=out)
+            else:
+                out[pick] = self.segments[i].batch(s[pick])
         # the keys themselves, exactly
         at_start, at_end = s == 0.0, s == 1.0
         for where, key in ((at_start, seg), (at_end, seg + 1)):
@@ -126,17 +128,22 @@ class KeyframeMorph:
                 out[j] = self.poses[key[j]]
         return out
 
-    def __call__(self, t):
-        """The frame at time ``t``, (n, 3) float64."""
+    def __call__(self, t, out=None):
+        """The frame at time ``t``, (n, 3) float64; into ``out`` if given
+        (a (n, 3) float64 C-contiguous array, as for ``ARAPMorph``)."""
         t = check_time(t)
-        return self._frames(np.array([t]))[0]
+        out = check_out(out, self.poses[0].shape)
+        self._frames(np.array([t]), out[None])
+        return out
 
-    def batch(self, ts):
-        """Frames at many times, (k, n, 3) float64; one solve per segment touched."""
+    def batch(self, ts, out=None):
+        """Frames at many times, (k, n, 3) float64; one solve per segment
+        touched; into ``out`` ((k, n, 3) float64) if given."""
         times = check_times(ts)
-        if times.size == 0:
-            return np.empty((0,) + self.poses[0].shape)
-        return self._frames(times)
+        out = check_out(out, (times.size,) + self.poses[0].shape)
+        if times.size:
+            self._frames(times, out)
+        return out
 
     @property
     def n_keys(self):

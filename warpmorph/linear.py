@@ -1,6 +1,8 @@
 """Linear morphing: every vertex on its straight line."""
 
-from .mesh_checks import check_pair, check_time, check_times
+import numpy as np
+
+from .mesh_checks import check_out, check_pair, check_time, check_times
 
 
 class LinearMorph:
@@ -16,15 +18,21 @@ class LinearMorph:
         self.source, self.target, self.faces = check_pair(source, target, faces)
         self._delta = self.target - self.source
 
-    def __call__(self, t):
-        """The frame at ``t``, (n, 3) float64."""
+    def __call__(self, t, out=None):
+        """The frame at ``t``, (n, 3) float64; into ``out`` if given (see ``ARAPMorph``)."""
         t = check_time(t)
-        return self.source + t * self._delta
+        out = check_out(out, self.source.shape)
+        np.multiply(self._delta, t, out=out)
+        out += self.source
+        return out
 
-    def batch(self, ts):
-        """Frames at many ``t``, (k, n, 3) float64."""
+    def batch(self, ts, out=None):
+        """Frames at many ``t``, (k, n, 3) float64; into ``out`` if given."""
         times = check_times(ts)
-        return self.source[None] + times[:, None, None] * self._delta[None]
+        out = check_out(out, (times.size,) + self.source.shape)
+        np.multiply(times[:, None, None], self._delta[None], out=out)
+        out += self.source[None]
+        return out
 
     @property
     def n_vertices(self):
