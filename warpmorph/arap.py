@@ -84,6 +84,8 @@ class ARAPMorph:
     #: stay bounded however many times it is given.
     BATCH_CHUNK = 16
     BATCH_CHUNK_BYTES = 256 * 2**20
+    #: The same bound for the per-face shares on a CUDA device.
+    CUDA_BATCH_CHUNK_BYTES = 2**30
 
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
                  consistent_rotations=True, solver="auto"):
@@ -222,7 +224,8 @@ class ARAPMorph:
 
     def _chunk_size(self):
         f = self.faces.shape[0]
-        return max(1, min(self.BATCH_CHUNK, self.BATCH_CHUNK_BYTES // (24 * f * self._rows)))
+        budget = self.CUDA_BATCH_CHUNK_BYTES if self.device.is_cuda else self.BATCH_CHUNK_BYTES
+        return max(1, min(self.BATCH_CHUNK, budget // (24 * f * self._rows)))
 
     def _stages(self, buffers, points_out):
         """Every stage of the frames in ``buffers``, written to ``points_out``
@@ -236,7 +239,7 @@ class ARAPMorph:
 
     def _run(self, times):
         """Compute the frames of ``times`` ((k,) float64) into this thread's
-        buffers; returns them. On the CPU the caller scatters (see _frames)."""
+        buffers on CUDA; returns them. Call with ``_device_lock(device)`` held."""
         buffers = self._buffers(times.shape[0])
         buffers.times_host.numpy()[:] = times
         frame_stages.upload_times(buffers, self.device)
@@ -252,7 +255,9 @@ class ARAPMorph:
         ((k, n, 3) float64 numpy, C-contiguous)."""
         points = wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
         if self.device.is_cuda:
-            wp.copy(points, self._run(times).points)
+            with _device_lock(self.device):
+                wp.copy(points, self._run(times).points)
+                wp.synchronize_device(self.device)
             return
         buffers = self._buffers(times.shape[0])
         buffers.times_host.numpy()[:] = times
@@ -320,7 +325,8 @@ class ARAPMorph:
             raise ValueError(f"out must be a ({n},) vec3d Warp array on {self.device}, "
                              f"got {out.shape} {wp.types.type_repr(out.dtype)} on {out.device}")
         if self.device.is_cuda:
-            wp.copy(out, self._run(np.array([t])).points, count=n)
+            with _device_lock(self.device):
+                wp.copy(out, self._run(np.array([t])).points, count=n)
         else:
             buffers = self._buffers(1)
             buffers.times_host.numpy()[0] = t
@@ -361,7 +367,8 @@ class ARAPMorph:
             "whole": median(lambda: self(t, out=out[0])),
         }
         if d.is_cuda:
-            stages["whole_on_device"] = median(lambda: self._run(np.array([t])))
+            with _device_lock(d):
+                stages["whole_on_device"] = median(lambda: self._run(np.array([t])))
         return stages
 
     def transforms(self, t):
@@ -387,6 +394,19 @@ class ARAPMorph:
     def rotation_axes(self):
         """Per-face unit rotation axis of the source-to-target map, shape (f, 3)."""
         return self._faces.axis.numpy()[self._face_rank]
+
+
+_DEVICE_LOCKS = {}
+_DEVICE_LOCKS_GUARD = threading.Lock()
+
+
+def _device_lock(device):
+    """One lock per CUDA device, held while a frame is put on its stream: a
+    graph captured from one thread would otherwise take in another thread's
+    launches on the same stream. The GPU runs one stream's work in order
+    anyway, so the lock costs no throughput."""
+    with _DEVICE_LOCKS_GUARD:
+        return _DEVICE_LOCKS.setdefault(device.alias, threading.Lock())
 
 
 def _rebuild(source, target, faces, arguments):
