@@ -21,7 +21,7 @@ m = wm.ARAPMorph(V, T, F, device="cpu", system=sys.argv[2])
 setup = time.perf_counter() - start
 m(0.5)
 print(json.dumps({"mesh": name, "faces": int(F.shape[0]), "system": sys.argv[2], "setup_s": setup,
-                  "unknowns": int(m._system.n_free), "factor_nnz": int(m._system.factor.nnz),
+                  "unknowns": int(m.solver.size), "factor_nnz": int(m.solver.factor_nnz),
                   "peak_rss_mb": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))
 """
 

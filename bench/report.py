@@ -91,8 +91,8 @@ def markdown(results):
     for name, e in results["meshes"].items():
         w, ref = e["warp"], e.get("reference")
         f = w["frame"]
-        row = [name, w["vertices"], w["factor_nnz"], *(_ms(f[k]) for k in ("face_rhs", "gather", "to_host",
-                                                                           "solve", "scatter", "whole")),
+        row = [name, w["vertices"], w["factor_nnz"], *(_ms(f.get(k, 0.0)) for k in ("face_rhs", "gather", "to_host",
+                                                                                   "solve", "scatter", "whole")),
                f"{1 / f['whole']:.1f}", _ms(w["solve_superlu"])]
         if ref:
             rf = ref["frame"]

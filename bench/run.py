@@ -81,9 +81,10 @@ def copy_bandwidth(device, megabytes):
 
 def face_kernel_bytes(morph):
     """Bytes each per-face kernel must read and write once, for one frame."""
-    f, rows = morph._coef.shape
-    m = morph._system.n_free
-    slots = morph._system.slots.size
+    f = morph.faces.shape[0]
+    rows = 3 if morph.system == "reduced" else 4
+    m = morph.solver.size
+    slots = f * rows
     return {
         # faces (3 int32), six gathered corners (vec3d), P^-1 and A out (mat33d)
         "fits": f * (12 + 6 * 24 + 2 * 72),
@@ -108,27 +109,21 @@ def bench_warp(case, device, args, bandwidth):
     out["setup"] = dict(morph.setup_times)
     out["setup_peak_rss_mb"] = rss_mb() - base
     out["gpu_pool_high_mb"] = gpu_mb_high(device)
-    out["factor_nnz"] = morph._system.factor.nnz
-    out["unknowns"] = morph._system.n_free
+    out["factor_nnz"] = morph.solver.factor_nnz
+    out["unknowns"] = morph.solver.size
+    out["solver"] = morph.solver.name
 
     repeats = args.repeats if F.shape[0] <= 300_000 else 3
     morph(T_FRAME)  # warm-up
-    bufs = morph._stage_times(np.array([T_FRAME]), morph._single)
-    frame = {
-        "face_rhs": median_seconds(lambda: morph._stage_face_rhs(bufs), repeats, device),
-        "gather": median_seconds(lambda: morph._stage_gather(bufs), repeats, device),
-        "to_host": median_seconds(lambda: morph._stage_to_host(bufs), repeats, device),
-        "solve": median_seconds(lambda: morph._stage_solve(bufs), repeats, device),
-    }
-    scratch = np.empty((1,) + V.shape)
-    frame["scatter"] = median_seconds(lambda: morph._stage_scatter(bufs, scratch), repeats, device)
+    frame = morph.time_stages(T_FRAME, repeats=repeats)
     peak_rss_reset()
     base = rss_mb("VmRSS")
-    frame["whole"] = median_seconds(lambda: morph(T_FRAME), repeats, device)
+    scratch = np.empty(V.shape)
+    frame["whole"] = median_seconds(lambda: morph(T_FRAME, out=scratch), repeats, device)
     out["frame_peak_rss_extra_mb"] = rss_mb() - base
     out["frame"] = frame
     out["solve_superlu"] = median_seconds(
-        lambda: morph._system.factor.solve_superlu(np.ones((morph._system.n_free, 3))), repeats, device
+        lambda: morph.solver.factor.solve_superlu(np.ones((morph.solver.size, 3))), repeats, device
     )
 
     out["batch_per_frame"] = {}
@@ -138,28 +133,6 @@ def bench_warp(case, device, args, bandwidth):
         ts = np.linspace(0.0, 1.0, k)
         morph.batch(ts[:2])  # warm-up of the chunk buffers
         out["batch_per_frame"][str(k)] = median_seconds(lambda: morph.batch(ts), 1 if k > 64 else 2, device) / k
-
-    if device.is_cuda or args.cg:
-        cg_morph = wm.ARAPMorph(V, T, F, device=device, solver="cg", cg_tolerance=args.cg_tolerance)
-        direct = morph(T_FRAME)
-        cg_morph(T_FRAME - 0.01)  # warm start from a neighbouring frame
-        error = float(np.abs(cg_morph(T_FRAME) - direct).max())
-        # an animation: each frame 0.01 after the last, warm-started from it
-        steps = iter(T_FRAME + 0.01 * np.arange(1, repeats + 1))
-        iterations = []
-
-        def next_frame():
-            cg_morph(next(steps))
-            iterations.append(cg_morph._cg.last_iterations)
-
-        out["cg"] = {
-            "frame": median_seconds(next_frame, repeats, device),
-            "iterations": float(np.median(iterations)),
-            "tolerance": args.cg_tolerance,
-            "max_error": error,
-            "setup": cg_morph.setup_times.get("cg_setup"),
-        }
-        del cg_morph
 
     nbytes = face_kernel_bytes(morph)
     timed = {"fits": out["setup"]["fits"], "polar": out["setup"]["polar"],
@@ -227,8 +200,6 @@ def main(argv=None):
     parser.add_argument("--max-batch-face-frames", type=float, default=2.2e8,
                         help="skip a batch whose frames x faces exceed this")
     parser.add_argument("--repeats", type=int, default=7)
-    parser.add_argument("--cg", action="store_true", help="also time the conjugate-gradient solve (always on CUDA)")
-    parser.add_argument("--cg-tolerance", type=float, default=1e-8, help="relative residual for the CG solve")
     parser.add_argument("--out", default="bench/out", help="folder for results.json, results.md, the plot")
     args = parser.parse_args(argv)
 
