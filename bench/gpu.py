@@ -57,6 +57,33 @@ def median(fn, repeats, device):
     return float(np.median(runs))
 
 
+def solve_variants(morph, matrix, device, repeats, with_mmd):
+    """The chain-scheduled solve (3 columns, and 48 = 16 frames) for other
+    block widths, and in the minimum-degree order instead of nested dissection."""
+    from warpmorph.solvers import LevelScheduledLDL
+
+    solvers = {"nd": morph.solver}
+    if with_mmd:
+        start = time.perf_counter()
+        solvers["mmd"] = LevelScheduledLDL(matrix, device, points=None)
+        mmd_setup = time.perf_counter() - start
+    out = {}
+    for label, solver in solvers.items():
+        m = solver.size
+        for k in (1, 16):
+            rhs = wp.array(np.random.default_rng(2).standard_normal((m, k, 3)), dtype=wp.vec3d, device=device)
+            for block in (32, 64, 128):
+                solver.block_dim = block
+                out[f"{label}_k{k}_block{block}"] = median(lambda: solver.solve(rhs), repeats, device)
+        solver.block_dim = 32
+        out[f"{label}_factor_nnz"] = solver.factor_nnz
+        out[f"{label}_levels"] = solver.levels
+        out[f"{label}_longest_chain"] = solver.longest_chain
+    if with_mmd:
+        out["mmd_setup"] = mmd_setup
+    return out
+
+
 def cholespy_gpu(matrix, repeats):
     """cholespy's CUDA solve of ``matrix`` for 3 columns (seconds), or the reason it did not run."""
     try:
@@ -92,10 +119,10 @@ def bench(name, build, device, bandwidth, repeats, seen):
     _, V, T, F = build()
     out = {"vertices": int(V.shape[0]), "faces": int(F.shape[0])}
     wp.synchronize_device(device)
-    if hasattr(wp, "reset_mempool_used_mem_high"):
+    if device.is_cuda and hasattr(wp, "reset_mempool_used_mem_high"):
         wp.reset_mempool_used_mem_high(device)
     start = time.perf_counter()
-    morph = wm.ARAPMorph(V, T, F, device=device)
+    morph = wm.ARAPMorph(V, T, F, device=device, solver="levels")
     out["setup_total"] = time.perf_counter() - start
     out["setup"] = dict(morph.setup_times)
     s = morph.solver
@@ -126,12 +153,13 @@ def bench(name, build, device, bandwidth, repeats, seen):
         out["max_abs_diff_vs_cpu"] = float(np.abs(morph(T_FRAME, out=host) - cpu(T_FRAME)).max())
         del cpu
     out["gpu_pool_high_mb"] = (wp.get_mempool_used_mem_high(device) / 2**20
-                               if hasattr(wp, "get_mempool_used_mem_high") else None)
+                               if device.is_cuda and hasattr(wp, "get_mempool_used_mem_high") else None)
     f, rows = F.shape[0], 3
     slots = f * rows
     nbytes = {"face_rhs": f * (24 + 8 + 2 * rows * 24 + rows * 24 + 72 + 24),
               "gather": s.size * (8 + 48 + 24) + slots * (4 + 24)}
     out["bandwidth_fraction"] = {k: (v / bandwidth) / out["stages"][k] for k, v in nbytes.items()}
+    out["solve_variants"] = solve_variants(morph, seen["matrix"], device, repeats, with_mmd=F.shape[0] <= 1_100_000)
     out["cholespy_gpu"] = cholespy_gpu(seen["matrix"], repeats)
     if "solve_3_columns" in out["cholespy_gpu"]:
         out["levels_vs_cholespy"] = out["stages"]["solve"] / out["cholespy_gpu"]["solve_3_columns"]
