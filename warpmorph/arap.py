@@ -7,7 +7,7 @@ import warnings
 import numpy as np
 import warp as wp
 
-from . import rotation_branches
+from . import robust, rotation_branches
 from .errors import InvertedFacesWarning
 from .iterative import ConjugateGradientSolve
 from .kernels import face_setup, frame
@@ -99,11 +99,19 @@ class ARAPMorph:
             wp.launch(face_setup.polar_decomposition_kernel, dim=f, inputs=[affine],
                       outputs=[self._axis, self._angle, self._stretch, self._stretch_basis,
                                self._stretch_values, det], device=d)
+        with self._timed("robust"):
+            trust = robust.face_trust(self.source, self.target, self.faces, self._stretch_values.numpy())
+            self.face_weight, self.robust_faces, self.folded_faces = trust.weight, trust.treated, trust.folded
+            if trust.treated.size:
+                angle, stretch = robust.blend_treated(self._angle.numpy(), self._stretch.numpy(), affine.numpy(),
+                                                      trust.treated)
+                self._angle = wp.array(angle, dtype=wp.float64, device=d)
+                self._stretch = wp.array(stretch, dtype=wp.mat33d, device=d)
         self.consistent_rotations = bool(consistent_rotations)
         if self.consistent_rotations:
             with self._timed("rotation_branches"):
                 axis, angle = rotation_branches.consistent_rotations(
-                    self.faces, self._axis.numpy(), self._angle.numpy()
+                    self.faces, self._axis.numpy(), self._angle.numpy(), treated=self.robust_faces
                 )
                 self._axis = wp.array(axis, dtype=wp.vec3d, device=d)
                 self._angle = wp.array(angle, dtype=wp.float64, device=d)
@@ -119,7 +127,7 @@ class ARAPMorph:
             )
 
         with self._timed("build_H"):
-            weight = face_areas(self.source, self.faces) if area_weighted else np.ones(f)
+            weight = self.face_weight * (face_areas(self.source, self.faces) if area_weighted else 1.0)
             weight_wp = wp.array(weight, dtype=wp.float64, device=d)
             self._coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
             self._stretched_coef = wp.empty((f, rows), dtype=wp.vec3d, device=d)
@@ -136,7 +144,7 @@ class ARAPMorph:
             fixed_source = np.zeros((size, 3))
             fixed_target = np.zeros((size, 3))
             fixed_source[:n], fixed_target[:n] = self.source, self.target
-            matrix = assemble_matrix(self._coef.numpy(), unknowns, size, weight if area_weighted else None)
+            matrix = assemble_matrix(self._coef.numpy(), unknowns, size, None if (weight == 1.0).all() else weight)
         with self._timed("factorize"):
             self._system = AnchoredSystem(matrix, fixed, unknowns, fixed_source, fixed_target,
                                           keep_matrix=solver == "cg")

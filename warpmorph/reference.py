@@ -60,13 +60,19 @@ class ReferenceARAP:
     anchor : int
     system : "full" (default, the seed's form) or "reduced"
     area_weighted : bool
+    robust : bool, default True (as ``ARAPMorph``): the faces that
+        ``warpmorph.robust.face_trust`` treats (folded, thin, strongly
+        stretched) take the linear blend ``(1-t) I + t A_j`` of their affine
+        map at every t, and its weight factors multiply the energy weights;
+        False: every face on ``R_j(t) ((1-t) I + t S_j)`` with weight 1 (the seed)
 
     Attributes
     ----------
-    setup_times : dict, seconds of each setup stage ("fits", "polar", "build_H", "factorize")
+    setup_times : dict, seconds of each setup stage ("fits", "polar", "robust", "build_H", "factorize")
+    treated : (r,) int64, the faces on the linear blend (empty unless ``robust``)
     """
 
-    def __init__(self, source, target, faces, anchor=0, system="full", area_weighted=False):
+    def __init__(self, source, target, faces, anchor=0, system="full", area_weighted=False, robust=True):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n, f = self.source.shape[0], self.faces.shape[0]
         anchor = check_anchor(anchor, n)
@@ -83,7 +89,16 @@ class ReferenceARAP:
         R, self.stretch = polar(affine)
         self.rotvec = Rotation.from_matrix(R).as_rotvec()
         self.inverted_faces = np.flatnonzero(np.linalg.det(affine) < 0)
+        self.affine = affine
         lap("polar")
+        trust_weight = np.ones(f)
+        self.treated = np.empty(0, dtype=np.int64)
+        if robust:
+            from .robust import face_trust  # robust uses this module's frames()
+
+            trust = face_trust(self.source, self.target, self.faces, np.linalg.svd(affine, compute_uv=False))
+            trust_weight, self.treated = trust.weight, trust.treated
+        lap("robust")
 
         # B_j[r, :] = sum over corners/extra vertex of u[r] * C_j[k, :]
         D = np.array([[-1.0, -1, -1], [1, 0, 0], [0, 1, 0], [0, 0, 1]])
@@ -92,6 +107,7 @@ class ReferenceARAP:
         if area_weighted:
             a, b, c = (self.source[self.faces[:, i]] for i in range(3))
             weight = 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+        weight = weight * trust_weight
         C *= np.sqrt(weight)[:, None, None]
         if system == "reduced":
             u = C[:, 3] / np.linalg.norm(C[:, 3], axis=1, keepdims=True)
@@ -135,6 +151,7 @@ class ReferenceARAP:
 
         Outside [0, 1] each principal stretch is clamped at
         ``STRETCH_FLOOR`` times its (positive) value at the nearer end.
+        Faces the robust path treats: ``(1-t) I + t A_j``, at every t.
         """
         t = check_time(t)
         R_t = Rotation.from_rotvec(t * self.rotvec).as_matrix()
@@ -145,7 +162,9 @@ class ReferenceARAP:
             values = (1 - t) + t * sigma
             values = np.where(end > 0, np.maximum(values, STRETCH_FLOOR * end), values)
             blend = np.einsum("fij,fj,fkj->fik", basis, values, basis)
-        return R_t @ blend
+        out = R_t @ blend
+        out[self.treated] = (1 - t) * np.eye(3) + t * self.affine[self.treated]
+        return out
 
     def rhs(self, transforms):
         """``g = G^T a``, a the stacked rows of every ``A_j``; (size, 3)."""

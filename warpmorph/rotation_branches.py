@@ -33,6 +33,16 @@ brings it within ``pi`` of the parent's. That step is the same whatever
 branch the parent took, so the branches are sums along root paths: two
 vectorised pointer-doubling passes (``log2(depth)`` numpy steps), no Python
 loop over faces.
+
+Unwrapping alone can run away: a field that winds (a mirror image turns each
+face by twice its normal's angle to the mirror plane, so a loop of faces winds
+by 720°) has no consistent branches, and the tree then stacks turns, up to
+1040° on the mirrored horse. Two guards (:func:`_guard`) stop that: a tree
+keeps its branches only if they tear fewer neighbour pairs (rotation vectors
+more than ``TEAR`` apart) than the short arcs, and a face off its short arc
+goes back to it wherever that tears fewer of its own neighbour pairs. Faces
+the robust path treats (folded, thin, strongly stretched) are left out of the
+trees altogether.
 """
 
 import numpy as np
@@ -123,7 +133,7 @@ def branch_distance(axis, angle, pairs):
     return total
 
 
-def consistent_rotations(faces, axis, angle, method="tree"):
+def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarded=True):
     """Choose each face's rotation branch so that neighbouring faces agree.
 
     Parameters
@@ -136,6 +146,12 @@ def consistent_rotations(faces, axis, angle, method="tree"):
         differences, each component rooted at its face that turns least;
         "bfs": breadth-first tree from the same roots, every neighbour pair
         alike (kept to compare against; it is often worse than no choice).
+    treated : (r,) array_like of int or None, faces whose rotation is not to
+        be trusted (``warpmorph.robust``): left out of the trees, so that no
+        branch propagates across them, and kept on their short arc
+    guarded : bool, default True: after unwrapping, keep a branch off the
+        short arc only where the neighbours clearly support it (see
+        :func:`_guard`); False: the plain tree unwrapping, to compare against
 
     Returns
     -------
@@ -162,26 +178,103 @@ def consistent_rotations(faces, axis, angle, method="tree"):
     theta = np.abs(theta)
     if f == 0:
         return axis, theta
+    trusted = np.ones(f, dtype=bool)
+    if treated is not None:
+        trusted[np.asarray(treated, dtype=np.int64)] = False
 
-    parent = _spanning_forest(faces, axis, theta, method)
+    pairs = face_adjacency(faces)
+    parent = _spanning_forest(faces, axis, theta, method, trusted, pairs)
     lifted = _unwrap_along_tree(parent, axis, theta)
+    if guarded:
+        lifted = _guard(parent, pairs[trusted[pairs[:, 0]] & trusted[pairs[:, 1]]], axis, theta, lifted)
     flip = lifted < 0.0
     return np.where(flip[:, None], -axis, axis), np.abs(lifted)
 
 
-def _spanning_forest(faces, axis, theta, method):
+#: Neighbouring faces whose rotation vectors (on their chosen branches) lie
+#: more than this far apart (radians) tear the in-between frames apart.
+TEAR = 1.0
+
+
+def _tears(rotvec, pairs):
+    """Whether each neighbour pair tears: its rotation vectors more than TEAR apart, (p,) bool."""
+    return np.linalg.norm(rotvec[pairs[:, 0]] - rotvec[pairs[:, 1]], axis=1) > TEAR
+
+
+def _guard(parent, pairs, axis, theta, lifted):
+    """Keep a branch off the short arc only where the neighbours clearly support it.
+
+    1. Per tree (connected component of the spanning forest): the tree's
+       branches are kept only when they tear fewer neighbour pairs than the
+       short arcs do; otherwise the whole tree takes short arcs. A rotation
+       field that winds (a mirror image: every face turned by twice its
+       normal's angle to the mirror plane) has no consistent branches, and
+       unwrapping it runs away to several turns.
+    2. Face by face, a face off the short arc goes back to it unless that
+       tears more of its neighbour pairs; repeated until nothing changes (faces
+       only ever go back, so this ends).
+
+    Returns the signed angles about ``axis``, (f,).
+    """
+    f = theta.shape[0]
+    short = theta.copy()
+    root = _roots(parent)
+    lifted = lifted.copy()
+    same_tree = root[pairs[:, 0]] == root[pairs[:, 1]]
+    tree_tears = np.bincount(root[pairs[same_tree, 0]], _tears(axis * lifted[:, None], pairs[same_tree]),
+                             minlength=f)
+    short_tears = np.bincount(root[pairs[same_tree, 0]], _tears(axis * short[:, None], pairs[same_tree]),
+                              minlength=f)
+    reject = tree_tears >= short_tears
+    reject &= tree_tears > 0  # a tree that tears nowhere keeps its branches
+    lifted = np.where(reject[root], short, lifted)
+    for _ in range(64):
+        off = np.flatnonzero(lifted != short)
+        if off.size == 0:
+            break
+        rotvec = axis * lifted[:, None]
+        as_short = rotvec.copy()
+        as_short[off] = axis[off] * short[off, None]
+        now = _tears(rotvec, pairs)
+        # tears of each pair if its first / second face alone went back to the short arc
+        back_first = np.linalg.norm(as_short[pairs[:, 0]] - rotvec[pairs[:, 1]], axis=1) > TEAR
+        back_second = np.linalg.norm(rotvec[pairs[:, 0]] - as_short[pairs[:, 1]], axis=1) > TEAR
+        tears_now = np.bincount(pairs[:, 0], now, minlength=f) + np.bincount(pairs[:, 1], now, minlength=f)
+        tears_back = (np.bincount(pairs[:, 0], back_first, minlength=f)
+                      + np.bincount(pairs[:, 1], back_second, minlength=f))
+        revert = off[tears_back[off] < tears_now[off]]
+        if revert.size == 0:
+            break
+        lifted[revert] = short[revert]
+    return lifted
+
+
+def _roots(parent):
+    """The root of each face's tree, (f,)."""
+    root = np.where(parent >= 0, parent, np.arange(parent.shape[0]))
+    while True:
+        nxt = root[root]
+        if np.array_equal(nxt, root):
+            return root
+        root = nxt
+
+
+def _spanning_forest(faces, axis, theta, method, trusted, pairs):
     """Parent of each face in a spanning forest of the face graph, -1 at the roots.
 
     Each connected component is rooted at its face with the smallest angle.
+    Untrusted faces are left out: each is a root of its own, so no branch
+    propagates across them.
     """
     f = faces.shape[0]
-    pairs = face_adjacency(faces)
     n_pieces, piece = connected_components(_graph(pairs, np.ones(len(pairs)), f), directed=False)
+    both = trusted[pairs[:, 0]] & trusted[pairs[:, 1]]
+    pairs = pairs[both]
     weight = branch_distance(axis, theta, pairs) + _MIN_WEIGHT if method == "tree" else np.ones(len(pairs))
     if n_pieces > 1:
         # pieces that touch only at a vertex morph as one: join them there, last
         links = _vertex_links(faces)
-        links = links[piece[links[:, 0]] != piece[links[:, 1]]]
+        links = links[(piece[links[:, 0]] != piece[links[:, 1]]) & trusted[links[:, 0]] & trusted[links[:, 1]]]
         link_weight = _VERTEX_ONLY_PENALTY + (
             branch_distance(axis, theta, links) if method == "tree" else np.ones(len(links))
         )

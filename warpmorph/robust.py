@@ -1,0 +1,219 @@
+"""Which faces' source-to-target maps to trust: folds, slivers, extreme stretch.
+
+Real poses are dirty: pressed lips and closed eyes fold triangles over, some
+faces shrink to slivers and grow back a thousandfold. Such a face's affine map
+``A_j`` is no trustworthy rotation + stretch: its polar rotation is a coin
+toss (a folded face comes out as a half turn), and interpolating it swings
+the face and its neighbours round. A face is *treated* when it is
+
+- *folded*: the signed bending angle across two or more of its edges goes
+  the long way round between the poses (the faces pass through each other;
+  :func:`folded_faces`);
+- *thin*: its frame's condition number in either pose beyond ``THIN_LIMIT``;
+- *stretched*: a principal stretch of ``A_j`` beyond ``STRETCH_LIMIT`` or
+  below ``1 / STRETCH_LIMIT``.
+
+A treated face takes the linear blend ``(1-t) I + t A_j`` of its affine map
+(what linear interpolation does to it), and a folded or thin face also a low
+weight in ``E(t) = sum_j w_j ||A_j(t) - B_j||^2``, so that its well-behaved
+neighbours decide where its corners go. Both keep the ends exact: every face's
+transform is ``I`` at t = 0 and ``A_j`` at t = 1, met by the source and the
+target whatever the (positive) weights. Measured alternatives are in
+``bench/results/quality.md``.
+"""
+
+from typing import NamedTuple
+
+import numpy as np
+
+from .reference import frames
+from .rotation_branches import face_adjacency
+
+__all__ = ["FaceTrust", "bending_angles", "blend_treated", "face_trust", "folded_faces", "frame_condition"]
+
+#: Weight factor of an untrusted face (its neighbours then decide).
+UNRELIABLE_WEIGHT = 1e-3
+#: Principal stretches beyond this factor (either way) make a face untrusted.
+STRETCH_LIMIT = 12.0
+#: Frame condition numbers beyond this make a face untrusted.
+THIN_LIMIT = 200.0
+
+
+def face_normals(points, faces):
+    """Unit normals, (f, 3); zero for a zero-area face."""
+    a, b, c = (points[faces[:, i]] for i in range(3))
+    n = np.cross(b - a, c - a)
+    length = np.linalg.norm(n, axis=1, keepdims=True)
+    return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
+
+
+def bending_angles(points, faces, pairs):
+    """Signed bending angle between the two faces of each pair across their shared edge.
+
+    Parameters
+    ----------
+    points : (n, 3); faces : (f, 3) int; pairs : (p, 2) int, faces sharing an edge
+
+    Returns
+    -------
+    (p,) float64, radians in (-pi, pi]: 0 where the faces are coplanar, the
+    sign telling which way the surface bends (about the edge as the first
+    face runs it), +-pi where they lie folded onto each other.
+    """
+    n = face_normals(points, faces)
+    fi, fj = faces[pairs[:, 0]], faces[pairs[:, 1]]
+    # the shared edge: corners of face i that are also in face j, in face i's order
+    shared = (fi[:, :, None] == fj[:, None, :]).any(axis=2)  # (p, 3)
+    # the corner of face i that is not shared; the edge runs from the next corner to the one after
+    lone = np.argmin(shared, axis=1)
+    start = fi[np.arange(len(fi)), (lone + 1) % 3]
+    end = fi[np.arange(len(fi)), (lone + 2) % 3]
+    edge = points[end] - points[start]
+    edge /= np.linalg.norm(edge, axis=1, keepdims=True)
+    ni, nj = n[pairs[:, 0]], n[pairs[:, 1]]
+    return np.arctan2(np.einsum("pk,pk->p", np.cross(ni, nj), edge), np.einsum("pk,pk->p", ni, nj))
+
+
+def folded_faces(source, target, faces, pairs=None):
+    """Faces that fold over between the two poses.
+
+    A pair of neighbouring faces folds when its signed bending angle (see
+    :func:`bending_angles`) goes the long way round between source and
+    target: the angles differ by more than pi, so on the way the two faces
+    pass through each other. A face is folded when two or more of its edge
+    pairs fold (a single fold edge is a crease that sharpens, shared with
+    its neighbour; a face folded over its neighbours has two or three).
+    Mirroring the target turns the sign of every bending angle; when most
+    clearly bent edges change sign the target is taken for a mirror image and
+    its angles are compared with their signs turned back, so a mirror image
+    has no folded faces.
+
+    Parameters
+    ----------
+    source, target : (n, 3) float64
+    faces : (f, 3) int
+    pairs : (p, 2) int or None, ``face_adjacency(faces)`` if given already
+
+    Returns
+    -------
+    (d,) int64, indices of the folded faces, increasing
+    """
+    source = np.asarray(source, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    if pairs is None:
+        pairs = face_adjacency(faces)
+    if len(pairs) == 0:
+        return np.empty(0, dtype=np.int64)
+    b0 = bending_angles(source, faces, pairs)
+    b1 = bending_angles(target, faces, pairs)
+    if _orientation_reversed(b0, b1):
+        b1 = -b1  # a mirror image: every bend changes sign, none folds
+    folds = np.abs(b1 - b0) > np.pi
+    count = np.bincount(pairs[folds].ravel(), minlength=faces.shape[0])
+    return np.flatnonzero(count >= 2)
+
+
+def _orientation_reversed(b0, b1):
+    """Whether most clearly bent edges bend the other way in the target (a mirror image)."""
+    clear = (np.abs(b0) > 0.2) & (np.abs(b1) > 0.2)
+    if not clear.any():
+        return False
+    return np.count_nonzero(np.sign(b0[clear]) != np.sign(b1[clear])) > 0.5 * np.count_nonzero(clear)
+
+
+def frame_condition(frames):
+    """2-norm condition number of each 3x3 frame, (f,); inf where singular."""
+    sigma = np.linalg.svd(frames, compute_uv=False)
+    with np.errstate(divide="ignore"):
+        return sigma[:, 0] / sigma[:, 2]
+
+
+class FaceTrust(NamedTuple):
+    """Which faces the robust path treats, and how (see :func:`face_trust`).
+
+    weight : (f,) float64 in (0, 1], the factor of each face's energy weight
+    treated : (r,) int64, faces whose transform is the linear blend
+        ``(1-t) I + t A_j`` (folded, thin or stretched), increasing
+    folded : (d,) int64, folded faces (:func:`folded_faces`)
+    thin : (h,) int64, faces whose frame's condition number in either pose exceeds ``THIN_LIMIT``
+    stretched : (s,) int64, faces with a principal stretch beyond ``STRETCH_LIMIT`` either way
+    """
+
+    weight: np.ndarray
+    treated: np.ndarray
+    folded: np.ndarray
+    thin: np.ndarray
+    stretched: np.ndarray
+
+
+def face_trust(source, target, faces, stretch_values, pairs=None):
+    """Classify the faces whose source-to-target map is no trustworthy rotation + stretch.
+
+    Folded, thin and stretched faces take the linear blend ``(1-t) I + t A_j``
+    of their affine map instead of ``R_j(t) ((1-t) I + t S_j)``: their polar
+    rotation is a coin toss (a folded face comes out as a half turn) and
+    interpolating it drags the face round. Folded and thin faces also get a
+    low weight, so that their neighbours decide where their corners go; a
+    thin face's weight falls with the square of its frame's condition number
+    ``k``, ``UNRELIABLE_WEIGHT (THIN_LIMIT / k)^2``, so that its coefficients
+    (which grow like ``k``) add no more to ``H`` than a well-shaped face does.
+    Both ends stay exact: ``(1-t) I + t A_j`` is ``I`` at 0 and ``A_j`` at 1.
+
+    Parameters
+    ----------
+    source, target : (n, 3) float64
+    faces : (f, 3) int
+    stretch_values : (f, 3) float64, principal stretches of each face's ``A_j``
+        (signed; negative on an inverted face)
+    pairs : (p, 2) int or None, ``face_adjacency(faces)`` if given already
+
+    Returns
+    -------
+    FaceTrust
+    """
+    source = np.asarray(source, dtype=np.float64)
+    target = np.asarray(target, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
+    f = faces.shape[0]
+    if pairs is None:
+        pairs = face_adjacency(faces)
+    folded = folded_faces(source, target, faces, pairs)
+    cond = np.maximum(frame_condition(frames(source, faces)), frame_condition(frames(target, faces)))
+    thin = ~(cond <= THIN_LIMIT)
+    sigma = np.abs(np.asarray(stretch_values, dtype=np.float64))
+    with np.errstate(divide="ignore"):
+        log_stretch = np.abs(np.log(sigma)).max(axis=1)
+    stretched = ~(log_stretch <= np.log(STRETCH_LIMIT))
+    weight = np.ones(f)
+    weight[folded] = UNRELIABLE_WEIGHT
+    with np.errstate(divide="ignore", invalid="ignore"):
+        weight[thin] = np.minimum(weight[thin], UNRELIABLE_WEIGHT * (THIN_LIMIT / cond[thin]) ** 2)
+    treated = np.zeros(f, dtype=bool)
+    treated[folded] = True
+    treated |= thin | stretched
+    return FaceTrust(weight, np.flatnonzero(treated), folded, np.flatnonzero(thin), np.flatnonzero(stretched))
+
+
+def blend_treated(angle, stretch, affine, treated):
+    """Per-face data with the treated faces on the linear blend of their affine map.
+
+    The frame kernel computes ``R_j(t) ((1-t) c_k + t S_j c_k)`` for t in
+    [0, 1]; with ``angle_j = 0`` and ``S_j`` replaced by ``A_j`` that is
+    ``((1-t) I + t A_j) c_k``.
+
+    Parameters
+    ----------
+    angle : (f,) float64, rotation angles; stretch : (f, 3, 3) S_j; affine : (f, 3, 3) A_j
+    treated : (r,) int, the faces to blend
+
+    Returns
+    -------
+    angle : (f,) float64, zero on the treated faces
+    stretch : (f, 3, 3) float64, ``A_j`` on the treated faces (the stretched coefficient rows use it)
+    """
+    angle = np.array(angle, dtype=np.float64)
+    stretch = np.array(stretch, dtype=np.float64)
+    angle[treated] = 0.0
+    stretch[treated] = np.asarray(affine)[treated]
+    return angle, stretch
