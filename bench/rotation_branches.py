@@ -1,9 +1,10 @@
 """Rotations past 180°: edge-length errors with and without consistent rotation branches.
 
-For each pair, three branch choices: the seed's short arcs
+For each pair, four branch choices: the seed's short arcs
 (``consistent_rotations=False``), plain breadth-first propagation from the
-least-turning face (``method="bfs"``) and the minimum spanning tree (the
-default). Prints a markdown table (and writes it to
+least-turning face (``method="bfs"``, unguarded), the minimum spanning tree
+without the guards against runaway (``guarded=False``) and the guarded tree
+(the default). The mirrored horse (target x negated) shows the runaway. Prints a markdown table (and writes it to
 ``bench/results/rotation_branches.md``) of the per-edge length error
 ``|l(t) - ((1-t) l0 + t l1)| / ((1-t) l0 + t l1)`` at t = 0.25, 0.5, 0.75
 (mean / 99th percentile / max), for the procedural bars also the largest
@@ -29,7 +30,7 @@ from warpmorph.rotation_branches import consistent_rotations
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TIMES = (0.25, 0.5, 0.75)
-METHODS = ("short arc", "bfs", "tree")
+METHODS = ("short arc", "bfs", "tree unguarded", "tree")
 
 
 def cases():
@@ -40,6 +41,8 @@ def cases():
     for pose_pair in (("poses-1", "poses-3"), ("gallop-0001", "gallop-0012")):
         src, tgt, f = datasets.horse_pair(*pose_pair)
         out[f"horse {pose_pair[0]} -> {pose_pair[1]}"] = (src, tgt, f, None, None)
+    src, tgt, f = datasets.horse_pair("poses-1", "poses-3")
+    out["horse poses-1 -> poses-3 mirrored in x"] = (src, tgt * np.array([-1.0, 1.0, 1.0]), f, None, None)
     out["bar 40x4x4 twisted 270°"] = (
         bar, shapes.twist(bar, np.radians(270)), faces, lambda t: shapes.twist(bar, np.radians(270 * t)), length
     )
@@ -54,9 +57,10 @@ def morphs(src, tgt, faces):
     plain = wm.ARAPMorph(src, tgt, faces, consistent_rotations=False)
     axis, angle = plain._axis.numpy(), plain._angle.numpy()
     out = {"short arc": (plain, 0.0)}
-    for method in ("bfs", "tree"):
+    for method in ("bfs", "tree unguarded", "tree"):
         start = time.perf_counter()
-        new_axis, new_angle = consistent_rotations(faces, axis, angle, method=method)
+        new_axis, new_angle = consistent_rotations(faces, axis, angle, method=method.split()[0],
+                                                   treated=plain.robust_faces, guarded=method == "tree")
         seconds = time.perf_counter() - start
         if method == "tree":
             m = wm.ARAPMorph(src, tgt, faces)  # the default path
@@ -103,7 +107,7 @@ def table(rows):
     for r in rows:
         cells = [" / ".join(f"{v:.4f}" for v in s) for s in r["stats"]]
         dist = ", ".join(f"{d:.3f}" for d in r["dist"]) if r["dist"] else "–"
-        ms = f"{r['ms']:.1f}" if r["method"] in ("bfs", "tree") else "–"
+        ms = f"{r['ms']:.1f}" if r["method"] != "short arc" and r["method"] != "exact" else "–"
         past = "–" if r["past_pi"] is None else str(r["past_pi"])
         method = {"exact": "*exact deformation*"}.get(r["method"], r["method"])
         lines.append(f"| {r['case']} | {method} | {past} | " + " | ".join(cells) + f" | {dist} | {ms} |")

@@ -5,9 +5,14 @@ import numpy as np
 
 from .errors import MeshError
 
-#: A face whose doubled area is below this fraction of its longest edge squared
-#: is degenerate (zero area or collinear corners); its frame cannot be inverted.
-DEGENERATE_AREA_RATIO = 1e-12
+#: A face whose frame ``[p_b - p_a, p_c - p_a, p_e - p_a]`` (the extra vertex
+#: included, see DESIGN.md) has a 2-norm condition number above this, or has
+#: zero area, is degenerate. Thin faces below it morph correctly (the robust
+#: path gives them weights that fall with the square of their condition
+#: number, ``warpmorph.robust``); at 1e12 a frame's inverse still has about
+#: four correct digits, and the thinness is no longer told apart from the
+#: rounding of the coordinates.
+MAX_FRAME_CONDITION = 1e12
 
 _MAX_LISTED = 10
 
@@ -72,13 +77,21 @@ def check_faces(faces, n_vertices):
 
 
 def degenerate_faces(points, faces):
-    """Indices of faces with zero area or collinear corners, shape (d,)."""
+    """Indices of faces with zero area or a frame too ill-conditioned to invert, shape (d,).
+
+    The frame's condition number grows as the inverse of the face's thinness
+    (doubled area over longest edge squared); see ``MAX_FRAME_CONDITION``.
+    """
     a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
-    doubled_area = np.linalg.norm(np.cross(b - a, c - a), axis=1)
-    longest_sq = np.max(
-        [np.einsum("ij,ij->i", e, e) for e in (b - a, c - b, a - c)], axis=0
-    )
-    return np.flatnonzero(~(doubled_area > DEGENERATE_AREA_RATIO * longest_sq))
+    e1, e2 = b - a, c - a
+    normal = np.cross(e1, e2)
+    doubled_area = np.linalg.norm(normal, axis=1)
+    flat = ~(doubled_area > 0.0)
+    mean_edge = (np.linalg.norm(e1, axis=1) + np.linalg.norm(e2, axis=1) + np.linalg.norm(c - b, axis=1)) / 3.0
+    unit = normal / np.where(flat, 1.0, doubled_area)[:, None]
+    frame = np.stack([e1, e2, (e1 + e2) / 3.0 + mean_edge[:, None] * unit], axis=2)
+    sigma = np.linalg.svd(frame, compute_uv=False)
+    return np.flatnonzero(flat | ~(sigma[:, 2] * MAX_FRAME_CONDITION > sigma[:, 0]))
 
 
 def check_pair(source, target, faces):
@@ -105,7 +118,8 @@ def check_pair(source, target, faces):
     for name, pts in (("source", source), ("target", target)):
         bad = degenerate_faces(pts, faces)
         if bad.size:
-            raise MeshError(f"{name}: zero-area or collinear face {_listing(bad)}")
+            raise MeshError(f"{name}: zero-area, collinear or too thin face {_listing(bad)} (frame condition "
+                            f"number above {MAX_FRAME_CONDITION:g})")
     return source, target, faces
 
 
