@@ -108,11 +108,14 @@ class ARAPMorph:
                 self._angle = wp.array(angle, dtype=wp.float64, device=d)
                 self._stretch = wp.array(stretch, dtype=wp.mat33d, device=d)
         self.consistent_rotations = bool(consistent_rotations)
+        short_arcs = None
         if self.consistent_rotations:
             with self._timed("rotation_branches"):
                 axis, angle = rotation_branches.consistent_rotations(
                     self.faces, self._axis.numpy(), self._angle.numpy(), treated=self.robust_faces
                 )
+                if (angle > np.pi).any():  # some face off its short arc: checked below, once H is factorised
+                    short_arcs = (self._axis, self._angle)
                 self._axis = wp.array(axis, dtype=wp.vec3d, device=d)
                 self._angle = wp.array(angle, dtype=wp.float64, device=d)
 
@@ -165,6 +168,16 @@ class ARAPMorph:
             with self._timed("cg_setup"):
                 self._cg = ConjugateGradientSolve(s.matrix_in_factor_order, d, tolerance=cg_tolerance)
                 self._cg_guess = wp.zeros(s.n_free, dtype=wp.vec3d, device=d)
+        if short_arcs is not None:
+            with self._timed("branch_check"):
+                chosen = (self._axis, self._angle)
+                frame_chosen = self(rotation_branches.CHECK_TIME)
+                self._axis, self._angle = short_arcs
+                frame_short = self(rotation_branches.CHECK_TIME)
+                if rotation_branches.keep_branches(self.source, self.target, self.faces, frame_short, frame_chosen):
+                    self._axis, self._angle = chosen
+                if self._cg is not None:
+                    self._cg_guess.zero_()
 
     @contextlib.contextmanager
     def _timed(self, stage):

@@ -6,9 +6,9 @@ faces shrink to slivers and grow back a thousandfold. Such a face's affine map
 toss (a folded face comes out as a half turn), and interpolating it swings
 the face and its neighbours round. A face is *treated* when it is
 
-- *folded*: the signed bending angle across two or more of its edges goes
-  the long way round between the poses (the faces pass through each other;
-  :func:`folded_faces`);
+- *folded*: the signed bending angle across two or more of its edges
+  changes by more than ``FOLD_ANGLE`` (90°) between the poses: the face
+  folds over onto its neighbours or through them (:func:`folded_faces`);
 - *thin*: its frame's condition number in either pose beyond ``THIN_LIMIT``;
 - *stretched*: a principal stretch of ``A_j`` beyond ``STRETCH_LIMIT`` or
   below ``1 / STRETCH_LIMIT``.
@@ -31,6 +31,8 @@ from .rotation_branches import face_adjacency
 
 __all__ = ["FaceTrust", "bending_angles", "blend_treated", "face_trust", "folded_faces", "frame_condition"]
 
+#: A bending angle that changes by more than this (radians) between the poses folds its edge.
+FOLD_ANGLE = 0.5 * np.pi
 #: Weight factor of an untrusted face (its neighbours then decide).
 UNRELIABLE_WEIGHT = 1e-3
 #: Principal stretches beyond this factor (either way) make a face untrusted.
@@ -77,16 +79,16 @@ def bending_angles(points, faces, pairs):
 def folded_faces(source, target, faces, pairs=None):
     """Faces that fold over between the two poses.
 
-    A pair of neighbouring faces folds when its signed bending angle (see
-    :func:`bending_angles`) goes the long way round between source and
-    target: the angles differ by more than pi, so on the way the two faces
-    pass through each other. A face is folded when two or more of its edge
-    pairs fold (a single fold edge is a crease that sharpens, shared with
-    its neighbour; a face folded over its neighbours has two or three).
-    Mirroring the target turns the sign of every bending angle; when most
-    clearly bent edges change sign the target is taken for a mirror image and
-    its angles are compared with their signs turned back, so a mirror image
-    has no folded faces.
+    An edge folds when the signed bending angle between its two faces (see
+    :func:`bending_angles`) changes by more than ``FOLD_ANGLE`` between
+    source and target, taken the short way round (so that the answer does
+    not depend on which way each face is oriented: turning a face round adds
+    pi to both angles). A face is folded when two or more of its edges fold: a
+    face folded over its neighbours has two or three, while a crease that
+    sharpens is one edge, shared by two faces. Rigid motions keep every
+    bending angle; a mirror image turns the sign of every one, so when most
+    clearly bent edges change sign the target is taken for a mirror image
+    and its angles are compared with their signs turned back.
 
     Parameters
     ----------
@@ -109,7 +111,8 @@ def folded_faces(source, target, faces, pairs=None):
     b1 = bending_angles(target, faces, pairs)
     if _orientation_reversed(b0, b1):
         b1 = -b1  # a mirror image: every bend changes sign, none folds
-    folds = np.abs(b1 - b0) > np.pi
+    change = np.remainder(b1 - b0 + np.pi, 2.0 * np.pi) - np.pi  # the short way round
+    folds = np.abs(change) > FOLD_ANGLE
     count = np.bincount(pairs[folds].ravel(), minlength=faces.shape[0])
     return np.flatnonzero(count >= 2)
 

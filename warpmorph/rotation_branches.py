@@ -42,14 +42,17 @@ keeps its branches only if they tear fewer neighbour pairs (rotation vectors
 more than ``TEAR`` apart) than the short arcs, and a face off its short arc
 goes back to it wherever that tears fewer of its own neighbour pairs. Faces
 the robust path treats (folded, thin, strongly stretched) are left out of the
-trees altogether.
+trees altogether. Tear counts still miss a smooth field that turns a whole
+region the long way (a mirrored sphere: half of it by up to 350°), so
+``ARAPMorph`` finally compares its frame at t = 0.5 with the chosen branches
+and with the short arcs (:func:`keep_branches`) and keeps the better one.
 """
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
-__all__ = ["branch_distance", "consistent_rotations", "face_adjacency"]
+__all__ = ["branch_distance", "consistent_rotations", "face_adjacency", "keep_branches"]
 
 METHODS = ("tree", "bfs")
 
@@ -189,6 +192,35 @@ def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarde
         lifted = _guard(parent, pairs[trusted[pairs[:, 0]] & trusted[pairs[:, 1]]], axis, theta, lifted)
     flip = lifted < 0.0
     return np.where(flip[:, None], -axis, axis), np.abs(lifted)
+
+
+#: The time at which :func:`keep_branches` compares the morph's frames.
+CHECK_TIME = 0.5
+
+
+def keep_branches(source, target, faces, frame_short, frame_chosen, t=CHECK_TIME):
+    """Whether the chosen branches make a morph no worse than the short arcs.
+
+    The last guard against a branch choice that runs away: the frames at
+    ``t`` of the same morph with the short arcs and with the chosen branches
+    (one solve each, the factor made once) are compared by their edge-length
+    error (``warpmorph.quality``); the branches are kept only when both its
+    mean and its 99th percentile are at most the short arcs'.
+
+    Parameters
+    ----------
+    source, target : (n, 3) float64; faces : (f, 3) int
+    frame_short, frame_chosen : (n, 3) float64, the two frames at ``t``
+
+    Returns
+    -------
+    bool
+    """
+    from .quality import edge_length_error
+
+    short = edge_length_error(frame_short, source, target, faces, t)
+    chosen = edge_length_error(frame_chosen, source, target, faces, t)
+    return bool(chosen.mean() <= short.mean() and np.percentile(chosen, 99) <= np.percentile(short, 99))
 
 
 #: Neighbouring faces whose rotation vectors (on their chosen branches) lie
