@@ -231,3 +231,73 @@ def test_horse_poses_tear_less():
     assert fixed.p99 < 0.9 * plain.p99
     assert fixed.max < 0.85 * plain.max
     assert fixed.mean <= plain.mean
+
+
+# -- no runaway: mirrored targets, winding fields, treated faces ------------------
+
+
+@pytest.mark.parametrize("case", ["sphere", "bent bar"])
+def test_mirrored_target_never_turns_past_half_a_turn(case):
+    # mirroring turns each face by twice its normal's angle to the mirror plane: the
+    # field winds, and unwrapped it ran to 350 degrees (sphere) and 270 (bar) here
+    if case == "sphere":
+        V, F = shapes.icosphere(3)
+        T = V * [-1.0, 1.0, 1.0]
+    else:
+        V, F = shapes.bar(20, 3, 3)
+        T = shapes.bend(V, np.radians(90)) * [-1.0, 1.0, 1.0]
+    m = wm.ARAPMorph(V, T, F)
+    plain = wm.ARAPMorph(V, T, F, consistent_rotations=False)
+    assert m.rotation_angles.max() <= np.pi + 1e-9
+    for t in (0.25, 0.5, 0.75):
+        err = edge_error_stats(edge_length_error(m(t), V, T, F, t))
+        err_plain = edge_error_stats(edge_length_error(plain(t), V, T, F, t))
+        assert err.mean <= err_plain.mean * (1 + 1e-9) and err.p99 <= err_plain.p99 * (1 + 1e-9)
+
+
+def _winding_field():
+    """Icosphere faces turned by twice the azimuth of their normal about z: along the
+    equator the rotation winds by 720 degrees, which no branch choice can make consistent."""
+    V, F = shapes.icosphere(3)
+    centre = V[F].mean(axis=1)
+    phi = np.arctan2(centre[:, 1], centre[:, 0])
+    theta = np.remainder(2 * phi, TWO_PI)
+    axis = np.tile([0.0, 0.0, 1.0], (len(F), 1))
+    short = np.remainder(theta + np.pi, TWO_PI) - np.pi
+    return F, np.where((short < 0)[:, None], -axis, axis), np.abs(short)
+
+
+def test_unguarded_unwrapping_runs_away_on_a_winding_field():
+    F, axis, angle = _winding_field()
+    _, unguarded = consistent_rotations(F, axis, angle, guarded=False)
+    assert unguarded.max() > 3 * np.pi  # the runaway the guard is there for
+    _, guarded = consistent_rotations(F, axis, angle)
+    assert guarded.max() <= 2 * np.pi  # never more than one turn
+    # and ARAPMorph's frame check then picks the short arcs for a mirrored sphere
+    # (test_mirrored_target_never_turns_past_half_a_turn)
+
+
+def test_guard_keeps_a_supported_long_turn():
+    V, F = shapes.bar(40, 4, 4)
+    T = shapes.twist(V, np.radians(270))
+    plain = wm.ARAPMorph(V, T, F, consistent_rotations=False)
+    _, angle = consistent_rotations(F, plain._axis.numpy(), plain._angle.numpy(), guarded=True)
+    assert angle.max() > np.radians(250)
+
+
+def test_treated_faces_keep_their_short_arc_and_block_propagation():
+    V, F = shapes.bar(40, 4, 4)
+    T = shapes.twist(V, np.radians(270))
+    plain = wm.ARAPMorph(V, T, F, consistent_rotations=False)
+    axis, angle = plain._axis.numpy(), plain._angle.numpy()
+    centre = V[F].mean(axis=1)
+    # a ring of faces across the bar near its middle, told untrusted: nothing passes it
+    ring = np.flatnonzero(np.abs(centre[:, 0] - 5.0) < 0.3)
+    new_axis, new_angle = consistent_rotations(F, axis, angle, treated=ring)
+    np.testing.assert_allclose(new_angle[ring], angle[ring], atol=1e-12)
+    np.testing.assert_allclose(new_axis[ring], axis[ring], atol=1e-12)
+    # behind the ring (x > 5.3) the twist is past 143 degrees: without the ring the far
+    # end turns past 180, with it every tree there is rooted behind the ring
+    free = consistent_rotations(F, axis, angle)[1]
+    far = centre[:, 0] > 9.0
+    assert free[far].max() > np.pi

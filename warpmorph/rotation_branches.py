@@ -223,6 +223,11 @@ def keep_branches(source, target, faces, frame_short, frame_chosen, t=CHECK_TIME
     return bool(chosen.mean() <= short.mean() and np.percentile(chosen, 99) <= np.percentile(short, 99))
 
 
+#: No face is put on a branch that turns it by more than this (radians): one
+#: full turn. A twist by up to 360° still unwraps; turns beyond it are what a
+#: runaway unwrapping produces (the mirrored horse: 1040°).
+MAX_TURN = 2.0 * np.pi
+
 #: Neighbouring faces whose rotation vectors (on their chosen branches) lie
 #: more than this far apart (radians) tear the in-between frames apart.
 TEAR = 1.0
@@ -260,6 +265,7 @@ def _guard(parent, pairs, axis, theta, lifted):
     reject = tree_tears >= short_tears
     reject &= tree_tears > 0  # a tree that tears nowhere keeps its branches
     lifted = np.where(reject[root], short, lifted)
+    lifted = np.where(np.abs(lifted) > MAX_TURN, short, lifted)
     for _ in range(64):
         off = np.flatnonzero(lifted != short)
         if off.size == 0:
