@@ -110,6 +110,20 @@ def table(results, times):
     return "\n".join(lines)
 
 
+def checks(results, times):
+    """Per pair: ARAP default against linear (mean and p99 at most, max at most
+    twice) and against ``consistent_rotations=False`` (worst excess over t)."""
+    lines = ["| pair | default mean, p99 <= linear; max <= 2x linear (all t) "
+             "| default vs consistent_rotations=False: worst mean / p99 excess over t |", "|---|---|---|"]
+    for name, r in results:
+        ok = all(d.mean <= lin.mean and d.p99 <= lin.p99 and d.max <= 2 * lin.max
+                 for d, lin in zip(r["default"], r["linear"]))
+        mean_excess = max(d.mean / p.mean - 1 for d, p in zip(r["default"], r["plain"]))
+        p99_excess = max(d.p99 / p.p99 - 1 for d, p in zip(r["default"], r["plain"]))
+        lines.append(f"| {name} | {'yes' if ok else 'no'} | {100 * mean_excess:+.1f} % / {100 * p99_excess:+.1f} % |")
+    return "\n".join(lines)
+
+
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("pairs", nargs="*", help="SOURCE:TARGET[:mirror] or horse:POSE:POSE[:mirror]")
@@ -123,7 +137,7 @@ def main():
         name, src, tgt, faces = load(spec)
         results.append((name, evaluate(src, tgt, faces, times)))
         print(f"{name}: done (setup {results[-1][1]['setup_s']:.2f} s)", flush=True)
-    text = table(results, times)
+    text = table(results, times) + "\n\n" + checks(results, times)
     print(text)
     if args.out:
         header = (

@@ -100,7 +100,8 @@ class ARAPMorph:
                       outputs=[self._axis, self._angle, self._stretch, self._stretch_basis,
                                self._stretch_values, det], device=d)
         with self._timed("robust"):
-            trust = robust.face_trust(self.source, self.target, self.faces, self._stretch_values.numpy())
+            pairs = rotation_branches.face_adjacency(self.faces)
+            trust = robust.face_trust(self.source, self.target, self.faces, self._stretch_values.numpy(), pairs)
             self.face_weight, self.robust_faces, self.folded_faces = trust.weight, trust.treated, trust.folded
             if trust.treated.size:
                 angle, stretch = robust.blend_treated(self._angle.numpy(), self._stretch.numpy(), affine.numpy(),
@@ -112,7 +113,7 @@ class ARAPMorph:
         if self.consistent_rotations:
             with self._timed("rotation_branches"):
                 axis, angle = rotation_branches.consistent_rotations(
-                    self.faces, self._axis.numpy(), self._angle.numpy(), treated=self.robust_faces
+                    self.faces, self._axis.numpy(), self._angle.numpy(), treated=self.robust_faces, pairs=pairs
                 )
                 if (angle > np.pi).any():  # some face off its short arc: checked below, once H is factorised
                     short_arcs = (self._axis, self._angle)

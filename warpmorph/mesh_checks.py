@@ -6,7 +6,7 @@ import numpy as np
 from .errors import MeshError
 
 #: A face whose frame ``[p_b - p_a, p_c - p_a, p_e - p_a]`` (the extra vertex
-#: included, see DESIGN.md) has a 2-norm condition number above this, or has
+#: included, see DESIGN.md) has a (Frobenius) condition number above this, or has
 #: zero area, is degenerate. Thin faces below it morph correctly (the robust
 #: path gives them weights that fall with the square of their condition
 #: number, ``warpmorph.robust``); at 1e12 a frame's inverse still has about
@@ -79,8 +79,9 @@ def check_faces(faces, n_vertices):
 def degenerate_faces(points, faces):
     """Indices of faces with zero area or a frame too ill-conditioned to invert, shape (d,).
 
-    The frame's condition number grows as the inverse of the face's thinness
-    (doubled area over longest edge squared); see ``MAX_FRAME_CONDITION``.
+    The frame's Frobenius condition number ``|P|_F |P^-1|_F`` (``P^-1`` from
+    cofactors) grows as the inverse of the face's thinness (doubled area over
+    longest edge squared); see ``MAX_FRAME_CONDITION``.
     """
     a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
     e1, e2 = b - a, c - a
@@ -88,10 +89,13 @@ def degenerate_faces(points, faces):
     doubled_area = np.linalg.norm(normal, axis=1)
     flat = ~(doubled_area > 0.0)
     mean_edge = (np.linalg.norm(e1, axis=1) + np.linalg.norm(e2, axis=1) + np.linalg.norm(c - b, axis=1)) / 3.0
-    unit = normal / np.where(flat, 1.0, doubled_area)[:, None]
-    frame = np.stack([e1, e2, (e1 + e2) / 3.0 + mean_edge[:, None] * unit], axis=2)
-    sigma = np.linalg.svd(frame, compute_uv=False)
-    return np.flatnonzero(flat | ~(sigma[:, 2] * MAX_FRAME_CONDITION > sigma[:, 0]))
+    e3 = (e1 + e2) / 3.0 + (mean_edge / np.where(flat, 1.0, doubled_area))[:, None] * normal
+    cofactors = np.stack([np.cross(e2, e3), np.cross(e3, e1), normal], axis=1)
+    det = np.abs(np.einsum("fk,fk->f", e1, cofactors[:, 0]))
+    norm = np.sqrt(np.einsum("fk,fk->f", e1, e1) + np.einsum("fk,fk->f", e2, e2) + np.einsum("fk,fk->f", e3, e3))
+    inverse_norm = np.sqrt(np.einsum("fij,fij->f", cofactors, cofactors))
+    well_conditioned = norm * inverse_norm < MAX_FRAME_CONDITION * det
+    return np.flatnonzero(flat | ~well_conditioned)
 
 
 def check_pair(source, target, faces):

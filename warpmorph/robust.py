@@ -49,12 +49,22 @@ def face_normals(points, faces):
     return np.divide(n, length, out=np.zeros_like(n), where=length > 0)
 
 
-def bending_angles(points, faces, pairs):
+def shared_edges(faces, pairs):
+    """The edge each pair of faces shares, as the first face runs it: (start, end) vertex indices, (p,) each."""
+    fi, fj = faces[pairs[:, 0]], faces[pairs[:, 1]]
+    shared = (fi[:, :, None] == fj[:, None, :]).any(axis=2)  # (p, 3)
+    lone = np.argmin(shared, axis=1)  # the corner of face i that is not shared
+    rows = np.arange(len(fi))
+    return fi[rows, (lone + 1) % 3], fi[rows, (lone + 2) % 3]
+
+
+def bending_angles(points, faces, pairs, edges=None):
     """Signed bending angle between the two faces of each pair across their shared edge.
 
     Parameters
     ----------
     points : (n, 3); faces : (f, 3) int; pairs : (p, 2) int, faces sharing an edge
+    edges : (start, end) from :func:`shared_edges`, or None to compute them
 
     Returns
     -------
@@ -62,14 +72,8 @@ def bending_angles(points, faces, pairs):
     sign telling which way the surface bends (about the edge as the first
     face runs it), +-pi where they lie folded onto each other.
     """
+    start, end = shared_edges(faces, pairs) if edges is None else edges
     n = face_normals(points, faces)
-    fi, fj = faces[pairs[:, 0]], faces[pairs[:, 1]]
-    # the shared edge: corners of face i that are also in face j, in face i's order
-    shared = (fi[:, :, None] == fj[:, None, :]).any(axis=2)  # (p, 3)
-    # the corner of face i that is not shared; the edge runs from the next corner to the one after
-    lone = np.argmin(shared, axis=1)
-    start = fi[np.arange(len(fi)), (lone + 1) % 3]
-    end = fi[np.arange(len(fi)), (lone + 2) % 3]
     edge = points[end] - points[start]
     edge /= np.linalg.norm(edge, axis=1, keepdims=True)
     ni, nj = n[pairs[:, 0]], n[pairs[:, 1]]
@@ -107,8 +111,9 @@ def folded_faces(source, target, faces, pairs=None):
         pairs = face_adjacency(faces)
     if len(pairs) == 0:
         return np.empty(0, dtype=np.int64)
-    b0 = bending_angles(source, faces, pairs)
-    b1 = bending_angles(target, faces, pairs)
+    edges = shared_edges(faces, pairs)
+    b0 = bending_angles(source, faces, pairs, edges)
+    b1 = bending_angles(target, faces, pairs, edges)
     if _orientation_reversed(b0, b1):
         b1 = -b1  # a mirror image: every bend changes sign, none folds
     change = np.remainder(b1 - b0 + np.pi, 2.0 * np.pi) - np.pi  # the short way round
@@ -126,10 +131,26 @@ def _orientation_reversed(b0, b1):
 
 
 def frame_condition(frames):
-    """2-norm condition number of each 3x3 frame, (f,); inf where singular."""
-    sigma = np.linalg.svd(frames, compute_uv=False)
-    with np.errstate(divide="ignore"):
-        return sigma[:, 0] / sigma[:, 2]
+    """Frobenius-norm condition number ``|P|_F |P^-1|_F`` of each 3x3 frame, (f,).
+
+    Between the 2-norm condition number and three times it; the inverse is
+    taken from cofactors (cross products of the columns over the
+    determinant), so it costs a few vector operations per face and stays
+    meaningful for frames far too thin to invert. inf where singular.
+
+    Parameters
+    ----------
+    frames : (f, 3, 3) float64, columns ``[p_b - p_a, p_c - p_a, p_e - p_a]``
+    """
+    frames = np.asarray(frames, dtype=np.float64)
+    c0, c1, c2 = frames[:, :, 0], frames[:, :, 1], frames[:, :, 2]
+    cofactors = np.stack([np.cross(c1, c2), np.cross(c2, c0), np.cross(c0, c1)], axis=1)  # rows of det * P^-1
+    det = np.abs(np.einsum("fk,fk->f", c0, cofactors[:, 0]))
+    norm = np.sqrt(np.einsum("fij,fij->f", frames, frames))
+    inverse_norm = np.sqrt(np.einsum("fij,fij->f", cofactors, cofactors))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        cond = norm * inverse_norm / det
+    return np.where(det > 0.0, cond, np.inf)
 
 
 class FaceTrust(NamedTuple):
@@ -139,7 +160,8 @@ class FaceTrust(NamedTuple):
     treated : (r,) int64, faces whose transform is the linear blend
         ``(1-t) I + t A_j`` (folded, thin or stretched), increasing
     folded : (d,) int64, folded faces (:func:`folded_faces`)
-    thin : (h,) int64, faces whose frame's condition number in either pose exceeds ``THIN_LIMIT``
+    thin : (h,) int64, faces whose frame's condition number (:func:`frame_condition`) in
+        either pose exceeds ``THIN_LIMIT``
     stretched : (s,) int64, faces with a principal stretch beyond ``STRETCH_LIMIT`` either way
     """
 

@@ -136,7 +136,7 @@ def branch_distance(axis, angle, pairs):
     return total
 
 
-def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarded=True):
+def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarded=True, pairs=None):
     """Choose each face's rotation branch so that neighbouring faces agree.
 
     Parameters
@@ -155,6 +155,7 @@ def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarde
     guarded : bool, default True: after unwrapping, keep a branch off the
         short arc only where the neighbours clearly support it (see
         :func:`_guard`); False: the plain tree unwrapping, to compare against
+    pairs : (p, 2) int or None, ``face_adjacency(faces)`` if computed already
 
     Returns
     -------
@@ -185,7 +186,8 @@ def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarde
     if treated is not None:
         trusted[np.asarray(treated, dtype=np.int64)] = False
 
-    pairs = face_adjacency(faces)
+    if pairs is None:
+        pairs = face_adjacency(faces)
     parent = _spanning_forest(faces, axis, theta, method, trusted, pairs)
     lifted = _unwrap_along_tree(parent, axis, theta)
     if guarded:
