@@ -4,8 +4,8 @@
 every face on ``R_j(t) ((1-t) I + t S_j)`` with weight 1, short arcs
 (``ReferenceARAP(robust=False)``; main's default branch choice was worse still,
 see ``bench/results/quality.md``). "Now" is ``ARAPMorph`` with default options.
-The picture is cropped to the faces around those the robust path treats
-(folded, thin, stretched: the lips and eyes), seen from the front.
+The picture is cropped to the region of the folded faces (the lips), raised
+to take in the eyes, seen from the front.
 
 Run: ``python bench/face_picture.py [SOURCE TARGET] [--t 0.5] [--out docs/face-lips-eyes.png]``
 """
@@ -24,10 +24,14 @@ ROOT = pathlib.Path(__file__).resolve().parent.parent
 SHARED = ROOT.parent / "shared" / "meshes"
 
 
-def crop(points, faces, treated, margin=0.08):
-    """Faces whose centroid lies in the box around the treated faces (central 96 %), grown by ``margin``."""
-    centres = points[faces].mean(axis=1)
-    lo, hi = np.percentile(centres[treated], [2, 98], axis=0)
+def crop(points, faces, chosen, top=None, margin=0.1):
+    """Faces whose centroid lies, in x and y (the view plane), in the box around the
+    chosen faces (central 96 %), its top raised to ``top`` (a y value) if given,
+    grown by ``margin`` of its size."""
+    centres = points[faces].mean(axis=1)[:, :2]
+    lo, hi = np.percentile(centres[chosen], [2, 98], axis=0)
+    if top is not None:
+        hi[1] = max(hi[1], top)
     pad = margin * (hi - lo).max()
     inside = ((centres >= lo - pad) & (centres <= hi + pad)).all(axis=1)
     return np.flatnonzero(inside)
@@ -38,7 +42,9 @@ def main():
     parser.add_argument("source", nargs="?", default=str(SHARED / "face-poses-2.obj"))
     parser.add_argument("target", nargs="?", default=str(SHARED / "face-poses-3.obj"))
     parser.add_argument("--t", type=float, default=0.5)
-    parser.add_argument("--height", type=int, default=300)
+    parser.add_argument("--height", type=int, default=420)
+    parser.add_argument("--eyes", type=float, default=0.78,
+                        help="top of the crop as a fraction of the face's height (0: the folds only)")
     parser.add_argument("--out", default=str(ROOT / "docs" / "face-lips-eyes.png"))
     args = parser.parse_args()
     src, faces = wm.load_mesh(args.source)
@@ -49,7 +55,9 @@ def main():
         now = wm.ARAPMorph(src, tgt, faces)
     before = ReferenceARAP(src, tgt, faces, system="reduced", robust=False)
     frames = {"linear": (1 - t) * src + t * tgt, "ARAP before": before(t), "ARAP now": now(t)}
-    keep = crop(src, faces, now.robust_faces)
+    # the folds are at the mouth; the eyes sit at about 3/4 of the face's height
+    y = src[:, 1]
+    keep = crop(src, faces, now.folded_faces, top=y.min() + args.eyes * (y.max() - y.min()))
     used, local = np.unique(faces[keep], return_inverse=True)
     sub_faces = local.reshape(-1, 3)
     stacks = {name: fr[used][None] for name, fr in frames.items()}
