@@ -291,13 +291,15 @@ def test_treated_faces_keep_their_short_arc_and_block_propagation():
     plain = wm.ARAPMorph(V, T, F, consistent_rotations=False)
     axis, angle = plain._axis.numpy(), plain._angle.numpy()
     centre = V[F].mean(axis=1)
-    # a ring of faces across the bar near its middle, told untrusted: nothing passes it
-    ring = np.flatnonzero(np.abs(centre[:, 0] - 5.0) < 0.3)
+    # a ring of faces across the bar where the twist is past 180° (x = 8: 216°), told
+    # untrusted: nothing passes it
+    ring = np.flatnonzero(np.abs(centre[:, 0] - 8.0) < 0.3)
     new_axis, new_angle = consistent_rotations(F, axis, angle, treated=ring)
     np.testing.assert_allclose(new_angle[ring], angle[ring], atol=1e-12)
     np.testing.assert_allclose(new_axis[ring], axis[ring], atol=1e-12)
-    # behind the ring (x > 5.3) the twist is past 143 degrees: without the ring the far
-    # end turns past 180, with it every tree there is rooted behind the ring
-    free = consistent_rotations(F, axis, angle)[1]
-    far = centre[:, 0] > 9.0
-    assert free[far].max() > np.pi
+    far = centre[:, 0] > 8.5
+    # without the ring the far end gets the long branch from the near end ...
+    assert consistent_rotations(F, axis, angle)[1][far].min() > np.pi
+    # ... with it the far end is a tree of its own, rooted at its least-turning face
+    # (the end, 270° = 90° the other way): every face there on its short arc
+    assert new_angle[far].max() <= np.pi + 1e-12

@@ -60,8 +60,16 @@ class ARAPMorph:
     n_components : int, connected components that have faces
     anchors : (c,) int array, the anchor vertex of each component
     inverted_faces : (d,) int array, faces whose affine fit has det < 0
+    folded_faces : (d,) int64 array, faces that fold over between the poses
+        (``warpmorph.robust.folded_faces``)
+    robust_faces : (r,) int64 array, faces the robust path treats (folded,
+        thin or strongly stretched): their transform is the linear blend
+        ``(1-t) I + t A_j`` for t in [0, 1] (``warpmorph.robust.face_trust``)
+    face_weight : (f,) float64, each face's weight factor in the energy
+        (1, or less for folded and thin faces)
     setup_times : dict, seconds spent in each setup stage ("fits", "polar",
-        "rotation_branches", "build_H", "factorize")
+        "robust", "rotation_branches", "build_H", "factorize", and
+        "branch_check" when some face is put past 180°)
     """
 
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
