@@ -303,3 +303,21 @@ def test_treated_faces_keep_their_short_arc_and_block_propagation():
     # ... with it the far end is a tree of its own, rooted at its least-turning face
     # (the end, 270° = 90° the other way): every face there on its short arc
     assert new_angle[far].max() <= np.pi + 1e-12
+
+
+def test_keep_branches_compares_the_two_frames():
+    from warpmorph.rotation_branches import keep_branches
+
+    V, F = shapes.bar(6, 2, 2)
+    exact = V.copy()
+    stretched = V * [1.02, 1.0, 1.0]  # every edge along x 2 % long
+    spike = V.copy()
+    spike[0] += [0.3, 0.0, 0.0]  # a few edges far off, the rest exact
+    assert keep_branches(V, V, F, frame_short=stretched, frame_chosen=exact)
+    assert not keep_branches(V, V, F, frame_short=exact, frame_chosen=stretched)
+    # within 1 % on mean and p99 but a larger max: not kept; a smaller max: kept
+    slightly = V * [1.0 + 1.005 * 0.02, 1.0, 1.0]
+    assert keep_branches(V, V, F, frame_short=np.where(np.arange(len(V))[:, None] == 0, spike, stretched),
+                         frame_chosen=slightly)
+    assert not keep_branches(V, V, F, frame_short=stretched,
+                             frame_chosen=np.where(np.arange(len(V))[:, None] == 0, spike, slightly))

@@ -198,6 +198,9 @@ def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarde
 
 #: The time at which :func:`keep_branches` compares the morph's frames.
 CHECK_TIME = 0.5
+#: Relative slack on the mean and p99 within which :func:`keep_branches` lets a
+#: smaller largest error decide.
+KEEP_TOLERANCE = 0.01
 
 
 def keep_branches(source, target, faces, frame_short, frame_chosen, t=CHECK_TIME):
@@ -206,8 +209,9 @@ def keep_branches(source, target, faces, frame_short, frame_chosen, t=CHECK_TIME
     The last guard against a branch choice that runs away: the frames at
     ``t`` of the same morph with the short arcs and with the chosen branches
     (one solve each, the factor made once) are compared by their edge-length
-    error (``warpmorph.quality``); the branches are kept only when both its
-    mean and its 99th percentile are at most the short arcs'.
+    error (``warpmorph.quality``). The branches are kept when their mean and
+    99th percentile are at most the short arcs', or within
+    ``KEEP_TOLERANCE`` of them while their largest error is no larger.
 
     Parameters
     ----------
@@ -222,7 +226,12 @@ def keep_branches(source, target, faces, frame_short, frame_chosen, t=CHECK_TIME
 
     short = edge_length_error(frame_short, source, target, faces, t)
     chosen = edge_length_error(frame_chosen, source, target, faces, t)
-    return bool(chosen.mean() <= short.mean() and np.percentile(chosen, 99) <= np.percentile(short, 99))
+    mean_s, mean_c = short.mean(), chosen.mean()
+    p99_s, p99_c = np.percentile(short, 99), np.percentile(chosen, 99)
+    if mean_c <= mean_s and p99_c <= p99_s:
+        return True
+    close = mean_c <= (1.0 + KEEP_TOLERANCE) * mean_s and p99_c <= (1.0 + KEEP_TOLERANCE) * p99_s
+    return bool(close and chosen.max() <= short.max())
 
 
 #: No face is put on a branch that turns it by more than this (radians): one
