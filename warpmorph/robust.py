@@ -9,7 +9,8 @@ the face and its neighbours round. A face is *treated* when it is
 - *folded*: the signed bending angle across two or more of its edges
   changes by more than ``FOLD_ANGLE`` (90°) between the poses: the face
   folds over onto its neighbours or through them (:func:`folded_faces`);
-- *thin*: its frame's condition number in either pose beyond ``THIN_LIMIT``;
+- *thin*: its frame's (Frobenius) condition number in either pose beyond
+  ``THIN_LIMIT`` (:func:`frame_condition`);
 - *stretched*: a principal stretch of ``A_j`` beyond ``STRETCH_LIMIT`` or
   below ``1 / STRETCH_LIMIT``.
 
@@ -18,8 +19,8 @@ A treated face takes the linear blend ``(1-t) I + t A_j`` of its affine map
 weight in ``E(t) = sum_j w_j ||A_j(t) - B_j||^2``, so that its well-behaved
 neighbours decide where its corners go. Both keep the ends exact: every face's
 transform is ``I`` at t = 0 and ``A_j`` at t = 1, met by the source and the
-target whatever the (positive) weights. Measured alternatives are in
-``bench/results/quality.md``.
+target whatever the (positive) weights. The alternatives measured on the way
+are in ``bench/results/quality-before-and-alternatives.md``.
 """
 
 from typing import NamedTuple
@@ -33,11 +34,12 @@ __all__ = ["FaceTrust", "bending_angles", "blend_treated", "face_trust", "folded
 
 #: A bending angle that changes by more than this (radians) between the poses folds its edge.
 FOLD_ANGLE = 0.5 * np.pi
-#: Weight factor of an untrusted face (its neighbours then decide).
+#: Weight factor of a folded face (its neighbours then decide); thin faces get
+#: this times ``(THIN_LIMIT / condition number)^2``.
 UNRELIABLE_WEIGHT = 1e-3
-#: Principal stretches beyond this factor (either way) make a face untrusted.
+#: Principal stretches beyond this factor (either way) put a face on the blend.
 STRETCH_LIMIT = 12.0
-#: Frame condition numbers beyond this make a face untrusted.
+#: Frame condition numbers beyond this make a face thin.
 THIN_LIMIT = 200.0
 
 
