@@ -218,3 +218,17 @@ def test_frame_condition_decides_degeneracy():
     assert degenerate_faces(src, faces).size == 0
     with pytest.raises(wm.MeshError, match="face 4"):
         wm.ARAPMorph(*sliver_tetrahedron(1e-13))
+
+
+@pytest.mark.xfail(strict=True, reason="kernels/frame.py still extrapolates treated faces with the polar stretch "
+                                       "and no rotation; needs the blend (1-t) I + t A_j there (lead)")
+def test_extrapolation_past_one_is_continuous_with_treated_faces():
+    src, tgt, faces, folded = folded_grid()
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", wm.InvertedFacesWarning)
+        m = wm.ARAPMorph(src, tgt, faces)
+    assert m.robust_faces.size
+    scale = np.ptp(np.vstack([src, tgt]), axis=0).max()
+    assert np.abs(m(1.0 + 1e-9) - m(1.0)).max() < 1e-6 * scale
+    np.testing.assert_allclose(m.transforms(1.0)[folded], ReferenceARAP(src, tgt, faces).transforms(1.0)[folded],
+                               atol=1e-9)
