@@ -313,11 +313,48 @@ def test_keep_branches_compares_the_two_frames():
     stretched = V * [1.02, 1.0, 1.0]  # every edge along x 2 % long
     spike = V.copy()
     spike[0] += [0.3, 0.0, 0.0]  # a few edges far off, the rest exact
-    assert keep_branches(V, V, F, frame_short=stretched, frame_chosen=exact)
-    assert not keep_branches(V, V, F, frame_short=exact, frame_chosen=stretched)
-    # within 1 % on mean and p99 but a larger max: not kept; a smaller max: kept
+    assert keep_branches(V, V, F, frame_short=stretched, frame_chosen=exact).tolist() == [True]
+    assert keep_branches(V, V, F, frame_short=exact, frame_chosen=stretched).tolist() == [False]
+    # within 1 % on mean and p99 but a larger max: not kept
     slightly = V * [1.0 + 1.005 * 0.02, 1.0, 1.0]
-    assert keep_branches(V, V, F, frame_short=np.where(np.arange(len(V))[:, None] == 0, spike, stretched),
-                         frame_chosen=slightly)
     assert not keep_branches(V, V, F, frame_short=stretched,
-                             frame_chosen=np.where(np.arange(len(V))[:, None] == 0, spike, slightly))
+                             frame_chosen=np.where(np.arange(len(V))[:, None] == 0, spike, slightly))[0]
+
+
+def test_keep_branches_decides_per_component():
+    from warpmorph.quality import edge_length_error, unique_edges
+    from warpmorph.rotation_branches import _group_stats, keep_branches
+
+    V, F = shapes.bar(6, 2, 2)
+    two = np.vstack([V, V + [20.0, 0, 0]])
+    faces = np.vstack([F, F + len(V)])
+    label = np.repeat([0, 1], len(V))
+    good = two.copy()
+    bad_first = two * np.where(label[:, None] == 0, [1.05, 1, 1], [1, 1, 1])
+    bad_second = np.where(label[:, None] == 1, (two - [20.0, 0, 0]) * [1.05, 1, 1] + [20.0, 0, 0], two)
+    # short arcs bad on the second piece, chosen bad on the first: keep only the second's
+    keep = keep_branches(two, two, faces, frame_short=bad_second, frame_chosen=bad_first, vertex_label=label)
+    assert keep.tolist() == [False, True]
+    assert keep_branches(two, two, faces, good, good, vertex_label=label).tolist() == [True, True]
+    # the grouped statistics are numpy's own per piece
+    err = edge_length_error(bad_first, two, two, faces, 0.5)
+    edge_label = label[unique_edges(faces)[:, 0]]
+    stats = _group_stats(err, edge_label, 2)
+    for c in (0, 1):
+        mine = err[edge_label == c]
+        np.testing.assert_allclose(stats[:, c], [mine.mean(), np.percentile(mine, 99), mine.max()], rtol=1e-12)
+
+
+def test_two_pieces_get_their_own_branch_check():
+    # a twisted bar (needs the long branches) and, beside it, a mirrored sphere (must stay on
+    # short arcs): each piece is decided alone
+    V, F = shapes.bar(20, 3, 3)
+    T = shapes.twist(V, np.radians(270))
+    S, G = shapes.icosphere(3)
+    src = np.vstack([V, S + [30.0, 0, 0]])
+    tgt = np.vstack([T, S * [-1.0, 1.0, 1.0] + [30.0, 0, 0]])
+    faces = np.vstack([F, G + len(V)])
+    m = wm.ARAPMorph(src, tgt, faces)
+    angles = m.rotation_angles
+    assert angles[: len(F)].max() > np.radians(250)
+    assert angles[len(F):].max() <= np.pi + 1e-9

@@ -183,8 +183,15 @@ class ARAPMorph:
                 frame_chosen = self(rotation_branches.CHECK_TIME)
                 self._axis, self._angle = short_arcs
                 frame_short = self(rotation_branches.CHECK_TIME)
-                if rotation_branches.keep_branches(self.source, self.target, self.faces, frame_short, frame_chosen):
+                keep = rotation_branches.keep_branches(self.source, self.target, self.faces, frame_short,
+                                                       frame_chosen, labels)[labels[self.faces[:, 0]]]
+                if keep.all():
                     self._axis, self._angle = chosen
+                elif keep.any():
+                    self._axis = wp.array(np.where(keep[:, None], chosen[0].numpy(), short_arcs[0].numpy()),
+                                          dtype=wp.vec3d, device=d)
+                    self._angle = wp.array(np.where(keep, chosen[1].numpy(), short_arcs[1].numpy()),
+                                           dtype=wp.float64, device=d)
                 if self._cg is not None:
                     self._cg_guess.zero_()
 

@@ -203,35 +203,58 @@ CHECK_TIME = 0.5
 KEEP_TOLERANCE = 0.01
 
 
-def keep_branches(source, target, faces, frame_short, frame_chosen, t=CHECK_TIME):
-    """Whether the chosen branches make a morph no worse than the short arcs.
+def keep_branches(source, target, faces, frame_short, frame_chosen, vertex_label=None, t=CHECK_TIME):
+    """Per connected component: whether the chosen branches make a morph no worse than the short arcs.
 
     The last guard against a branch choice that runs away: the frames at
     ``t`` of the same morph with the short arcs and with the chosen branches
     (one solve each, the factor made once) are compared by their edge-length
-    error (``warpmorph.quality``). The branches are kept when their mean and
-    99th percentile are at most the short arcs', or within
-    ``KEEP_TOLERANCE`` of them while their largest error is no larger.
+    error (``warpmorph.quality``), component by component. A component keeps
+    its branches when their mean and 99th percentile are at most the short
+    arcs', or within ``KEEP_TOLERANCE`` of them while their largest error is
+    no larger.
 
     Parameters
     ----------
     source, target : (n, 3) float64; faces : (f, 3) int
     frame_short, frame_chosen : (n, 3) float64, the two frames at ``t``
+    vertex_label : (n,) int or None, the component of each vertex (-1 for
+        vertices no face uses; ``topology.face_components``); None: one component
+    t : float
 
     Returns
     -------
-    bool
+    (c,) bool, one per component label ``0 .. c-1``
     """
-    from .quality import edge_length_error
+    from .quality import edge_length_error, unique_edges
 
-    short = edge_length_error(frame_short, source, target, faces, t)
-    chosen = edge_length_error(frame_chosen, source, target, faces, t)
-    mean_s, mean_c = short.mean(), chosen.mean()
-    p99_s, p99_c = np.percentile(short, 99), np.percentile(chosen, 99)
-    if mean_c <= mean_s and p99_c <= p99_s:
-        return True
-    close = mean_c <= (1.0 + KEEP_TOLERANCE) * mean_s and p99_c <= (1.0 + KEEP_TOLERANCE) * p99_s
-    return bool(close and chosen.max() <= short.max())
+    edges = unique_edges(faces)
+    label = np.zeros(edges.shape[0], dtype=np.int64) if vertex_label is None else np.asarray(vertex_label)[edges[:, 0]]
+    n_labels = int(label.max(initial=-1)) + 1
+    short = _group_stats(edge_length_error(frame_short, source, target, faces, t), label, n_labels)
+    chosen = _group_stats(edge_length_error(frame_chosen, source, target, faces, t), label, n_labels)
+    no_worse = (chosen[0] <= short[0]) & (chosen[1] <= short[1])
+    close = (chosen[0] <= (1.0 + KEEP_TOLERANCE) * short[0]) & (chosen[1] <= (1.0 + KEEP_TOLERANCE) * short[1])
+    return no_worse | (close & (chosen[2] <= short[2]))
+
+
+def _group_stats(values, label, n_labels):
+    """Mean, 99th percentile (linear interpolation, as numpy's) and max of ``values`` per label, (3, c)."""
+    count = np.bincount(label, minlength=n_labels)
+    safe = np.maximum(count, 1)
+    mean = np.bincount(label, values, minlength=n_labels) / safe
+    order = np.lexsort((values, label))
+    ordered = values[order]
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    position = 0.99 * (safe - 1)
+    lo = np.floor(position).astype(np.int64)
+    hi = np.minimum(lo + 1, safe - 1)
+    frac = position - lo
+    valid = count > 0
+    p99 = np.where(valid, ordered[np.minimum(first + lo, len(values) - 1)] * (1 - frac)
+                   + ordered[np.minimum(first + hi, len(values) - 1)] * frac, 0.0)
+    top = np.where(valid, ordered[np.minimum(first + safe - 1, len(values) - 1)], 0.0)
+    return np.stack([mean, p99, top])
 
 
 #: No face is put on a branch that turns it by more than this (radians): one
