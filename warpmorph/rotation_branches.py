@@ -45,7 +45,8 @@ the robust path treats (folded, thin, strongly stretched) are left out of the
 trees altogether. Tear counts still miss a smooth field that turns a whole
 region the long way (a mirrored sphere: half of it by up to 350°), so
 ``ARAPMorph`` finally compares its frame at t = 0.5 with the chosen branches
-and with the short arcs (:func:`keep_branches`) and keeps the better one.
+and with the short arcs (:func:`keep_branches`) and keeps, per connected
+component, the better one.
 """
 
 import numpy as np
