@@ -55,14 +55,18 @@ def interpolated_transforms_kernel(
     times: wp.array(dtype=wp.float64),  # (k,)
     axis: wp.array(dtype=wp.vec3d),  # (f,)
     angle: wp.array(dtype=wp.float64),  # (f,)
+    stretch: wp.array(dtype=wp.mat33d),  # (f,) S_j (A_j where linear_blend)
     stretch_basis: wp.array(dtype=wp.mat33d),  # (f,)
     stretch_values: wp.array(dtype=wp.vec3d),  # (f,)
+    linear_blend: wp.array(dtype=wp.int32),  # (f,) 1: the face takes (1-t) I + t S_j at every t, unclamped
     # outputs
     transform_out: wp.array2d(dtype=wp.mat33d),  # (k, f) A_j(t) = R_j(t) ((1-t) I + t S_j)
 ):
     frame, j = wp.tid()
     t = times[frame]
     blend = stretch_blend(t, stretch_basis[j], stretch_values[j])
+    if linear_blend[j] == 1:
+        blend = (wp.float64(1.0) - t) * wp.identity(n=3, dtype=wp.float64) + t * stretch[j]
     transform_out[frame, j] = rotation_about_axis(axis[j], t * angle[j]) * blend
 
 
@@ -76,6 +80,7 @@ def face_rhs_kernel(
     stretched_coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) S_j c_k
     stretch_basis: wp.array(dtype=wp.mat33d),  # (f,)
     stretch_values: wp.array(dtype=wp.vec3d),  # (f,)
+    linear_blend: wp.array(dtype=wp.int32),  # (f,) 1: the face takes (1-t) I + t S_j at every t, unclamped
     # outputs
     contrib_out: wp.array2d(dtype=wp.vec3d),  # (f * rows, k) A_j(t) c_k
 ):
@@ -84,14 +89,14 @@ def face_rhs_kernel(
     For t in [0, 1], ``A_j(t) c_k = R_j(t) ((1-t) c_k + t S_j c_k)``: with
     ``S_j c_k`` precomputed a face costs one rotation and one matrix-vector
     product per row. Outside [0, 1] the clamped stretch is built from its
-    eigenvectors instead. Launched over (f, k): a face's frames are written
-    side by side.
+    eigenvectors instead, except on faces of the robust path's linear blend.
+    Launched over (f, k): a face's frames are written side by side.
     """
     j, frame = wp.tid()
     t = times[frame]
     R = rotation_about_axis(axis[j], t * angle[j])
     rows = coef.shape[1]
-    if t >= wp.float64(0.0) and t <= wp.float64(1.0):
+    if (t >= wp.float64(0.0) and t <= wp.float64(1.0)) or linear_blend[j] == 1:
         s = wp.float64(1.0) - t
         for k in range(rows):
             contrib_out[j * rows + k, frame] = R * (s * coef[j, k] + t * stretched_coef[j, k])

@@ -430,9 +430,9 @@ def test_linear_frames_at_the_bound_stay_finite_for_huge_coordinates():
 def test_check_pair_names_the_meshes_it_is_told():
     src, tgt, faces = _with_extra_face(GOOD_TRIANGLE, DEGENERATE["collinear"])
     names = ("key 1", "key 2")
-    with pytest.raises(wm.MeshError, match=r"^key 2: zero-area or collinear face 80$"):
+    with pytest.raises(wm.MeshError, match=r"^key 2: zero-area, collinear or too thin \(frame condition number above 1e\+12\) face 80$"):
         mesh_checks.check_pair(src, tgt, faces, names=names)
-    with pytest.raises(wm.MeshError, match=r"^key 1: zero-area or collinear face 80$"):
+    with pytest.raises(wm.MeshError, match=r"^key 1: zero-area, collinear or too thin \(frame condition number above 1e\+12\) face 80$"):
         mesh_checks.check_pair(tgt, src, faces, names=names)
     src[3, 0] = np.nan
     with pytest.raises(wm.MeshError, match=r"^key 1: NaN or infinite coordinates at vertex 3$"):
@@ -444,7 +444,7 @@ def test_check_pair_names_the_meshes_it_is_told():
 def test_check_nondegenerate():
     src, tgt, faces = _with_extra_face(DEGENERATE["one-point"], GOOD_TRIANGLE)
     mesh_checks.check_nondegenerate(tgt, faces, "pose 7")  # no error
-    with pytest.raises(wm.MeshError, match=r"^pose 7: zero-area or collinear face 80$"):
+    with pytest.raises(wm.MeshError, match=r"^pose 7: zero-area, collinear or too thin \(frame condition number above 1e\+12\) face 80$"):
         mesh_checks.check_nondegenerate(src, faces, "pose 7")
 
 # -- inverted faces -----------------------------------------------------------------

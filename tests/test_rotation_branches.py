@@ -231,3 +231,130 @@ def test_horse_poses_tear_less():
     assert fixed.p99 < 0.9 * plain.p99
     assert fixed.max < 0.85 * plain.max
     assert fixed.mean <= plain.mean
+
+
+# -- no runaway: mirrored targets, winding fields, treated faces ------------------
+
+
+@pytest.mark.parametrize("case", ["sphere", "bent bar"])
+def test_mirrored_target_never_turns_past_half_a_turn(case):
+    # mirroring turns each face by twice its normal's angle to the mirror plane: the
+    # field winds, and unwrapped it ran to 350 degrees (sphere) and 270 (bar) here
+    if case == "sphere":
+        V, F = shapes.icosphere(3)
+        T = V * [-1.0, 1.0, 1.0]
+    else:
+        V, F = shapes.bar(20, 3, 3)
+        T = shapes.bend(V, np.radians(90)) * [-1.0, 1.0, 1.0]
+    m = wm.ARAPMorph(V, T, F)
+    plain = wm.ARAPMorph(V, T, F, consistent_rotations=False)
+    assert m.rotation_angles.max() <= np.pi + 1e-9
+    for t in (0.25, 0.5, 0.75):
+        err = edge_error_stats(edge_length_error(m(t), V, T, F, t))
+        err_plain = edge_error_stats(edge_length_error(plain(t), V, T, F, t))
+        assert err.mean <= err_plain.mean * (1 + 1e-9) and err.p99 <= err_plain.p99 * (1 + 1e-9)
+
+
+def _winding_field():
+    """Icosphere faces turned by twice the azimuth of their normal about z: along the
+    equator the rotation winds by 720 degrees, which no branch choice can make consistent."""
+    V, F = shapes.icosphere(3)
+    centre = V[F].mean(axis=1)
+    phi = np.arctan2(centre[:, 1], centre[:, 0])
+    theta = np.remainder(2 * phi, TWO_PI)
+    axis = np.tile([0.0, 0.0, 1.0], (len(F), 1))
+    short = np.remainder(theta + np.pi, TWO_PI) - np.pi
+    return F, np.where((short < 0)[:, None], -axis, axis), np.abs(short)
+
+
+def test_unguarded_unwrapping_runs_away_on_a_winding_field():
+    F, axis, angle = _winding_field()
+    _, unguarded = consistent_rotations(F, axis, angle, guarded=False)
+    assert unguarded.max() > 3 * np.pi  # the runaway the guard is there for
+    _, guarded = consistent_rotations(F, axis, angle)
+    assert guarded.max() <= 2 * np.pi  # never more than one turn
+    # and ARAPMorph's frame check then picks the short arcs for a mirrored sphere
+    # (test_mirrored_target_never_turns_past_half_a_turn)
+
+
+def test_guard_keeps_a_supported_long_turn():
+    V, F = shapes.bar(40, 4, 4)
+    T = shapes.twist(V, np.radians(270))
+    plain = wm.ARAPMorph(V, T, F, consistent_rotations=False)
+    _, angle = consistent_rotations(F, plain.rotation_axes, plain.rotation_angles, guarded=True)
+    assert angle.max() > np.radians(250)
+
+
+def test_treated_faces_keep_their_short_arc_and_block_propagation():
+    V, F = shapes.bar(40, 4, 4)
+    T = shapes.twist(V, np.radians(270))
+    plain = wm.ARAPMorph(V, T, F, consistent_rotations=False)
+    axis, angle = plain.rotation_axes, plain.rotation_angles
+    centre = V[F].mean(axis=1)
+    # a ring of faces across the bar where the twist is past 180° (x = 8: 216°), told
+    # untrusted: nothing passes it
+    ring = np.flatnonzero(np.abs(centre[:, 0] - 8.0) < 0.3)
+    new_axis, new_angle = consistent_rotations(F, axis, angle, treated=ring)
+    np.testing.assert_allclose(new_angle[ring], angle[ring], atol=1e-12)
+    np.testing.assert_allclose(new_axis[ring], axis[ring], atol=1e-12)
+    far = centre[:, 0] > 8.5
+    # without the ring the far end gets the long branch from the near end ...
+    assert consistent_rotations(F, axis, angle)[1][far].min() > np.pi
+    # ... with it the far end is a tree of its own, rooted at its least-turning face
+    # (the end, 270° = 90° the other way): every face there on its short arc
+    assert new_angle[far].max() <= np.pi + 1e-12
+
+
+def test_keep_branches_compares_the_two_frames():
+    from warpmorph.rotation_branches import keep_branches
+
+    V, F = shapes.bar(6, 2, 2)
+    exact = V.copy()
+    stretched = V * [1.02, 1.0, 1.0]  # every edge along x 2 % long
+    spike = V.copy()
+    spike[0] += [0.3, 0.0, 0.0]  # a few edges far off, the rest exact
+    assert keep_branches(V, V, F, frame_short=stretched, frame_chosen=exact).tolist() == [True]
+    assert keep_branches(V, V, F, frame_short=exact, frame_chosen=stretched).tolist() == [False]
+    # within 1 % on mean and p99 but a larger max: not kept
+    slightly = V * [1.0 + 1.005 * 0.02, 1.0, 1.0]
+    assert not keep_branches(V, V, F, frame_short=stretched,
+                             frame_chosen=np.where(np.arange(len(V))[:, None] == 0, spike, slightly))[0]
+
+
+def test_keep_branches_decides_per_component():
+    from warpmorph.quality import edge_length_error, unique_edges
+    from warpmorph.rotation_branches import _group_stats, keep_branches
+
+    V, F = shapes.bar(6, 2, 2)
+    two = np.vstack([V, V + [20.0, 0, 0]])
+    faces = np.vstack([F, F + len(V)])
+    label = np.repeat([0, 1], len(V))
+    good = two.copy()
+    bad_first = two * np.where(label[:, None] == 0, [1.05, 1, 1], [1, 1, 1])
+    bad_second = np.where(label[:, None] == 1, (two - [20.0, 0, 0]) * [1.05, 1, 1] + [20.0, 0, 0], two)
+    # short arcs bad on the second piece, chosen bad on the first: keep only the second's
+    keep = keep_branches(two, two, faces, frame_short=bad_second, frame_chosen=bad_first, vertex_label=label)
+    assert keep.tolist() == [False, True]
+    assert keep_branches(two, two, faces, good, good, vertex_label=label).tolist() == [True, True]
+    # the grouped statistics are numpy's own per piece
+    err = edge_length_error(bad_first, two, two, faces, 0.5)
+    edge_label = label[unique_edges(faces)[:, 0]]
+    stats = _group_stats(err, edge_label, 2)
+    for c in (0, 1):
+        mine = err[edge_label == c]
+        np.testing.assert_allclose(stats[:, c], [mine.mean(), np.percentile(mine, 99), mine.max()], rtol=1e-12)
+
+
+def test_two_pieces_get_their_own_branch_check():
+    # a twisted bar (needs the long branches) and, beside it, a mirrored sphere (must stay on
+    # short arcs): each piece is decided alone
+    V, F = shapes.bar(20, 3, 3)
+    T = shapes.twist(V, np.radians(270))
+    S, G = shapes.icosphere(3)
+    src = np.vstack([V, S + [30.0, 0, 0]])
+    tgt = np.vstack([T, S * [-1.0, 1.0, 1.0] + [30.0, 0, 0]])
+    faces = np.vstack([F, G + len(V)])
+    m = wm.ARAPMorph(src, tgt, faces)
+    angles = m.rotation_angles
+    assert angles[: len(F)].max() > np.radians(250)
+    assert angles[len(F):].max() <= np.pi + 1e-9

@@ -8,7 +8,7 @@ import warnings
 import numpy as np
 import warp as wp
 
-from . import frame_stages, rotation_branches
+from . import frame_stages, robust, rotation_branches
 from .errors import InvertedFacesWarning, MeshError
 from .face_data import add_coefficient_rows, affine_fits, polar_decompositions
 from .factorization import NotPositiveDefinite
@@ -71,9 +71,17 @@ class ARAPMorph:
     n_components : int, connected components that have faces
     anchors : (c,) int array, the anchor vertex of each component
     inverted_faces : (d,) int array, faces whose affine fit has det < 0
+    folded_faces : (d,) int64 array, faces that fold over between the poses
+        (``warpmorph.robust.folded_faces``)
+    robust_faces : (r,) int64 array, faces the robust path treats (folded,
+        thin or strongly stretched): their transform is the linear blend
+        ``(1-t) I + t A_j`` (``warpmorph.robust.face_trust``)
+    face_weight : (f,) float64, each face's weight factor in the energy
+        (1, or less for folded and thin faces)
     solver : warpmorph.solvers.Solver, the factorised system
     setup_times : dict, seconds spent in each setup stage ("fits", "polar",
-        "rotation_branches", "build_H", "factorize", "check_ends")
+        "robust", "rotation_branches", "build_H", "factorize", "branch_check"
+        when some face is put past 180 degrees, "check_ends")
 
     A morph may be used from several threads at once (each thread gets its
     own frame buffers), pickled and copied (the copy repeats the setup).
@@ -121,11 +129,30 @@ class ARAPMorph:
             affine, frame_inv = affine_fits(source_n, target_n, self.faces, d)
         with self._timed("polar"):
             self._faces = polar_decompositions(affine)
+        with self._timed("robust"):
+            # faces whose map is no trustworthy rotation and stretch (folded, thin,
+            # extreme stretch) take the linear blend of their map, and folded or
+            # thin ones a low weight, so that their neighbours decide
+            pairs = rotation_branches.face_adjacency(self.faces)
+            trust = robust.face_trust(source_n, target_n, self.faces, self._faces.stretch_values.numpy(), pairs)
+            self.face_weight, self.robust_faces, self.folded_faces = trust.weight, trust.treated, trust.folded
+            if trust.treated.size:
+                angle, stretch = robust.blend_treated(self._faces.angle.numpy(), self._faces.stretch.numpy(),
+                                                      affine.numpy(), trust.treated)
+                self._faces.angle = wp.array(angle, dtype=wp.float64, device=d)
+                self._faces.stretch = wp.array(stretch, dtype=wp.mat33d, device=d)
+                linear = np.zeros(f, dtype=np.int32)
+                linear[trust.treated] = 1
+                self._faces.linear_blend = wp.array(linear, dtype=wp.int32, device=d)
+        short_arcs = None
         if self.consistent_rotations:
             with self._timed("rotation_branches"):
+                short_axis, short_angle = self._faces.axis.numpy(), self._faces.angle.numpy()
                 axis, angle = rotation_branches.consistent_rotations(
-                    self.faces, self._faces.axis.numpy(), self._faces.angle.numpy()
+                    self.faces, short_axis, short_angle, treated=self.robust_faces, pairs=pairs
                 )
+                if (angle > np.pi).any():  # some face off its short arc: checked once H is factorised
+                    short_arcs = (short_axis, short_angle, axis, angle)
                 self._faces.axis = wp.array(axis, dtype=wp.vec3d, device=d)
                 self._faces.angle = wp.array(angle, dtype=wp.float64, device=d)
 
@@ -140,7 +167,7 @@ class ARAPMorph:
             )
 
         with self._timed("build_H"):
-            weight = face_areas(source_n, self.faces) if self.area_weighted else np.ones(f)
+            weight = self.face_weight * (face_areas(source_n, self.faces) if self.area_weighted else 1.0)
             add_coefficient_rows(self._faces, frame_inv, weight, rows)
             labels, self.n_components = face_components(self.faces, n)
             self.anchors = component_anchors(labels, self.n_components, self.anchor)
@@ -153,7 +180,7 @@ class ARAPMorph:
             fixed_target = np.zeros((size, 3))
             fixed_source[:n], fixed_target[:n] = source_n, target_n
             matrix = assemble_matrix(self._faces.coef.numpy(), unknowns, size,
-                                     weight if self.area_weighted else None)
+                                     None if (weight == 1.0).all() else weight)
             anchored = AnchoredSystem(matrix, fixed, fixed_source, fixed_target)
             del matrix
         with self._timed("factorize"):
@@ -175,6 +202,9 @@ class ARAPMorph:
         self._rows = rows
         self._n_free = anchored.n_free
         self._local = threading.local()
+        if short_arcs is not None:
+            with self._timed("branch_check"):
+                self._check_branches(labels, *short_arcs)
         with self._timed("check_ends"):
             self._check_ends()
 
@@ -187,6 +217,24 @@ class ARAPMorph:
         yield
         wp.synchronize_device(self.device)
         self.setup_times[stage] = time.perf_counter() - start
+
+    def _set_rotations(self, axis, angle):
+        """Per-face axes and angles in the caller's face order, written into
+        the arrays the frames (and captured graphs) read."""
+        order = np.argsort(self._face_rank)
+        self._faces.axis.assign(np.ascontiguousarray(axis[order]))
+        self._faces.angle.assign(np.ascontiguousarray(angle[order]))
+
+    def _check_branches(self, labels, short_axis, short_angle, axis, angle):
+        """Keep the chosen rotation branches only in the components whose frame
+        at ``rotation_branches.CHECK_TIME`` they make better than the short arcs."""
+        t = rotation_branches.CHECK_TIME
+        frame_chosen = self(t)
+        self._set_rotations(short_axis, short_angle)
+        frame_short = self(t)
+        keep = rotation_branches.keep_branches(self.source, self.target, self.faces, frame_short, frame_chosen,
+                                               labels)[labels[self.faces[:, 0]]]
+        self._set_rotations(np.where(keep[:, None], axis, short_axis), np.where(keep, angle, short_angle))
 
     def _check_ends(self):
         """The frames at t = 0 and 1 must be the source and the target: a solve
@@ -379,8 +427,8 @@ class ARAPMorph:
         out = wp.empty((1, f), dtype=wp.mat33d, device=d)
         times = wp.array([t], dtype=wp.float64, device=d)
         wp.launch(frame_kernels.interpolated_transforms_kernel, dim=(1, f),
-                  inputs=[times, self._faces.axis, self._faces.angle, self._faces.stretch_basis,
-                          self._faces.stretch_values],
+                  inputs=[times, self._faces.axis, self._faces.angle, self._faces.stretch, self._faces.stretch_basis,
+                          self._faces.stretch_values, self._faces.linear_blend],
                   outputs=[out], device=d)
         return out.numpy()[0][self._face_rank]
 

@@ -22,6 +22,8 @@ class FaceTransforms:
     stretch_basis : (f,) mat33d, ``V``: ``S_j = V diag(sigma) V^T``
     stretch_values : (f,) vec3d, ``sigma`` (negative on an inverted face)
     det : (f,) float64, ``det A_j``
+    linear_blend : (f,) int32, 1 on faces that take ``(1-t) I + t A_j`` at every t
+        (the robust path's treated faces: their ``angle`` is 0, ``stretch`` is ``A_j``)
     coef : (f, rows) vec3d, ``w_j c_k``, the face's coefficient rows times its weight
     stretched_coef : (f, rows) vec3d, ``w_j S_j c_k``
     """
@@ -32,6 +34,7 @@ class FaceTransforms:
     stretch_basis: wp.array
     stretch_values: wp.array
     det: wp.array
+    linear_blend: wp.array = None
     coef: wp.array = None
     stretched_coef: wp.array = None
 
@@ -73,7 +76,8 @@ def polar_decompositions(affine):
     f = affine.shape[0]
     d = affine.device
     out = FaceTransforms(*(wp.empty(f, dtype=t, device=d)
-                           for t in (wp.vec3d, wp.float64, wp.mat33d, wp.mat33d, wp.vec3d, wp.float64)))
+                           for t in (wp.vec3d, wp.float64, wp.mat33d, wp.mat33d, wp.vec3d, wp.float64)),
+                         linear_blend=wp.zeros(f, dtype=wp.int32, device=d))
     wp.launch(face_setup.polar_decomposition_kernel, dim=f, inputs=[affine],
               outputs=[out.axis, out.angle, out.stretch, out.stretch_basis, out.stretch_values, out.det], device=d)
     return out

@@ -48,7 +48,7 @@ def face_rhs(faces, buffers, device):
     """``A_j(t) c_k`` for each face and frame."""
     wp.launch(frame_kernels.face_rhs_kernel, dim=(faces.coef.shape[0], buffers.k),
               inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
-                      faces.stretch_basis, faces.stretch_values],
+                      faces.stretch_basis, faces.stretch_values, faces.linear_blend],
               outputs=[buffers.contrib], device=device)
 
 

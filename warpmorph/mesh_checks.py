@@ -5,9 +5,14 @@ import numpy as np
 
 from .errors import MeshError
 
-#: A face whose doubled area is below this fraction of its longest edge squared
-#: is degenerate (zero area or collinear corners); its frame cannot be inverted.
-DEGENERATE_AREA_RATIO = 1e-12
+#: A face whose frame ``[p_b - p_a, p_c - p_a, p_e - p_a]`` (the extra vertex
+#: included, see DESIGN.md) has a (Frobenius) condition number above this, or has
+#: zero area, is degenerate. Thin faces below it morph correctly (the robust
+#: path gives them weights that fall with the square of their condition
+#: number, ``warpmorph.robust``); at 1e12 a frame's inverse still has about
+#: four correct digits, and the thinness is no longer told apart from the
+#: rounding of the coordinates.
+MAX_FRAME_CONDITION = 1e12
 
 #: Every morph accepts times with ``|t| <= MAX_ABS_TIME`` (key times of a
 #: keyframe morph too). Up to here an ARAP frame is finite and matches the
@@ -92,25 +97,35 @@ def check_nondegenerate(points, faces, name="points"):
     """
     bad = degenerate_faces(points, faces)
     if bad.size:
-        raise MeshError(f"{name}: zero-area or collinear face {_listing(bad)}")
+        raise MeshError(f"{name}: zero-area, collinear or too thin (frame condition number above "
+                        f"{MAX_FRAME_CONDITION:g}) face {_listing(bad)}")
 
 
 def degenerate_faces(points, faces):
-    """Indices of faces with zero area or collinear corners, shape (d,).
+    """Indices of faces with zero area or a frame too ill-conditioned to invert, shape (d,).
 
-    The test is scale-free: each face's edges are divided by their largest
-    coordinate difference first, so a mesh scaled by 1e-150 or 1e150 has the
-    same degenerate faces as the mesh itself (no false alarm from underflow
-    or overflow of the squared lengths).
+    The frame's Frobenius condition number ``|P|_F |P^-1|_F`` (``P^-1`` from
+    cofactors) grows as the inverse of the face's thinness (doubled area over
+    longest edge squared); see ``MAX_FRAME_CONDITION``. The test is scale-free:
+    each face's edges are divided by their largest coordinate difference
+    first, so a mesh scaled by 1e-150 or 1e150 has the same degenerate faces
+    as the mesh itself (no underflow or overflow of the squared lengths).
     """
     a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
-    edges = (b - a, c - b, a - c)
-    scale = np.max([np.abs(e).max(axis=1) for e in edges], axis=0)
+    scale = np.max([np.abs(e).max(axis=1) for e in (b - a, c - b, a - c)], axis=0)
     scale = np.where(scale > 0, scale, 1.0)[:, None]  # all corners on one point: edges stay 0
-    ab, bc, ca = (e / scale for e in edges)
-    doubled_area = np.linalg.norm(np.cross(ab, -ca), axis=1)
-    longest_sq = np.max([np.einsum("ij,ij->i", e, e) for e in (ab, bc, ca)], axis=0)
-    return np.flatnonzero(~(doubled_area > DEGENERATE_AREA_RATIO * longest_sq))
+    e1, e2 = (b - a) / scale, (c - a) / scale
+    normal = np.cross(e1, e2)
+    doubled_area = np.linalg.norm(normal, axis=1)
+    flat = ~(doubled_area > 0.0)
+    mean_edge = (np.linalg.norm(e1, axis=1) + np.linalg.norm(e2, axis=1) + np.linalg.norm(e2 - e1, axis=1)) / 3.0
+    e3 = (e1 + e2) / 3.0 + (mean_edge / np.where(flat, 1.0, doubled_area))[:, None] * normal
+    cofactors = np.stack([np.cross(e2, e3), np.cross(e3, e1), normal], axis=1)
+    det = np.abs(np.einsum("fk,fk->f", e1, cofactors[:, 0]))
+    norm = np.sqrt(np.einsum("fk,fk->f", e1, e1) + np.einsum("fk,fk->f", e2, e2) + np.einsum("fk,fk->f", e3, e3))
+    inverse_norm = np.sqrt(np.einsum("fij,fij->f", cofactors, cofactors))
+    well_conditioned = norm * inverse_norm < MAX_FRAME_CONDITION * det
+    return np.flatnonzero(flat | ~well_conditioned)
 
 
 def check_pair(source, target, faces, names=("source", "target")):

@@ -33,13 +33,27 @@ brings it within ``pi`` of the parent's. That step is the same whatever
 branch the parent took, so the branches are sums along root paths: two
 vectorised pointer-doubling passes (``log2(depth)`` numpy steps), no Python
 loop over faces.
+
+Unwrapping alone can run away: a field that winds (a mirror image turns each
+face by twice its normal's angle to the mirror plane, so a loop of faces winds
+by 720°) has no consistent branches, and the tree then stacks turns, up to
+1040° on the mirrored horse. Two guards (:func:`_guard`) stop that: a tree
+keeps its branches only if they tear fewer neighbour pairs (rotation vectors
+more than ``TEAR`` apart) than the short arcs, and a face off its short arc
+goes back to it wherever that tears fewer of its own neighbour pairs. Faces
+the robust path treats (folded, thin, strongly stretched) are left out of the
+trees altogether. Tear counts still miss a smooth field that turns a whole
+region the long way (a mirrored sphere: half of it by up to 350°), so
+``ARAPMorph`` finally compares its frame at t = 0.5 with the chosen branches
+and with the short arcs (:func:`keep_branches`) and keeps, per connected
+component, the better one.
 """
 
 import numpy as np
 import scipy.sparse as sp
 from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
 
-__all__ = ["branch_distance", "consistent_rotations", "face_adjacency"]
+__all__ = ["branch_distance", "consistent_rotations", "face_adjacency", "keep_branches"]
 
 METHODS = ("tree", "bfs")
 
@@ -123,7 +137,7 @@ def branch_distance(axis, angle, pairs):
     return total
 
 
-def consistent_rotations(faces, axis, angle, method="tree"):
+def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarded=True, pairs=None):
     """Choose each face's rotation branch so that neighbouring faces agree.
 
     Parameters
@@ -136,6 +150,13 @@ def consistent_rotations(faces, axis, angle, method="tree"):
         differences, each component rooted at its face that turns least;
         "bfs": breadth-first tree from the same roots, every neighbour pair
         alike (kept to compare against; it is often worse than no choice).
+    treated : (r,) array_like of int or None, faces whose rotation is not to
+        be trusted (``warpmorph.robust``): left out of the trees, so that no
+        branch propagates across them, and kept on their short arc
+    guarded : bool, default True: after unwrapping, keep a branch off the
+        short arc only where the neighbours clearly support it (see
+        :func:`_guard`); False: the plain tree unwrapping, to compare against
+    pairs : (p, 2) int or None, ``face_adjacency(faces)`` if computed already
 
     Returns
     -------
@@ -162,26 +183,171 @@ def consistent_rotations(faces, axis, angle, method="tree"):
     theta = np.abs(theta)
     if f == 0:
         return axis, theta
+    trusted = np.ones(f, dtype=bool)
+    if treated is not None:
+        trusted[np.asarray(treated, dtype=np.int64)] = False
 
-    parent = _spanning_forest(faces, axis, theta, method)
+    if pairs is None:
+        pairs = face_adjacency(faces)
+    parent = _spanning_forest(faces, axis, theta, method, trusted, pairs)
     lifted = _unwrap_along_tree(parent, axis, theta)
+    if guarded:
+        lifted = _guard(parent, pairs[trusted[pairs[:, 0]] & trusted[pairs[:, 1]]], axis, theta, lifted)
     flip = lifted < 0.0
     return np.where(flip[:, None], -axis, axis), np.abs(lifted)
 
 
-def _spanning_forest(faces, axis, theta, method):
+#: The time at which :func:`keep_branches` compares the morph's frames.
+CHECK_TIME = 0.5
+#: Relative slack on the mean and p99 within which :func:`keep_branches` lets a
+#: smaller largest error decide.
+KEEP_TOLERANCE = 0.01
+
+
+def keep_branches(source, target, faces, frame_short, frame_chosen, vertex_label=None, t=CHECK_TIME):
+    """Per connected component: whether the chosen branches make a morph no worse than the short arcs.
+
+    The last guard against a branch choice that runs away: the frames at
+    ``t`` of the same morph with the short arcs and with the chosen branches
+    (one solve each, the factor made once) are compared by their edge-length
+    error (``warpmorph.quality``), component by component. A component keeps
+    its branches when their mean and 99th percentile are at most the short
+    arcs', or within ``KEEP_TOLERANCE`` of them while their largest error is
+    no larger.
+
+    Parameters
+    ----------
+    source, target : (n, 3) float64; faces : (f, 3) int
+    frame_short, frame_chosen : (n, 3) float64, the two frames at ``t``
+    vertex_label : (n,) int or None, the component of each vertex (-1 for
+        vertices no face uses; ``topology.face_components``); None: one component
+    t : float
+
+    Returns
+    -------
+    (c,) bool, one per component label ``0 .. c-1``
+    """
+    from .quality import edge_length_error, unique_edges
+
+    edges = unique_edges(faces)
+    label = np.zeros(edges.shape[0], dtype=np.int64) if vertex_label is None else np.asarray(vertex_label)[edges[:, 0]]
+    n_labels = int(label.max(initial=-1)) + 1
+    short = _group_stats(edge_length_error(frame_short, source, target, faces, t), label, n_labels)
+    chosen = _group_stats(edge_length_error(frame_chosen, source, target, faces, t), label, n_labels)
+    no_worse = (chosen[0] <= short[0]) & (chosen[1] <= short[1])
+    close = (chosen[0] <= (1.0 + KEEP_TOLERANCE) * short[0]) & (chosen[1] <= (1.0 + KEEP_TOLERANCE) * short[1])
+    return no_worse | (close & (chosen[2] <= short[2]))
+
+
+def _group_stats(values, label, n_labels):
+    """Mean, 99th percentile (linear interpolation, as numpy's) and max of ``values`` per label, (3, c)."""
+    count = np.bincount(label, minlength=n_labels)
+    safe = np.maximum(count, 1)
+    mean = np.bincount(label, values, minlength=n_labels) / safe
+    order = np.lexsort((values, label))
+    ordered = values[order]
+    first = np.concatenate([[0], np.cumsum(count)[:-1]])
+    position = 0.99 * (safe - 1)
+    lo = np.floor(position).astype(np.int64)
+    hi = np.minimum(lo + 1, safe - 1)
+    frac = position - lo
+    valid = count > 0
+    p99 = np.where(valid, ordered[np.minimum(first + lo, len(values) - 1)] * (1 - frac)
+                   + ordered[np.minimum(first + hi, len(values) - 1)] * frac, 0.0)
+    top = np.where(valid, ordered[np.minimum(first + safe - 1, len(values) - 1)], 0.0)
+    return np.stack([mean, p99, top])
+
+
+#: No face is put on a branch that turns it by more than this (radians): one
+#: full turn. A twist by up to 360° still unwraps; turns beyond it are what a
+#: runaway unwrapping produces (the mirrored horse: 1040°).
+MAX_TURN = 2.0 * np.pi
+
+#: Neighbouring faces whose rotation vectors (on their chosen branches) lie
+#: more than this far apart (radians) tear the in-between frames apart.
+TEAR = 1.0
+
+
+def _tears(rotvec, pairs):
+    """Whether each neighbour pair tears: its rotation vectors more than TEAR apart, (p,) bool."""
+    return np.linalg.norm(rotvec[pairs[:, 0]] - rotvec[pairs[:, 1]], axis=1) > TEAR
+
+
+def _guard(parent, pairs, axis, theta, lifted):
+    """Keep a branch off the short arc only where the neighbours clearly support it.
+
+    1. Per tree (connected component of the spanning forest): the tree's
+       branches are kept only when they tear fewer neighbour pairs than the
+       short arcs do; otherwise the whole tree takes short arcs. A rotation
+       field that winds (a mirror image: every face turned by twice its
+       normal's angle to the mirror plane) has no consistent branches, and
+       unwrapping it runs away to several turns.
+    2. Face by face, a face off the short arc goes back to it unless that
+       tears more of its neighbour pairs; repeated until nothing changes (faces
+       only ever go back, so this ends).
+
+    Returns the signed angles about ``axis``, (f,).
+    """
+    f = theta.shape[0]
+    short = theta.copy()
+    root = _roots(parent)
+    lifted = lifted.copy()
+    same_tree = root[pairs[:, 0]] == root[pairs[:, 1]]
+    tree_tears = np.bincount(root[pairs[same_tree, 0]], _tears(axis * lifted[:, None], pairs[same_tree]),
+                             minlength=f)
+    short_tears = np.bincount(root[pairs[same_tree, 0]], _tears(axis * short[:, None], pairs[same_tree]),
+                              minlength=f)
+    reject = tree_tears >= short_tears
+    reject &= tree_tears > 0  # a tree that tears nowhere keeps its branches
+    lifted = np.where(reject[root], short, lifted)
+    lifted = np.where(np.abs(lifted) > MAX_TURN, short, lifted)
+    for _ in range(64):
+        off = np.flatnonzero(lifted != short)
+        if off.size == 0:
+            break
+        rotvec = axis * lifted[:, None]
+        as_short = rotvec.copy()
+        as_short[off] = axis[off] * short[off, None]
+        now = _tears(rotvec, pairs)
+        # tears of each pair if its first / second face alone went back to the short arc
+        back_first = np.linalg.norm(as_short[pairs[:, 0]] - rotvec[pairs[:, 1]], axis=1) > TEAR
+        back_second = np.linalg.norm(rotvec[pairs[:, 0]] - as_short[pairs[:, 1]], axis=1) > TEAR
+        tears_now = np.bincount(pairs[:, 0], now, minlength=f) + np.bincount(pairs[:, 1], now, minlength=f)
+        tears_back = (np.bincount(pairs[:, 0], back_first, minlength=f)
+                      + np.bincount(pairs[:, 1], back_second, minlength=f))
+        revert = off[tears_back[off] < tears_now[off]]
+        if revert.size == 0:
+            break
+        lifted[revert] = short[revert]
+    return lifted
+
+
+def _roots(parent):
+    """The root of each face's tree, (f,)."""
+    root = np.where(parent >= 0, parent, np.arange(parent.shape[0]))
+    while True:
+        nxt = root[root]
+        if np.array_equal(nxt, root):
+            return root
+        root = nxt
+
+
+def _spanning_forest(faces, axis, theta, method, trusted, pairs):
     """Parent of each face in a spanning forest of the face graph, -1 at the roots.
 
     Each connected component is rooted at its face with the smallest angle.
+    Untrusted faces are left out: each is a root of its own, so no branch
+    propagates across them.
     """
     f = faces.shape[0]
-    pairs = face_adjacency(faces)
     n_pieces, piece = connected_components(_graph(pairs, np.ones(len(pairs)), f), directed=False)
+    both = trusted[pairs[:, 0]] & trusted[pairs[:, 1]]
+    pairs = pairs[both]
     weight = branch_distance(axis, theta, pairs) + _MIN_WEIGHT if method == "tree" else np.ones(len(pairs))
     if n_pieces > 1:
         # pieces that touch only at a vertex morph as one: join them there, last
         links = _vertex_links(faces)
-        links = links[piece[links[:, 0]] != piece[links[:, 1]]]
+        links = links[(piece[links[:, 0]] != piece[links[:, 1]]) & trusted[links[:, 0]] & trusted[links[:, 1]]]
         link_weight = _VERTEX_ONLY_PENALTY + (
             branch_distance(axis, theta, links) if method == "tree" else np.ones(len(links))
         )
