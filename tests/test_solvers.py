@@ -1,0 +1,275 @@
+"""The solvers of ``warpmorph.solvers`` against scipy's own sparse solves, on
+a system matrix assembled by the numpy reference and on a random sparse SPD
+matrix; the chain schedule of the level-scheduled solve as an invariant; the
+nested-dissection order."""
+
+import importlib.util
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+import warp as wp
+
+from warpmorph import ordering, shapes, solvers
+from warpmorph.factorization import LDLFactor
+from warpmorph.reference import ReferenceARAP
+from warpmorph.runtime import resolve_device
+
+HAVE_CHOLESPY = importlib.util.find_spec("cholespy") is not None
+needs_cholespy = pytest.mark.skipif(not HAVE_CHOLESPY, reason='cholespy is not installed (pip install "warpmorph[cholmod]")')
+HAVE_CUDA = wp.get_cuda_device_count() > 0
+needs_cuda = pytest.mark.skipif(not HAVE_CUDA, reason="no CUDA device")
+
+
+def bar_system():
+    """``H_ff`` of a bent bar, assembled by the numpy reference (reduced
+    system), and a position for each free unknown (the vertex's own)."""
+    vertices, faces = shapes.bar(10, 2, 2)
+    reference = ReferenceARAP(vertices, shapes.bend(vertices, 1.2), faces, system="reduced")
+    return sp.csc_matrix(reference.H_ff), vertices[reference.free]
+
+
+def random_spd(m=120, density=0.04, seed=3):
+    """A random sparse symmetric positive definite matrix (diagonally dominant)."""
+    rng = np.random.default_rng(seed)
+    a = sp.random(m, m, density=density, random_state=rng, format="csr")
+    a = a + a.T
+    dominance = np.asarray(abs(a).sum(axis=1)).ravel() + rng.uniform(0.5, 1.5, m)
+    return sp.csc_matrix(a + sp.diags(dominance))
+
+
+BAR_H, BAR_POINTS = bar_system()
+RANDOM_H = random_spd()
+RANDOM_POINTS = np.random.default_rng(5).uniform(size=(RANDOM_H.shape[0], 3))
+
+
+def make(name, matrix, points):
+    if name == "sequential":
+        return solvers.SequentialLDL(matrix)
+    if name == "levels-mmd":
+        return solvers.LevelScheduledLDL(matrix, "cpu")
+    if name == "levels-nd":
+        return solvers.LevelScheduledLDL(matrix, "cpu", points=points)
+    if name == "cholmod":
+        return solvers.CholmodSolver(matrix)
+    raise AssertionError(name)
+
+
+SOLVER_NAMES = ["sequential", "levels-mmd", "levels-nd", pytest.param("cholmod", marks=needs_cholespy)]
+MATRICES = {"bar": (BAR_H, BAR_POINTS), "random": (RANDOM_H, RANDOM_POINTS)}
+
+
+def solve_with(solver, rhs):
+    """Solve ``H x = rhs`` ((m, k, 3), unknown order) with ``solver`` in its
+    own row order; returns x in unknown order."""
+    m, k, _ = rhs.shape
+    position = np.asarray(solver.position)
+    assert sorted(position.tolist()) == list(range(m)), "position is not a permutation"
+    in_rows = np.empty_like(rhs)
+    in_rows[position] = rhs
+    array = wp.array(in_rows, dtype=wp.vec3d, device=solver.device)
+    assert array.shape == (m, k)
+    solver.solve(array)
+    wp.synchronize_device(solver.device)
+    return array.numpy()[position]
+
+
+@pytest.mark.parametrize("matrix_name", sorted(MATRICES))
+@pytest.mark.parametrize("name", SOLVER_NAMES)
+@pytest.mark.parametrize("k", [1, 5])
+def test_solver_matches_spsolve(name, matrix_name, k):
+    matrix, points = MATRICES[matrix_name]
+    m = matrix.shape[0]
+    rhs = np.random.default_rng(k + m).standard_normal((m, k, 3))
+    solver = make(name, matrix, points)
+    assert solver.size == m
+    got = solve_with(solver, rhs)
+    expected = spla.spsolve(matrix, rhs.reshape(m, 3 * k)).reshape(m, k, 3)
+    assert np.linalg.norm(got - expected) <= 1e-10 * np.linalg.norm(expected)
+    # and the solution solves the system
+    residual = matrix @ got.reshape(m, 3 * k) - rhs.reshape(m, 3 * k)
+    assert np.linalg.norm(residual) <= 1e-10 * np.linalg.norm(rhs)
+
+
+@pytest.mark.parametrize("pre_order", ["mmd", "nested_dissection"])
+def test_ldl_factor_superlu_solve_matches_spsolve(pre_order):
+    order = None if pre_order == "mmd" else ordering.nested_dissection(BAR_H, BAR_POINTS)
+    factor = LDLFactor(BAR_H, pre_order=order)
+    rhs = np.random.default_rng(1).standard_normal((BAR_H.shape[0], 4))
+    expected = spla.spsolve(BAR_H, rhs)
+    got = factor.solve_superlu(rhs)
+    assert np.linalg.norm(got - expected) <= 1e-10 * np.linalg.norm(expected)
+    # L D L^T in position order rebuilds H
+    lower = factor.lower + sp.eye(factor.size)
+    rebuilt = (lower @ sp.diags(factor.diag) @ lower.T).toarray()
+    dense = BAR_H.toarray()
+    position = np.asarray(factor.position)
+    np.testing.assert_allclose(rebuilt[np.ix_(position, position)], dense, rtol=0, atol=1e-12 * abs(dense).max())
+
+
+@pytest.mark.parametrize("name", SOLVER_NAMES)
+def test_solver_agrees_with_superlu_of_its_own_factor(name):
+    solver = make(name, BAR_H, BAR_POINTS)
+    m = solver.size
+    rhs = np.random.default_rng(9).standard_normal((m, 5, 3))
+    got = solve_with(solver, rhs)
+    expected = LDLFactor(BAR_H).solve_superlu(rhs.reshape(m, 15)).reshape(m, 5, 3)
+    assert np.linalg.norm(got - expected) <= 1e-10 * np.linalg.norm(expected)
+
+
+def test_sequential_and_levels_report_factor_size():
+    for name in ("sequential", "levels-mmd", "levels-nd"):
+        solver = make(name, BAR_H, BAR_POINTS)
+        assert solver.factor_nnz == solver.factor.lower.nnz > 0
+
+
+# -- choosing a solver ------------------------------------------------------
+
+
+def test_auto_is_sequential_on_the_cpu():
+    solver = solvers.make_solver("auto", BAR_H, resolve_device("cpu"), points=BAR_POINTS)
+    assert isinstance(solver, solvers.SequentialLDL)
+    assert solver.name == "sequential"
+
+
+def test_make_solver_levels_on_the_cpu_uses_the_points():
+    solver = solvers.make_solver("levels", BAR_H, resolve_device("cpu"), points=BAR_POINTS)
+    assert isinstance(solver, solvers.LevelScheduledLDL)
+    order = ordering.nested_dissection(BAR_H, BAR_POINTS)
+    assert solver.factor.nnz == LDLFactor(BAR_H, pre_order=order).nnz
+
+
+@pytest.mark.parametrize("bad", ["cg", "superlu", "", "Sequential", None, 3])
+def test_bad_solver_names_raise_naming_the_choices(bad):
+    with pytest.raises(ValueError) as info:
+        solvers.make_solver(bad, BAR_H, resolve_device("cpu"))
+    message = str(info.value)
+    for choice in solvers.SOLVERS:
+        assert repr(choice) in message or choice in message
+    assert repr(bad) in message
+
+
+@pytest.mark.parametrize("bad", ["cg", "superlu"])
+def test_arap_morph_rejects_bad_solver_names(bad):
+    from warpmorph import ARAPMorph
+
+    vertices, faces = shapes.bar(4, 1, 1)
+    with pytest.raises(ValueError) as info:
+        ARAPMorph(vertices, vertices * 1.1, faces, device="cpu", solver=bad)
+    for choice in solvers.SOLVERS:
+        assert choice in str(info.value)
+
+
+@needs_cuda
+@pytest.mark.parametrize("name", ["sequential", "cholmod"])
+def test_cpu_only_solvers_refuse_cuda(name):
+    with pytest.raises(ValueError, match="CPU"):
+        solvers.make_solver(name, BAR_H, resolve_device("cuda:0"))
+
+
+# -- the chain schedule -------------------------------------------------------
+
+
+def check_chain_schedule(lower):
+    """Every row's forward dependencies (its entries in the strictly lower
+    factor, by rows) lie in a chain of a lower level, or earlier in its own
+    chain; chains are contiguous runs of increasing rows."""
+    chain_of, level = solvers.elimination_chains(lower)
+    m = lower.shape[0]
+    assert chain_of.shape == (m,)
+    assert chain_of.min() >= 0 and chain_of.max() == level.size - 1
+    rows = sp.csr_matrix(lower)
+    for r in range(m):
+        deps = rows.indices[rows.indptr[r]:rows.indptr[r + 1]]
+        c = chain_of[r]
+        same = deps[chain_of[deps] == c]
+        other = deps[chain_of[deps] != c]
+        assert (same < r).all(), f"row {r} depends on a later row of its own chain"
+        assert (level[chain_of[other]] < level[c]).all(), f"row {r} depends on a chain of its own level or above"
+    # the backward pass reads the same entries transposed: a row depends on
+    # the rows below it, which must be in a higher level or later in its chain
+    columns = sp.csc_matrix(lower)
+    for j in range(m):
+        below = columns.indices[columns.indptr[j]:columns.indptr[j + 1]]
+        c = chain_of[j]
+        same = below[chain_of[below] == c]
+        other = below[chain_of[below] != c]
+        assert (same > j).all()
+        assert (level[chain_of[other]] > level[c]).all()
+    return chain_of, level
+
+
+@pytest.mark.parametrize("matrix_name", sorted(MATRICES))
+@pytest.mark.parametrize("nested", [False, True])
+def test_elimination_chains_respect_dependencies(matrix_name, nested):
+    matrix, points = MATRICES[matrix_name]
+    order = ordering.nested_dissection(matrix, points) if nested else None
+    check_chain_schedule(LDLFactor(matrix, pre_order=order).lower)
+
+
+def test_elimination_chains_of_a_path_is_one_chain():
+    # tridiagonal matrix: the elimination tree is a path, one chain, one level
+    m = 30
+    matrix = sp.diags([-np.ones(m - 1), 4 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1], format="csc")
+    chain_of, level = check_chain_schedule(LDLFactor(matrix, pre_order=np.arange(m)).lower)
+    assert level.size == 1 and (chain_of == 0).all()
+
+
+def test_elimination_chains_of_a_diagonal_matrix_are_independent():
+    m = 12
+    chain_of, level = check_chain_schedule(LDLFactor(sp.identity(m, format="csc")).lower)
+    assert level.size == m and (level == 0).all()
+
+
+def test_nested_dissection_of_a_bar_gives_few_levels():
+    vertices, faces = shapes.bar(40, 3, 3)
+    reference = ReferenceARAP(vertices, shapes.bend(vertices, 1.0), faces, system="reduced")
+    matrix, points = sp.csc_matrix(reference.H_ff), vertices[reference.free]
+    solver = solvers.LevelScheduledLDL(matrix, "cpu", points=points)
+    m = matrix.shape[0]
+    assert solver.levels <= m / 10, (solver.levels, m)
+    assert solver.launches == (solver.levels, solver.levels)
+    chain_of, level = check_chain_schedule(solver.factor.lower)
+    assert solver.levels == level.max() + 1
+    assert solver.chains == level.size
+    assert solver.longest_chain == np.bincount(chain_of).max()
+    rhs = np.random.default_rng(2).standard_normal((m, 2, 3))
+    got = solve_with(solver, rhs)
+    expected = spla.spsolve(matrix, rhs.reshape(m, 6)).reshape(m, 2, 3)
+    assert np.linalg.norm(got - expected) <= 1e-10 * np.linalg.norm(expected)
+
+
+# -- nested dissection ----------------------------------------------------------
+
+
+@pytest.mark.parametrize("leaf_size", [4, 16, ordering.LEAF_SIZE])
+def test_nested_dissection_is_a_permutation_with_a_correct_factor(leaf_size):
+    order = ordering.nested_dissection(BAR_H, BAR_POINTS, leaf_size=leaf_size)
+    m = BAR_H.shape[0]
+    assert order.shape == (m,)
+    assert np.array_equal(np.sort(order), np.arange(m))
+    factor = LDLFactor(BAR_H, pre_order=order)
+    lower = factor.lower + sp.eye(m)
+    rebuilt = (lower @ sp.diags(factor.diag) @ lower.T).toarray()
+    position = np.asarray(factor.position)
+    dense = BAR_H.toarray()
+    np.testing.assert_allclose(rebuilt[np.ix_(position, position)], dense, rtol=0, atol=1e-12 * abs(dense).max())
+    # kept as given: unknown order[k] is eliminated k-th
+    assert np.array_equal(position[order], np.arange(m))
+
+
+def test_nested_dissection_separator_comes_after_both_halves():
+    # a path graph along x: the first cut puts a single separator vertex last
+    m = 200
+    matrix = sp.diags([-np.ones(m - 1), 4 * np.ones(m), -np.ones(m - 1)], [-1, 0, 1], format="csr")
+    points = np.column_stack([np.arange(m, dtype=float), np.zeros(m), np.zeros(m)])
+    order = ordering.nested_dissection(matrix, points, leaf_size=8)
+    assert np.array_equal(np.sort(order), np.arange(m))
+    last = order[-1]
+    left = set(order[:-1][np.asarray(order[:-1]) < last].tolist())
+    right = set(order[:-1][np.asarray(order[:-1]) > last].tolist())
+    assert len(left) + len(right) == m - 1 and abs(len(left) - len(right)) <= 1
+    # the path's factor in this order has no fill beyond a tree: nnz(L) <= m - 1 + separators
+    factor = LDLFactor(matrix, pre_order=order)
+    assert factor.nnz < 2 * m
