@@ -228,7 +228,7 @@ def test_nested_dissection_of_a_bar_gives_few_levels():
     matrix, points = sp.csc_matrix(reference.H_ff), vertices[reference.free]
     solver = solvers.LevelScheduledLDL(matrix, "cpu", points=points)
     m = matrix.shape[0]
-    assert solver.levels <= m / 10, (solver.levels, m)
+    assert solver.levels <= m / 25, (solver.levels, m)  # 8 levels for 499 rows, measured
     assert solver.launches == (solver.levels, solver.levels)
     chain_of, level = check_chain_schedule(solver.factor.lower)
     assert solver.levels == level.max() + 1
