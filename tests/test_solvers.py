@@ -273,3 +273,19 @@ def test_nested_dissection_separator_comes_after_both_halves():
     # the path's factor in this order has no fill beyond a tree: nnz(L) <= m - 1 + separators
     factor = LDLFactor(matrix, pre_order=order)
     assert factor.nnz < 2 * m
+
+
+@pytest.mark.parametrize("name", ["sequential", "levels", pytest.param("cholmod", marks=needs_cholespy)])
+def test_every_solver_gives_the_reference_frames(name):
+    from warpmorph import ARAPMorph
+
+    vertices, faces = shapes.bar(10, 2, 2)
+    target = shapes.bend(vertices, 1.2)
+    morph = ARAPMorph(vertices, target, faces, device="cpu", solver=name, consistent_rotations=False)
+    assert morph.solver.name == name
+    reference = ReferenceARAP(vertices, target, faces, system="reduced")
+    scale = np.ptp(np.vstack([vertices, target]), axis=0).max()
+    times = [-0.3, 0.0, 0.4, 1.0, 1.2]
+    for t, frame in zip(times, morph.batch(times)):
+        np.testing.assert_allclose(frame, reference(t), rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(morph(t), frame, rtol=0, atol=1e-12 * scale)
