@@ -165,11 +165,13 @@ def sliver_tetrahedron(thinness):
 SLIVERS = [3e-10, 1e-6, 1e-7, 1e-8, 1e-9, 1e-10, 1e-11, 1e-12]
 
 
+@pytest.mark.parametrize("scale", [1.0, 1e100, 1e-100])
 @pytest.mark.parametrize("area_weighted", [False, True])
 @pytest.mark.parametrize("thinness", SLIVERS)
-def test_sliver_tetrahedron_is_refused_or_exact(thinness, area_weighted):
-    points = sliver_tetrahedron(thinness)
-    assert_refused_or_exact(points, rigid(points), TETRAHEDRON_FACES, area_weighted=area_weighted)
+def test_sliver_tetrahedron_is_refused_or_exact(thinness, area_weighted, scale):
+    points = scale * sliver_tetrahedron(thinness)
+    assert_refused_or_exact(points, rigid(points, shift=scale * np.array([0.2, 1.0, -0.4])), TETRAHEDRON_FACES,
+                            area_weighted=area_weighted)
 
 
 @pytest.mark.parametrize("system", ["reduced", "full"])

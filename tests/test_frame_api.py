@@ -49,6 +49,19 @@ def test_batch_writes_into_out_across_chunks(morph):
         np.testing.assert_allclose(frame, morph(t), rtol=0, atol=1e-12)
 
 
+def test_batch_in_chunks_bounded_by_bytes(sphere, monkeypatch):
+    morph = ARAPMorph(*sphere, device="cpu")
+    times = np.linspace(-0.2, 1.2, 7)
+    expected = morph.batch(times)
+    monkeypatch.setattr(morph, "BATCH_CHUNK_BYTES", 1)  # one frame per chunk
+    assert morph._chunk_size() == 1
+    out = np.empty_like(expected)
+    assert morph.batch(times, out=out) is out
+    np.testing.assert_allclose(out, expected, rtol=0, atol=1e-12)
+    for t, frame in zip(times, out):
+        assert np.array_equal(frame, morph(t))
+
+
 def test_batch_of_no_times_with_out(morph):
     out = np.empty((0, morph.n_vertices, 3))
     assert morph.batch([], out=out) is out

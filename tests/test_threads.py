@@ -2,6 +2,10 @@
 frame computed concurrently is bitwise the frame the same call gives when
 the calls run one after another."""
 
+import importlib.util
+import os
+import subprocess
+import sys
 import threading
 from concurrent.futures import ThreadPoolExecutor
 
@@ -31,19 +35,23 @@ def keyframe_morph():
 
 
 def arap_job(morph, i):
-    """Call i of the mix: a single frame, a batch (of 1 to 3 frames, the
-    frame of t_i among them) or a frame into the caller's array."""
+    """Call i of the mix: a single frame, a batch (of 2 to 4 frames, the
+    frame of t_i among them, or now and then more than one chunk), a frame
+    into the caller's array, or a frame kept on the device."""
     t = TIMES[i]
-    kind = i % 3
+    kind = i % 4
     if kind == 0:
         return morph(t)
     if kind == 1:
-        others = TIMES[(i * 7 + np.arange(i % 3 + 1)) % TIMES.size]
+        count = morph.BATCH_CHUNK + 3 if i % 16 == 1 else i % 3 + 1
+        others = TIMES[(i * 7 + np.arange(count)) % TIMES.size]
         return morph.batch(np.concatenate([[t], others]))
-    out = np.full((morph.n_vertices, 3), np.nan)
-    result = morph(t, out=out)
-    assert result is out
-    return out
+    if kind == 2:
+        out = np.full((morph.n_vertices, 3), np.nan)
+        result = morph(t, out=out)
+        assert result is out
+        return out
+    return morph.frame_on_device(t).numpy()
 
 
 def keyframe_job(morph, i):
@@ -82,6 +90,50 @@ def test_arap_morph_shared_by_threads(arap_morph, threads):
     assert_bitwise(expected, run_concurrently(arap_job, arap_morph, threads))
     # and the calls made afterwards on the main thread are unchanged
     assert_bitwise(expected, [[arap_job(arap_morph, i) for i in range(TIMES.size)]])
+
+
+@pytest.mark.skipif(importlib.util.find_spec("cholespy") is None, reason="cholespy is not installed")
+def test_cholmod_morph_shared_by_threads():
+    source, target, _, faces = sphere_poses()
+    morph = ARAPMorph(source, target, faces, device="cpu", solver="cholmod")
+    expected = [arap_job(morph, i) for i in range(TIMES.size)]
+    assert_bitwise(expected, run_concurrently(arap_job, morph, 4, rounds=1))
+
+
+# The level-scheduled solve crashes the process when threads share it on the
+# CPU (so the check runs in a child process): Warp's CPU tile kernels keep
+# their "shared memory" pointer in one static variable on x86-64
+# (warp/native/tile.h, "Ideally this would be thread_local"), and ctypes lets
+# go of the GIL during a launch, so two tiled launches at once corrupt it.
+# Crashed within 15 rounds in each of 6 runs, measured on this 2-core CPU.
+LEVELS_CHILD = """
+import sys
+from concurrent.futures import ThreadPoolExecutor
+import numpy as np
+from warpmorph import ARAPMorph, shapes
+vertices, faces = shapes.icosphere(3)
+morphs = [ARAPMorph(vertices, shapes.twisted_sphere(vertices), faces, device="cpu", solver="levels"),
+          ARAPMorph(vertices, shapes.graded_sphere(vertices), faces, device="cpu", solver="levels")]
+times = np.linspace(-0.6, 1.6, 64)
+expected = [[m(t) for t in times] for m in morphs]
+jobs = [(j % 2, i) for j in range(2) for i in range(times.size)]
+for _ in range(60):
+    with ThreadPoolExecutor(max_workers=8) as pool:
+        frames = list(pool.map(lambda job: morphs[job[0]](times[job[1]]), jobs))
+    wrong = sum(not np.array_equal(f, expected[m][i]) for f, (m, i) in zip(frames, jobs))
+    if wrong:
+        sys.exit(f"{wrong} wrong frames")
+print("ok")
+"""
+
+
+@pytest.mark.slow
+@pytest.mark.xfail(strict=True, reason='solver="levels" on the CPU segfaults when threads launch its tiled '
+                                       "kernel at once (Warp's CPU tile storage pointer is a static)")
+def test_levels_solver_shared_by_threads_in_a_child_process():
+    child = subprocess.run([sys.executable, "-c", LEVELS_CHILD], capture_output=True, text=True, timeout=300,
+                           env=dict(os.environ))
+    assert child.returncode == 0 and child.stdout.strip().endswith("ok"), (child.returncode, child.stderr[-2000:])
 
 
 @pytest.mark.parametrize("threads", [4, 8])
