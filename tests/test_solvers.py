@@ -275,17 +275,36 @@ def test_nested_dissection_separator_comes_after_both_halves():
     assert factor.nnz < 2 * m
 
 
-@pytest.mark.parametrize("name", ["sequential", "levels", pytest.param("cholmod", marks=needs_cholespy)])
-def test_every_solver_gives_the_reference_frames(name):
-    from warpmorph import ARAPMorph
-
+def two_bars():
+    """Two bars apart (two components), the second bent the other way."""
     vertices, faces = shapes.bar(10, 2, 2)
     target = shapes.bend(vertices, 1.2)
-    morph = ARAPMorph(vertices, target, faces, device="cpu", solver=name, consistent_rotations=False)
-    assert morph.solver.name == name
-    reference = ReferenceARAP(vertices, target, faces, system="reduced")
+    far = vertices + [0.0, 5.0, 0.0]
+    return (np.vstack([vertices, far]), np.vstack([target, shapes.bend(vertices, -0.8) + [0.0, 5.0, 0.0]]),
+            np.vstack([faces, faces + vertices.shape[0]]))
+
+
+@pytest.mark.parametrize("system", ["reduced", "full"])
+@pytest.mark.parametrize("name", ["sequential", "levels", pytest.param("cholmod", marks=needs_cholespy)])
+def test_every_solver_gives_the_reference_frames(name, system):
+    from warpmorph import ARAPMorph
+
+    vertices, target, faces = two_bars()
+    morph = ARAPMorph(vertices, target, faces, device="cpu", solver=name, consistent_rotations=False, system=system)
+    assert morph.solver.name == name and morph.n_components == 2
+    reference = ReferenceARAP(vertices, target, faces, system=system)
     scale = np.ptp(np.vstack([vertices, target]), axis=0).max()
     times = [-0.3, 0.0, 0.4, 1.0, 1.2]
     for t, frame in zip(times, morph.batch(times)):
         np.testing.assert_allclose(frame, reference(t), rtol=0, atol=1e-9 * scale)
         np.testing.assert_allclose(morph(t), frame, rtol=0, atol=1e-12 * scale)
+
+
+@pytest.mark.parametrize("m", [1, 2])
+@pytest.mark.parametrize("name", SOLVER_NAMES)
+def test_solvers_of_tiny_systems(name, m):
+    matrix = sp.csc_matrix(2.0 * np.eye(m) + 0.5 * (np.ones((m, m)) - np.eye(m)))
+    rhs = np.random.default_rng(m).standard_normal((m, 2, 3))
+    got = solve_with(make(name, matrix, np.random.default_rng(0).uniform(size=(m, 3))), rhs)
+    expected = np.linalg.solve(matrix.toarray(), rhs.reshape(m, 6)).reshape(m, 2, 3)
+    np.testing.assert_allclose(got, expected, rtol=1e-14, atol=1e-14)
