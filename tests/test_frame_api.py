@@ -218,7 +218,7 @@ def test_rotations_against_an_independent_polar_decomposition(sphere):
     np.testing.assert_allclose(built, rotation, rtol=0, atol=1e-9)
 
 
-@pytest.mark.parametrize("t", [0.0, 0.35, 1.0])
+@pytest.mark.parametrize("t", [-0.5, 0.0, 0.35, 1.0, 1.7])
 def test_transforms_in_the_callers_face_order(plain_pair, t):
     morph, reference = plain_pair
     np.testing.assert_allclose(morph.transforms(t), reference.transforms(t), rtol=0, atol=1e-9)
