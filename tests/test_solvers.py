@@ -4,6 +4,7 @@ matrix; the chain schedule of the level-scheduled solve as an invariant; the
 nested-dissection order."""
 
 import importlib.util
+import signal
 
 import numpy as np
 import pytest
@@ -308,3 +309,31 @@ def test_solvers_of_tiny_systems(name, m):
     got = solve_with(make(name, matrix, np.random.default_rng(0).uniform(size=(m, 3))), rhs)
     expected = np.linalg.solve(matrix.toarray(), rhs.reshape(m, 6)).reshape(m, 2, 3)
     np.testing.assert_allclose(got, expected, rtol=1e-14, atol=1e-14)
+
+
+class TookTooLong(Exception):
+    pass
+
+
+def _raise_took_too_long(signum, frame):
+    raise TookTooLong
+
+
+@pytest.mark.xfail(strict=True, reason="nested_dissection(leaf_size=0) loops forever on a one-unknown part "
+                                       "(it splits it into an empty half and itself)")
+@pytest.mark.parametrize("leaf_size", [0, -3])
+def test_nested_dissection_with_a_bad_leaf_size_ends(leaf_size):
+    matrix = sp.identity(5, format="csr")
+    points = np.random.default_rng(0).uniform(size=(5, 3))
+    previous = signal.signal(signal.SIGALRM, _raise_took_too_long)
+    signal.setitimer(signal.ITIMER_REAL, 0.3)
+    try:
+        try:
+            order = ordering.nested_dissection(matrix, points, leaf_size=leaf_size)
+        except ValueError as exc:
+            assert "leaf_size" in str(exc)
+        else:
+            assert np.array_equal(np.sort(order), np.arange(5))
+    finally:
+        signal.setitimer(signal.ITIMER_REAL, 0)
+        signal.signal(signal.SIGALRM, previous)
