@@ -179,6 +179,14 @@ def test_time_stages_keys_and_values(morph):
     assert np.array_equal(morph.batch([0.37])[0], expected)
 
 
+@pytest.mark.parametrize("consistent", [True, False])
+def test_setup_times_keys(sphere, consistent):
+    morph = ARAPMorph(*sphere, device="cpu", consistent_rotations=consistent)
+    expected = {"fits", "polar", "build_H", "factorize", "check_ends"} | ({"rotation_branches"} if consistent else set())
+    assert set(morph.setup_times) == expected
+    assert all(isinstance(v, float) and v >= 0.0 for v in morph.setup_times.values())
+
+
 # -- rotations and transforms in the caller's face order --------------------------
 
 
