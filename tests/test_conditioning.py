@@ -69,8 +69,6 @@ def test_scaled_and_translated_frames(unscaled, scale, shift):
         assert worst_miss(frame, want) <= 1e-9 * diagonal
 
 
-@pytest.mark.xfail(strict=True, reason="the end check squares caller coordinates: np.linalg.norm overflows "
-                                       "(RuntimeWarning) at 1e300")
 def test_no_overflow_warnings_at_extreme_scales():
     source, target, faces = sphere_pair()
     with warnings.catch_warnings():
@@ -117,8 +115,6 @@ def test_end_check_accepts_round_off(monkeypatch, scale):
     assert worst_miss(morph(0.0), scale * source) <= arap.END_TOLERANCE * scale * extent(source, target)
 
 
-@pytest.mark.xfail(strict=True, reason="at extreme scales the end check is vacuous: the diagonal and the misses "
-                                       "overflow to inf (1e300) or underflow to 0 (1e-300)")
 @pytest.mark.parametrize("scale", [1e300, 1e-300])
 def test_end_check_refuses_a_solve_that_misses_at_extreme_scales(monkeypatch, scale):
     source, target, faces = sphere_pair()

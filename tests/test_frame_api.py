@@ -108,7 +108,6 @@ def test_out_is_untouched_when_t_is_bad(morph):
     assert (out == 7.0).all()
 
 
-@pytest.mark.xfail(strict=True, reason="KeyframeMorph.__call__/batch take no out= (issue 12 asks for it)")
 def test_keyframe_morph_accepts_out(sphere):
     source, target, faces = sphere
     keys = KeyframeMorph([source, target, source], faces, device="cpu")
@@ -144,16 +143,12 @@ def test_frame_on_device_rejects_bad_out(morph, make):
         morph.frame_on_device(0.5, out=make(morph.n_vertices))
 
 
-@pytest.mark.xfail(strict=True, reason="frame_on_device checks out.shape before it checks out is a Warp array: "
-                                       "AttributeError for a numpy array or a list")
 @pytest.mark.parametrize("make", [lambda n: np.empty((n, 3)), lambda n: [[0.0] * 3] * n], ids=["numpy", "list"])
 def test_frame_on_device_rejects_non_warp_out(morph, make):
     with pytest.raises(ValueError, match="out"):
         morph.frame_on_device(0.5, out=make(morph.n_vertices))
 
 
-@pytest.mark.xfail(strict=True, reason="frame_on_device writes a non-contiguous out as if it were contiguous: "
-                                       "wrong frame and the rows between the view's rows overwritten")
 def test_frame_on_device_strided_out_is_refused_or_right(morph):
     n = morph.n_vertices
     whole = wp.zeros(2 * n, dtype=wp.vec3d, device="cpu")
@@ -182,8 +177,10 @@ def test_time_stages_keys_and_values(morph):
 @pytest.mark.parametrize("consistent", [True, False])
 def test_setup_times_keys(sphere, consistent):
     morph = ARAPMorph(*sphere, device="cpu", consistent_rotations=consistent)
-    expected = {"fits", "polar", "build_H", "factorize", "check_ends"} | ({"rotation_branches"} if consistent else set())
-    assert set(morph.setup_times) == expected
+    expected = {"fits", "polar", "robust", "build_H", "factorize", "check_ends"}
+    if consistent:
+        expected |= {"rotation_branches"}
+    assert expected <= set(morph.setup_times) <= expected | {"branch_check"}
     assert all(isinstance(v, float) and v >= 0.0 for v in morph.setup_times.values())
 
 

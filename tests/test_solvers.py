@@ -319,8 +319,6 @@ def _raise_took_too_long(signum, frame):
     raise TookTooLong
 
 
-@pytest.mark.xfail(strict=True, reason="nested_dissection(leaf_size=0) loops forever on a one-unknown part "
-                                       "(it splits it into an empty half and itself)")
 @pytest.mark.parametrize("leaf_size", [0, -3])
 def test_nested_dissection_with_a_bad_leaf_size_ends(leaf_size):
     matrix = sp.identity(5, format="csr")

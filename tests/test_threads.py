@@ -128,8 +128,6 @@ print("ok")
 
 
 @pytest.mark.slow
-@pytest.mark.xfail(strict=True, reason='solver="levels" on the CPU segfaults when threads launch its tiled '
-                                       "kernel at once (Warp's CPU tile storage pointer is a static)")
 def test_levels_solver_shared_by_threads_in_a_child_process():
     child = subprocess.run([sys.executable, "-c", LEVELS_CHILD], capture_output=True, text=True, timeout=300,
                            env=dict(os.environ))

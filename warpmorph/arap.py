@@ -240,9 +240,11 @@ class ARAPMorph:
         """The frames at t = 0 and 1 must be the source and the target: a solve
         that misses them is ill-conditioned, and every frame would be wrong."""
         ends = self.batch([0.0, 1.0])
-        diagonal = _bounding_diagonal(self.source, self.target)
+        # in the normalised frame: squares of caller coordinates may overflow or underflow
+        diagonal = _bounding_diagonal((self.source - self._offset) / self._scale,
+                                      (self.target - self._offset) / self._scale)
         for frame, pose, name in ((ends[0], self.source, "source"), (ends[1], self.target, "target")):
-            miss = np.linalg.norm(frame - pose, axis=1)
+            miss = np.linalg.norm((frame - pose) / self._scale, axis=1)
             worst = np.argsort(miss)[::-1][:5]
             if not (miss[worst[0]] <= END_TOLERANCE * diagonal):
                 raise MeshError(
@@ -369,9 +371,12 @@ class ARAPMorph:
         n = self.n_vertices
         if out is None:
             out = wp.empty(n, dtype=wp.vec3d, device=self.device)
-        elif out.shape != (n,) or out.dtype != wp.vec3d or out.device != self.device:
-            raise ValueError(f"out must be a ({n},) vec3d Warp array on {self.device}, "
-                             f"got {out.shape} {wp.types.type_repr(out.dtype)} on {out.device}")
+        elif not isinstance(out, wp.array):
+            raise ValueError(f"out must be a ({n},) vec3d Warp array on {self.device}, got {type(out).__name__}")
+        elif out.shape != (n,) or out.dtype != wp.vec3d or out.device != self.device or not out.is_contiguous:
+            raise ValueError(f"out must be a contiguous ({n},) vec3d Warp array on {self.device}, got "
+                             f"{'' if out.is_contiguous else 'a strided '}{out.shape} "
+                             f"{wp.types.type_repr(out.dtype)} on {out.device}")
         if self.device.is_cuda:
             with _device_lock(self.device):
                 wp.copy(out, self._run(np.array([t])).points, count=n)

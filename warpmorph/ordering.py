@@ -29,6 +29,8 @@ def nested_dissection(matrix, points, leaf_size=LEAF_SIZE):
     -------
     (m,) int64 permutation: unknown ``order[k]`` is eliminated k-th
     """
+    if leaf_size < 1:
+        raise ValueError(f"leaf_size must be at least 1, got {leaf_size}")
     graph = sp.csr_matrix(matrix)
     m = graph.shape[0]
     points = np.asarray(points, dtype=np.float64)

@@ -13,6 +13,8 @@ captured in a CUDA graph.
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
 """
 
+import threading
+
 import numpy as np
 import warp as wp
 
@@ -21,6 +23,12 @@ from .factorization import LDLFactor
 from .kernels import triangular_solve as ts
 
 SOLVERS = ("auto", "sequential", "levels", "cholmod")
+
+#: Warp's CPU backend keeps a tile kernel's shared memory in one static
+#: variable, and a CPU launch releases the GIL: two threads running the
+#: chain kernel at once corrupt each other (a crash, seen). One lock for every
+#: level-scheduled solve on the CPU.
+_CPU_TILE_LOCK = threading.Lock()
 
 
 class Solver:
@@ -156,6 +164,13 @@ class LevelScheduledLDL(Solver):
         ]
 
     def solve(self, rhs):
+        if self.device.is_cuda:
+            self._launch(rhs)
+        else:
+            with _CPU_TILE_LOCK:
+                self._launch(rhs)
+
+    def _launch(self, rhs):
         k = rhs.shape[1]
         for arrays, steps in self._passes:
             for first, count in steps:
