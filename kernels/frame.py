@@ -145,3 +145,251 @@ def scatter_solution_kernel(
     else:
         t = times[frame]
         points_out[frame, i] = (wp.float64(1.0) - t) * source[i] + t * target[i]
+
+
+# -- CPU: the same stages as single-thread loops in native C++ ----------------
+#
+# Launched with dim 1 on the CPU only (CUDA runs the per-thread kernels above).
+# Warp's generated array access wraps negative indices and multiplies runtime
+# strides on every load; over flat pointers the loops below run 2-3x faster
+# (bench/NOTES.md, "Per-face shares and gather on the CPU"). Each sums in the
+# same order as its per-thread kernel; the gather and the scatter are bitwise
+# the same, the face loop within an ulp of libm's sin and cos.
+
+# sin and cos of th[b] into sn[b], cs[b] for the nb angles of a block, in a
+# loop the compiler vectorises (libm's sin and cos are scalar calls, and were
+# 40 % of the loop). fdlibm's method, within an ulp of libm: th = n pi/2 + y
+# (Cody-Waite, pi/2 in two parts, y = yh + yl), |y| <= pi/4, then fdlibm's
+# __kernel_sin and __kernel_cos polynomials on y, and the quadrant n mod 4.
+# Exact reduction needs |n| < 2^20: larger angles (never met in a morph) go
+# to libm.
+_SIN_COS_BLOCK = r"""
+            for (int b = 0; b < nb; ++b) {
+                const double n = __builtin_rint(th[b] * 6.36619772367581382433e-01);  // 2 / pi
+                const double r = th[b] - n * 1.57079632673412561417e+00;  // pi/2, first 33 bits
+                const double w = n * 6.07710050650619224932e-11;  // pi/2, the rest
+                const double yh = r - w;
+                const double yl = (r - yh) - w;
+                const double z = yh * yh, v = z * yh;
+                const double ps = 8.33333333332248946124e-03 + z * (-1.98412698298579493134e-04 + z * (
+                    2.75573137070700676789e-06 + z * (-2.50507602534068634195e-08 + z * 1.58969099521155010221e-10)));
+                const double sin_y = yh - ((z * (0.5 * yl - v * ps) - yl) - v * -1.66666666666666324348e-01);
+                const double pc = z * (4.16666666666666019037e-02 + z * (-1.38888888888741095749e-03 + z * (
+                    2.48015872894767294178e-05 + z * (-2.75573143513906633035e-07 + z * (
+                    2.08757232129817482790e-09 + z * -1.13596475577881948265e-11)))));
+                const double hz = 0.5 * z, one_hz = 1.0 - hz;
+                const double cos_y = one_hz + (((1.0 - one_hz) - hz) + (z * pc - yh * yl));
+                const long long q = (long long)n;  // quadrant: sin, cos of y + q pi/2
+                const double s1 = (q & 1) ? cos_y : sin_y, c1 = (q & 1) ? sin_y : cos_y;
+                sn[b] = (q & 2) ? -s1 : s1;
+                cs[b] = ((q + 1) & 2) ? -c1 : c1;
+            }
+            for (int b = 0; b < nb; ++b) {
+                if (!(fabs(th[b]) < 1.0e6)) { sn[b] = sin(th[b]); cs[b] = cos(th[b]); }
+            }
+"""
+
+# Rodrigues rotation R = c I + s [a]x + (1 - c) a a^T about the unit axis
+# (x, y, z), given s and co, as rotation_about_axis above; declares r00..r22.
+_ROTATION = r"""
+                const double C = 1.0 - co;
+                const double r00 = co + x * x * C, r01 = x * y * C - z * s, r02 = x * z * C + y * s;
+                const double r10 = y * x * C + z * s, r11 = co + y * y * C, r12 = y * z * C - x * s;
+                const double r20 = z * x * C - y * s, r21 = z * y * C + x * s, r22 = co + z * z * C;
+"""
+
+_RHS_IN_RANGE = r"""
+    const int n_faces = angle.shape[0];
+    const int rows = coef.shape[1];
+    const int k = times.shape[0];
+    const int m = rhs_out.shape[0];
+    const double* __restrict__ tt = times.data;
+    const double* __restrict__ ax = (const double*)axis.data;
+    const double* __restrict__ an = angle.data;
+    const double* __restrict__ c = (const double*)coef.data;
+    const double* __restrict__ sc = (const double*)stretched_coef.data;
+    const int* __restrict__ dest = slot_row.data;
+    const double* __restrict__ src = (const double*)anchor_rhs_source.data;
+    const double* __restrict__ tgt = (const double*)anchor_rhs_target.data;
+    double* __restrict__ g = (double*)rhs_out.data;
+    for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
+    // faces in order, a block at a time: each row receives its shares of a
+    // frame in increasing slot order, the order in which gather_rhs_kernel sums
+    const int B = 32;
+    double th[B], sn[B], cs[B];
+    for (int j0 = 0; j0 < n_faces; j0 += B) {
+        const int nb = n_faces - j0 < B ? n_faces - j0 : B;
+        for (int f = 0; f < k; ++f) {
+            const double t = tt[f], u = 1.0 - t;
+            for (int b = 0; b < nb; ++b) th[b] = t * an[j0 + b];
+""" + _SIN_COS_BLOCK + r"""
+            for (int b = 0; b < nb; ++b) {
+                const int j = j0 + b;
+                const double x = ax[3 * j], y = ax[3 * j + 1], z = ax[3 * j + 2];
+                const double s = sn[b], co = cs[b];
+""" + _ROTATION + r"""
+                for (int r = 0; r < rows; ++r) {
+                    const int q = j * rows + r;
+                    if (dest[q] < 0) continue;
+                    // A_j(t) c_k = R_j(t) ((1 - t) c_k + t S_j c_k)
+                    const double* cq = c + 3 * q;
+                    const double* sq = sc + 3 * q;
+                    const double v0 = u * cq[0] + t * sq[0], v1 = u * cq[1] + t * sq[1], v2 = u * cq[2] + t * sq[2];
+                    double* out = g + 3 * ((long long)dest[q] * k + f);
+                    out[0] += r00 * v0 + r01 * v1 + r02 * v2;
+                    out[1] += r10 * v0 + r11 * v1 + r12 * v2;
+                    out[2] += r20 * v0 + r21 * v1 + r22 * v2;
+                }
+            }
+        }
+    }
+    for (int i = 0; i < m; ++i) {
+        for (int f = 0; f < k; ++f) {
+            const double t = tt[f], u = 1.0 - t;
+            double* out = g + 3 * ((long long)i * k + f);
+            for (int e = 0; e < 3; ++e) out[e] = out[e] - u * src[3 * i + e] - t * tgt[3 * i + e];
+        }
+    }
+"""
+
+
+@wp.func_native(_RHS_IN_RANGE)
+def _rhs_in_range(
+    times: wp.array(dtype=wp.float64),
+    axis: wp.array(dtype=wp.vec3d),
+    angle: wp.array(dtype=wp.float64),
+    coef: wp.array2d(dtype=wp.vec3d),
+    stretched_coef: wp.array2d(dtype=wp.vec3d),
+    slot_row: wp.array(dtype=wp.int32),
+    anchor_rhs_source: wp.array(dtype=wp.vec3d),
+    anchor_rhs_target: wp.array(dtype=wp.vec3d),
+    rhs_out: wp.array2d(dtype=wp.vec3d),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_rhs_in_range_kernel(
+    # inputs
+    times: wp.array(dtype=wp.float64),  # (k,) every one in [0, 1]
+    axis: wp.array(dtype=wp.vec3d),  # (f,)
+    angle: wp.array(dtype=wp.float64),  # (f,)
+    coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) c_k, contiguous
+    stretched_coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) S_j c_k, contiguous
+    slot_row: wp.array(dtype=wp.int32),  # (f * rows,) solver row of each share, -1: a fixed unknown's
+    anchor_rhs_source: wp.array(dtype=wp.vec3d),  # (m,)
+    anchor_rhs_target: wp.array(dtype=wp.vec3d),  # (m,)
+    # outputs
+    rhs_out: wp.array2d(dtype=wp.vec3d),  # (m, k), contiguous
+):
+    """face_rhs_kernel's in-range path and gather_rhs_kernel in one pass over
+    the faces: each share is added to its row as it is made, so no per-face
+    shares are stored. One thread (dim 1, CPU)."""
+    _rhs_in_range(times, axis, angle, coef, stretched_coef, slot_row, anchor_rhs_source, anchor_rhs_target, rhs_out)
+
+
+_GATHER = r"""
+    const int m = rhs_out.shape[0];
+    const int k = times.shape[0];
+    const double* __restrict__ tt = times.data;
+    const double* __restrict__ share = (const double*)contrib.data;
+    const int* __restrict__ off = slot_offsets.data;
+    const int* __restrict__ sl = slots.data;
+    const double* __restrict__ src = (const double*)anchor_rhs_source.data;
+    const double* __restrict__ tgt = (const double*)anchor_rhs_target.data;
+    double* __restrict__ g = (double*)rhs_out.data;
+    for (int i = 0; i < m; ++i) {
+        double* out = g + 3LL * i * k;
+        for (int e = 0; e < 3 * k; ++e) out[e] = 0.0;
+        for (int p = off[i]; p < off[i + 1]; ++p) {
+            const double* in = share + 3LL * sl[p] * k;
+            for (int e = 0; e < 3 * k; ++e) out[e] += in[e];
+        }
+        for (int f = 0; f < k; ++f) {
+            const double t = tt[f], u = 1.0 - t;
+            for (int e = 0; e < 3; ++e) out[3 * f + e] = out[3 * f + e] - u * src[3 * i + e] - t * tgt[3 * i + e];
+        }
+    }
+"""
+
+
+@wp.func_native(_GATHER)
+def _gather(
+    times: wp.array(dtype=wp.float64),
+    contrib: wp.array2d(dtype=wp.vec3d),
+    slot_offsets: wp.array(dtype=wp.int32),
+    slots: wp.array(dtype=wp.int32),
+    anchor_rhs_source: wp.array(dtype=wp.vec3d),
+    anchor_rhs_target: wp.array(dtype=wp.vec3d),
+    rhs_out: wp.array2d(dtype=wp.vec3d),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_gather_rhs_kernel(
+    # inputs: as gather_rhs_kernel, every array contiguous
+    times: wp.array(dtype=wp.float64),  # (k,)
+    contrib: wp.array2d(dtype=wp.vec3d),  # (f * rows, k)
+    slot_offsets: wp.array(dtype=wp.int32),  # (m + 1,)
+    slots: wp.array(dtype=wp.int32),  # (f * rows,)
+    anchor_rhs_source: wp.array(dtype=wp.vec3d),  # (m,)
+    anchor_rhs_target: wp.array(dtype=wp.vec3d),  # (m,)
+    # outputs
+    rhs_out: wp.array2d(dtype=wp.vec3d),  # (m, k)
+):
+    """gather_rhs_kernel as one loop over the rows (dim 1, CPU)."""
+    _gather(times, contrib, slot_offsets, slots, anchor_rhs_source, anchor_rhs_target, rhs_out)
+
+
+_SCATTER = r"""
+    const int n = solution_row.shape[0];
+    const int k = times.shape[0];
+    const double* __restrict__ tt = times.data;
+    const double* __restrict__ x = (const double*)solution.data;
+    const int* __restrict__ row = solution_row.data;
+    const double* __restrict__ p = (const double*)source.data;
+    const double* __restrict__ q = (const double*)target.data;
+    double* __restrict__ out = (double*)points_out.data;
+    const double o[3] = {offset[0], offset[1], offset[2]};
+    for (int f = 0; f < k; ++f) {
+        const double t = tt[f], u = 1.0 - t;
+        double* frame = out + 3LL * n * f;
+        for (int i = 0; i < n; ++i) {
+            if (row[i] >= 0) {
+                const double* xi = x + 3 * ((long long)row[i] * k + f);
+                for (int e = 0; e < 3; ++e) frame[3 * i + e] = scale * xi[e] + o[e];
+            } else {
+                for (int e = 0; e < 3; ++e) frame[3 * i + e] = u * p[3 * i + e] + t * q[3 * i + e];
+            }
+        }
+    }
+"""
+
+
+@wp.func_native(_SCATTER)
+def _scatter(
+    times: wp.array(dtype=wp.float64),
+    solution: wp.array2d(dtype=wp.vec3d),
+    solution_row: wp.array(dtype=wp.int32),
+    source: wp.array(dtype=wp.vec3d),
+    target: wp.array(dtype=wp.vec3d),
+    scale: wp.float64,
+    offset: wp.vec3d,
+    points_out: wp.array2d(dtype=wp.vec3d),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_scatter_solution_kernel(
+    # inputs: as scatter_solution_kernel, every array contiguous
+    times: wp.array(dtype=wp.float64),  # (k,)
+    solution: wp.array2d(dtype=wp.vec3d),  # (m, k)
+    solution_row: wp.array(dtype=wp.int32),  # (n,)
+    source: wp.array(dtype=wp.vec3d),  # (n,)
+    target: wp.array(dtype=wp.vec3d),  # (n,)
+    scale: wp.float64,
+    offset: wp.vec3d,
+    # outputs
+    points_out: wp.array2d(dtype=wp.vec3d),  # (k, n)
+):
+    """scatter_solution_kernel as one loop (dim 1, CPU)."""
+    _scatter(times, solution, solution_row, source, target, scale, offset, points_out)

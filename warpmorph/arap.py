@@ -228,7 +228,7 @@ class ARAPMorph:
         """Every stage of the frames in ``buffers``, written to ``points_out``
         ((k, n) vec3d on the device); no host synchronisation inside."""
         d = self.device
-        frame_stages.face_rhs(self._faces, buffers, d)
+        frame_stages.face_rhs(self._faces, self._plan, buffers, d)
         frame_stages.gather(self._plan, buffers, d)
         self.solver.solve(buffers.rhs)
         frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev, self._scale,
@@ -334,6 +334,8 @@ class ARAPMorph:
         Returns
         -------
         dict: "face_rhs", "gather", "solve", "scatter", "whole" (``self(t)``),
+        (on the CPU, for t in [0, 1], face_rhs includes the gather, which is
+        then about 0)
         and on CUDA "whole_on_device" (the graph alone, frame kept on the device)
         """
         d = self.device
@@ -353,7 +355,7 @@ class ARAPMorph:
             return float(np.median(runs))
 
         stages = {
-            "face_rhs": median(lambda: frame_stages.face_rhs(self._faces, buffers, d)),
+            "face_rhs": median(lambda: frame_stages.face_rhs(self._faces, self._plan, buffers, d)),
             "gather": median(lambda: frame_stages.gather(self._plan, buffers, d)),
             "solve": median(lambda: self.solver.solve(buffers.rhs)),
             "scatter": median(lambda: frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev,

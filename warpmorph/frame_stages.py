@@ -6,8 +6,16 @@ A :class:`FrameBuffers` holds one set of per-frame arrays for ``k`` frames at
 once. On CUDA the stages of a buffer set are captured once in a CUDA graph
 and replayed; the time goes in through a pinned host array that the graph
 copies.
+
+On the CPU the stages run as single-thread native loops (the ``cpu_*``
+kernels of ``kernels/frame.py``): for times in [0, 1], which the host knows
+before each launch, the per-face shares are added to their rows as they are
+made (``face_rhs`` does the gather too, ``gather`` has nothing left to do);
+outside [0, 1] the per-thread face kernel stores the shares and a native loop
+gathers them.
 """
 
+import numpy as np
 import warp as wp
 
 from .kernels import frame as frame_kernels
@@ -20,7 +28,8 @@ class FrameBuffers:
     ----------
     times_host : (k,) float64 on the CPU (pinned when the kernels run on CUDA)
     times : (k,) float64 on the kernels' device (``times_host`` itself on the CPU)
-    contrib : (f * rows, k) vec3d, each face's shares ``A_j(t) c_k``
+    contrib : (f * rows, k) vec3d, each face's shares ``A_j(t) c_k``; on the
+        CPU made on first use (by times outside [0, 1]), None before
     rhs : (m, k) vec3d, ``g(t)``, then the solution, in the solver's order
     points : (k, n) vec3d on the device, the frames (CUDA only; on the CPU
         the scatter writes into the caller's array)
@@ -32,10 +41,22 @@ class FrameBuffers:
         self.k = k
         self.times_host = wp.empty(k, dtype=wp.float64, device="cpu", pinned=on_gpu)
         self.times = wp.empty(k, dtype=wp.float64, device=device) if on_gpu else self.times_host
-        self.contrib = wp.empty((n_faces * rows, k), dtype=wp.vec3d, device=device)
+        self._contrib_shape = (n_faces * rows, k)
+        self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=device) if on_gpu else None
         self.rhs = wp.empty((n_free, k), dtype=wp.vec3d, device=device)
         self.points = wp.empty((k, n_vertices), dtype=wp.vec3d, device=device) if on_gpu else None
         self.graph = None
+
+    def shares(self):
+        """``contrib``, made on first use."""
+        if self.contrib is None:
+            self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=self.rhs.device)
+        return self.contrib
+
+    def times_in_unit_range(self):
+        """Whether every time is in [0, 1] (read from the host array)."""
+        times = self.times_host.numpy()
+        return bool(np.all((times >= 0.0) & (times <= 1.0)))
 
 
 def upload_times(buffers, device):
@@ -44,16 +65,31 @@ def upload_times(buffers, device):
         wp.copy(buffers.times, buffers.times_host)
 
 
-def face_rhs(faces, buffers, device):
-    """``A_j(t) c_k`` for each face and frame."""
+def face_rhs(faces, plan, buffers, device):
+    """``A_j(t) c_k`` for each face and frame (on the CPU, for times in
+    [0, 1], summed straight into ``buffers.rhs``: see ``gather``)."""
+    if device.is_cpu and buffers.times_in_unit_range():
+        wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
+                  inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef, plan.slot_row,
+                          plan.anchor_rhs_source, plan.anchor_rhs_target],
+                  outputs=[buffers.rhs], device=device)
+        return
     wp.launch(frame_kernels.face_rhs_kernel, dim=(faces.coef.shape[0], buffers.k),
               inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
                       faces.stretch_basis, faces.stretch_values],
-              outputs=[buffers.contrib], device=device)
+              outputs=[buffers.shares()], device=device)
 
 
 def gather(plan, buffers, device):
-    """``g(t)``: each solver row sums its faces' shares, less the anchors' pull."""
+    """``g(t)``: each solver row sums its faces' shares, less the anchors'
+    pull (on the CPU for times in [0, 1], face_rhs did it already)."""
+    if device.is_cpu:
+        if not buffers.times_in_unit_range():
+            wp.launch(frame_kernels.cpu_gather_rhs_kernel, dim=1,
+                      inputs=[buffers.times, buffers.contrib, plan.slot_offsets, plan.slots,
+                              plan.anchor_rhs_source, plan.anchor_rhs_target],
+                      outputs=[buffers.rhs], device=device)
+        return
     wp.launch(frame_kernels.gather_rhs_kernel, dim=(buffers.rhs.shape[0], buffers.k),
               inputs=[buffers.times, buffers.contrib, plan.slot_offsets, plan.slots,
                       plan.anchor_rhs_source, plan.anchor_rhs_target],
@@ -62,8 +98,10 @@ def gather(plan, buffers, device):
 
 def scatter(plan, buffers, source, target, scale, offset, points_out, device):
     """Solutions into vertex order and the caller's coordinates, fixed
-    vertices on their linear paths; ``points_out`` (k, n) vec3d on ``device``."""
-    wp.launch(frame_kernels.scatter_solution_kernel, dim=(points_out.shape[1], buffers.k),
+    vertices on their linear paths; ``points_out`` (k, n) vec3d on ``device``,
+    contiguous on the CPU."""
+    kernel = frame_kernels.cpu_scatter_solution_kernel if device.is_cpu else frame_kernels.scatter_solution_kernel
+    wp.launch(kernel, dim=1 if device.is_cpu else (points_out.shape[1], buffers.k),
               inputs=[buffers.times, buffers.rhs, plan.solution_row, source, target,
                       wp.float64(scale), wp.vec3d(*offset)],
               outputs=[points_out], device=device)

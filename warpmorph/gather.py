@@ -16,6 +16,9 @@ class GatherPlan:
     slot_offsets : (m + 1,) int32, CSR over the solver's rows
     slots : (s,) int32, the entries ``j * rows + k`` of the per-face shares
         that each row sums, in increasing order
+    slot_row : (f * rows,) int32, the solver row of each per-face share, -1
+        for a share of a fixed unknown (``slots`` inverted, for the CPU loop
+        that adds each share to its row as it is made)
     anchor_rhs_source, anchor_rhs_target : (m,) vec3d, ``H_fa p`` and ``H_fa q``
         of each row (normalised coordinates)
     solution_row : (n,) int32, the solver row of each vertex, -1 for a vertex
@@ -24,6 +27,7 @@ class GatherPlan:
 
     slot_offsets: wp.array
     slots: wp.array
+    slot_row: wp.array
     anchor_rhs_source: wp.array
     anchor_rhs_target: wp.array
     solution_row: wp.array
@@ -51,9 +55,12 @@ def build_gather_plan(system, unknowns, position, n_vertices, device):
     solution_row = np.full(n_vertices, -1, dtype=np.int32)
     vertex_rows = system.free_index[:n_vertices]
     solution_row[vertex_rows >= 0] = position[vertex_rows[vertex_rows >= 0]]
+    row_of_slot = np.full(unknowns.size, -1, dtype=np.int32)
+    row_of_slot[keep] = slot_row
     return GatherPlan(
         slot_offsets=wp.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), dtype=wp.int32, device=device),
         slots=wp.array(keep[by_row].astype(np.int32), dtype=wp.int32, device=device),
+        slot_row=wp.array(row_of_slot, dtype=wp.int32, device=device),
         anchor_rhs_source=wp.array(system.anchor_rhs_source[in_row_order], dtype=wp.vec3d, device=device),
         anchor_rhs_target=wp.array(system.anchor_rhs_target[in_row_order], dtype=wp.vec3d, device=device),
         solution_row=wp.array(solution_row, dtype=wp.int32, device=device),
