@@ -1,0 +1,151 @@
+"""The CPU's native frame loops (the ``cpu_*`` kernels of kernels/frame.py)
+against the per-thread Warp kernels that CUDA runs, and against independent
+expectations: numpy's Rodrigues rotation, and whole frames of the numpy
+reference ReferenceARAP. All on Warp's CPU backend."""
+
+import numpy as np
+import pytest
+import warp as wp
+
+import warpmorph as wm
+from warpmorph import frame_stages, shapes
+from warpmorph.kernels import frame as frame_kernels
+from warpmorph.reference import ReferenceARAP
+
+IN_RANGE = [[0.37], [0.0, 0.2, 0.5, 0.9, 1.0]]
+OUT_OF_RANGE = [[-0.4], [1.6], [0.3, 1.4, -0.2]]
+
+
+@pytest.fixture(scope="module")
+def bent_bar():
+    src, faces = shapes.bar(10, 2, 2)  # 90 vertices, 176 faces
+    tgt = shapes.bend(shapes.twist(src, 0.8), 1.5)
+    return src, tgt, faces
+
+
+@pytest.fixture(scope="module", params=["reduced", "full"])
+def morph(request, bent_bar):
+    src, tgt, faces = bent_bar
+    # the anchor (vertex 7) is a fixed unknown: its slots have no solver row
+    return wm.ARAPMorph(src, tgt, faces, anchor=7, system=request.param, device="cpu")
+
+
+def relative_error(actual, expected):
+    return float(np.abs(actual - expected).max() / np.abs(expected).max())
+
+
+def per_thread_rhs(morph, times):
+    """g(t) by the per-thread kernels face_rhs_kernel and gather_rhs_kernel (CUDA's)."""
+    faces, plan = morph._faces, morph._plan
+    k = len(times)
+    contrib = wp.empty((faces.coef.shape[0] * faces.coef.shape[1], k), dtype=wp.vec3d, device="cpu")
+    rhs = wp.empty((plan.anchor_rhs_source.shape[0], k), dtype=wp.vec3d, device="cpu")
+    t = wp.array(np.asarray(times, dtype=np.float64), dtype=wp.float64, device="cpu")
+    wp.launch(frame_kernels.face_rhs_kernel, dim=(faces.coef.shape[0], k),
+              inputs=[t, faces.axis, faces.angle, faces.coef, faces.stretched_coef, faces.stretch_basis,
+                      faces.stretch_values], outputs=[contrib], device="cpu")
+    wp.launch(frame_kernels.gather_rhs_kernel, dim=(rhs.shape[0], k),
+              inputs=[t, contrib, plan.slot_offsets, plan.slots, plan.anchor_rhs_source, plan.anchor_rhs_target],
+              outputs=[rhs], device="cpu")
+    return rhs.numpy()
+
+
+def cpu_stage_rhs(morph, times):
+    """g(t) by the stages ARAPMorph runs on the CPU (native loops)."""
+    buffers = frame_stages.FrameBuffers(len(times), morph.faces.shape[0], morph._rows, morph._n_free,
+                                        morph.n_vertices, morph.device)
+    buffers.times_host.numpy()[:] = times
+    frame_stages.face_rhs(morph._faces, morph._plan, buffers, morph.device)
+    frame_stages.gather(morph._plan, buffers, morph.device)
+    return buffers
+
+
+@pytest.mark.parametrize("times", IN_RANGE + OUT_OF_RANGE)
+def test_native_rhs_matches_the_per_thread_kernels(morph, times):
+    buffers = cpu_stage_rhs(morph, times)
+    in_range = all(0.0 <= t <= 1.0 for t in times)
+    # in [0, 1] the shares are summed as they are made: no share buffer at all
+    assert (buffers.contrib is None) == in_range
+    assert relative_error(buffers.rhs.numpy(), per_thread_rhs(morph, times)) <= 1e-14
+
+
+@pytest.mark.parametrize("times", IN_RANGE + OUT_OF_RANGE)
+def test_native_scatter_matches_the_per_thread_kernel(morph, times):
+    buffers = cpu_stage_rhs(morph, times)
+    plan, k, n = morph._plan, len(times), morph.n_vertices
+    args = [buffers.times, buffers.rhs, plan.solution_row, morph._source_dev, morph._target_dev,
+            wp.float64(morph._scale), wp.vec3d(*morph._offset)]
+    expected = wp.empty((k, n), dtype=wp.vec3d, device="cpu")
+    wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, k), inputs=args, outputs=[expected], device="cpu")
+    actual = wp.empty((k, n), dtype=wp.vec3d, device="cpu")
+    frame_stages.scatter(plan, buffers, morph._source_dev, morph._target_dev, morph._scale, morph._offset,
+                         actual, morph.device)
+    np.testing.assert_array_equal(actual.numpy(), expected.numpy())
+
+
+def rodrigues(axis, angle):
+    """(f, 3, 3) rotations by numpy, independent of the kernels."""
+    x, y, z = axis.T
+    s, c = np.sin(angle), np.cos(angle)
+    C = 1.0 - c
+    return np.stack([
+        np.stack([c + x * x * C, x * y * C - z * s, x * z * C + y * s], -1),
+        np.stack([y * x * C + z * s, c + y * y * C, y * z * C - x * s], -1),
+        np.stack([z * x * C - y * s, z * y * C + x * s, c + z * z * C], -1),
+    ], 1)
+
+
+def test_native_face_loop_rotates_like_numpy_at_any_angle():
+    """Each share a row of its own, no anchors: rhs is R(t angle) ((1-t) c + t S c)
+    itself, checked for angles over many turns, both signs, quadrant
+    boundaries and angles large enough to go to libm."""
+    rng = np.random.default_rng(3)
+    quarter = np.pi / 2 * np.arange(-12, 13)
+    angle = np.concatenate([rng.uniform(-60.0, 60.0, 300), quarter, np.nextafter(quarter, 0.0),
+                            [1e-300, 0.0, 3e6, -7e7, 1e12]])
+    f, rows = angle.size, 3
+    axis = rng.standard_normal((f, 3))
+    axis /= np.linalg.norm(axis, axis=1, keepdims=True)
+    coef = rng.standard_normal((f, rows, 3))
+    stretched = rng.standard_normal((f, rows, 3))
+    for times in ([1.0], [0.0, 0.25, 0.8, 1.0]):
+        k = len(times)
+        rhs = wp.empty((f * rows, k), dtype=wp.vec3d, device="cpu")
+        zero = wp.zeros(f * rows, dtype=wp.vec3d, device="cpu")
+        wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
+                  inputs=[wp.array(np.asarray(times), dtype=wp.float64, device="cpu"),
+                          wp.array(axis, dtype=wp.vec3d, device="cpu"), wp.array(angle, dtype=wp.float64, device="cpu"),
+                          wp.array(coef, dtype=wp.vec3d, device="cpu"), wp.array(stretched, dtype=wp.vec3d, device="cpu"),
+                          wp.array(np.arange(f * rows, dtype=np.int32), dtype=wp.int32, device="cpu"), zero, zero],
+                  outputs=[rhs], device="cpu")
+        got = rhs.numpy().reshape(f, rows, k, 3)
+        for i, t in enumerate(times):
+            expected = np.einsum("fab,frb->fra", rodrigues(axis, t * angle), (1 - t) * coef + t * stretched)
+            assert relative_error(got[:, :, i], expected) <= 1e-14
+
+
+def test_a_slot_of_a_fixed_unknown_is_skipped():
+    """slot_row -1: the share goes nowhere (the anchors' shares are not in g)."""
+    times = wp.array([0.5], dtype=wp.float64, device="cpu")
+    axis = wp.array([[0.0, 0.0, 1.0]], dtype=wp.vec3d, device="cpu")
+    angle = wp.array([0.3], dtype=wp.float64, device="cpu")
+    coef = wp.array(np.ones((1, 3, 3)), dtype=wp.vec3d, device="cpu")
+    rows = wp.array([1, -1, 0], dtype=wp.int32, device="cpu")
+    anchor = wp.zeros(2, dtype=wp.vec3d, device="cpu")
+    rhs = wp.empty((2, 1), dtype=wp.vec3d, device="cpu")
+    wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
+              inputs=[times, axis, angle, coef, coef, rows, anchor, anchor], outputs=[rhs], device="cpu")
+    share = rodrigues(np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))[0] @ np.ones(3)
+    np.testing.assert_allclose(rhs.numpy()[:, 0], [share, share], rtol=1e-15)
+
+
+@pytest.mark.parametrize("system", ["reduced", "full"])
+def test_frames_match_the_reference(bent_bar, system):
+    src, tgt, faces = bent_bar
+    m = wm.ARAPMorph(src, tgt, faces, anchor=7, system=system, device="cpu", consistent_rotations=False)
+    ref = ReferenceARAP(src, tgt, faces, anchor=7, system=system)
+    scale = float(np.ptp(np.vstack([src, tgt]), axis=0).max())
+    times = [0.0, 0.3, 0.7, 1.0, 1.3, -0.2]
+    for t, frame in zip(times, m.batch(times)):
+        np.testing.assert_allclose(frame, ref(t), rtol=0, atol=1e-9 * scale)
+        np.testing.assert_allclose(m(t), ref(t), rtol=0, atol=1e-9 * scale)
