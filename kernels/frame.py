@@ -189,15 +189,6 @@ _SIN_COS_BLOCK = r"""
             }
 """
 
-# Rodrigues rotation R = c I + s [a]x + (1 - c) a a^T about the unit axis
-# (x, y, z), given s and co, as rotation_about_axis above; declares r00..r22.
-_ROTATION = r"""
-                const double C = 1.0 - co;
-                const double r00 = co + x * x * C, r01 = x * y * C - z * s, r02 = x * z * C + y * s;
-                const double r10 = y * x * C + z * s, r11 = co + y * y * C, r12 = y * z * C - x * s;
-                const double r20 = z * x * C - y * s, r21 = z * y * C + x * s, r22 = co + z * z * C;
-"""
-
 _RHS_IN_RANGE = r"""
     const int n_faces = angle.shape[0];
     const int rows = coef.shape[1];
@@ -212,34 +203,57 @@ _RHS_IN_RANGE = r"""
     const double* __restrict__ src = (const double*)anchor_rhs_source.data;
     const double* __restrict__ tgt = (const double*)anchor_rhs_target.data;
     double* __restrict__ g = (double*)rhs_out.data;
+
+    // Rodrigues, as rotation_about_axis above: R = co I + s [a]x + (1 - co) a a^T
+    // about the unit axis a = (x, y, z); entry i of R goes to R[i * stride]
+    auto rotation = [](double s, double co, double x, double y, double z, double* R, int stride) {
+        const double C = 1.0 - co;
+        R[0] = co + x * x * C; R[stride] = x * y * C - z * s; R[2 * stride] = x * z * C + y * s;
+        R[3 * stride] = y * x * C + z * s; R[4 * stride] = co + y * y * C; R[5 * stride] = y * z * C - x * s;
+        R[6 * stride] = z * x * C - y * s; R[7 * stride] = z * y * C + x * s; R[8 * stride] = co + z * z * C;
+    };
+    // out += A_j(t) c_k = R_j(t) ((1 - t) c_k + t S_j c_k), for c_k at cq, S_j c_k at sq
+    auto add_share = [](double* out, const double* R, int stride, double t, const double* cq, const double* sq) {
+        const double u = 1.0 - t;
+        const double v0 = u * cq[0] + t * sq[0], v1 = u * cq[1] + t * sq[1], v2 = u * cq[2] + t * sq[2];
+        out[0] += R[0] * v0 + R[stride] * v1 + R[2 * stride] * v2;
+        out[1] += R[3 * stride] * v0 + R[4 * stride] * v1 + R[5 * stride] * v2;
+        out[2] += R[6 * stride] * v0 + R[7 * stride] * v1 + R[8 * stride] * v2;
+    };
+
     for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
-    // faces in order, a block at a time: each row receives its shares of a
-    // frame in increasing slot order, the order in which gather_rhs_kernel sums
-    const int B = 32;
-    double th[B], sn[B], cs[B];
-    for (int j0 = 0; j0 < n_faces; j0 += B) {
-        const int nb = n_faces - j0 < B ? n_faces - j0 : B;
-        for (int f = 0; f < k; ++f) {
-            const double t = tt[f], u = 1.0 - t;
-            for (int b = 0; b < nb; ++b) th[b] = t * an[j0 + b];
+    // Faces in order, a block at a time, angles (face b, frame f) at b * k + f:
+    // each row receives its shares of a frame in increasing slot order, the
+    // order in which gather_rhs_kernel sums them.
+    const int E = 256;
+    double th[E], sn[E], cs[E];
+    double R[9 * E];  // a block's rotations, entry i of angle e at R[i * E + e]
+    const int per_block = k < E / 32 ? 32 : (k < E ? E / k : 1);  // 32 faces measured best for k = 1
+    for (int j0 = 0; j0 < n_faces; j0 += per_block) {
+        const int faces_here = n_faces - j0 < per_block ? n_faces - j0 : per_block;
+        const int nb = faces_here * k;
+        for (int b = 0; b < faces_here; ++b)
+            for (int f = 0; f < k; ++f) th[b * k + f] = tt[f] * an[j0 + b];
 """ + _SIN_COS_BLOCK + r"""
-            for (int b = 0; b < nb; ++b) {
-                const int j = j0 + b;
-                const double x = ax[3 * j], y = ax[3 * j + 1], z = ax[3 * j + 2];
-                const double s = sn[b], co = cs[b];
-""" + _ROTATION + r"""
+        for (int b = 0; b < faces_here; ++b) {
+            const int j = j0 + b;
+            const double x = ax[3 * j], y = ax[3 * j + 1], z = ax[3 * j + 2];
+            if (k == 1) {  // the rotation stays in registers
+                double R1[9];
+                rotation(sn[b], cs[b], x, y, z, R1, 1);
                 for (int r = 0; r < rows; ++r) {
                     const int q = j * rows + r;
-                    if (dest[q] < 0) continue;
-                    // A_j(t) c_k = R_j(t) ((1 - t) c_k + t S_j c_k)
-                    const double* cq = c + 3 * q;
-                    const double* sq = sc + 3 * q;
-                    const double v0 = u * cq[0] + t * sq[0], v1 = u * cq[1] + t * sq[1], v2 = u * cq[2] + t * sq[2];
-                    double* out = g + 3 * ((long long)dest[q] * k + f);
-                    out[0] += r00 * v0 + r01 * v1 + r02 * v2;
-                    out[1] += r10 * v0 + r11 * v1 + r12 * v2;
-                    out[2] += r20 * v0 + r21 * v1 + r22 * v2;
+                    if (dest[q] >= 0) add_share(g + 3LL * dest[q], R1, 1, tt[0], c + 3 * q, sc + 3 * q);
                 }
+                continue;
+            }
+            // k frames: a face's row adds to k consecutive vec3d of the row
+            for (int f = 0; f < k; ++f) rotation(sn[b * k + f], cs[b * k + f], x, y, z, R + b * k + f, E);
+            for (int r = 0; r < rows; ++r) {
+                const int q = j * rows + r;
+                if (dest[q] < 0) continue;
+                double* out = g + 3LL * dest[q] * k;
+                for (int f = 0; f < k; ++f) add_share(out + 3 * f, R + b * k + f, E, tt[f], c + 3 * q, sc + 3 * q);
             }
         }
     }
