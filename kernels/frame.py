@@ -311,16 +311,23 @@ _GATHER = r"""
     const double* __restrict__ src = (const double*)anchor_rhs_source.data;
     const double* __restrict__ tgt = (const double*)anchor_rhs_target.data;
     double* __restrict__ g = (double*)rhs_out.data;
-    for (int i = 0; i < m; ++i) {
-        double* out = g + 3LL * i * k;
-        for (int e = 0; e < 3 * k; ++e) out[e] = 0.0;
+    // the sum of row i's shares (width kk vec3d) at out, less the anchors' pull
+    auto gather_row = [&](const int i, const int kk, double* out) {
+        for (int e = 0; e < 3 * kk; ++e) out[e] = 0.0;
         for (int p = off[i]; p < off[i + 1]; ++p) {
-            const double* in = share + 3LL * sl[p] * k;
-            for (int e = 0; e < 3 * k; ++e) out[e] += in[e];
+            const double* in = share + 3LL * sl[p] * kk;
+            for (int e = 0; e < 3 * kk; ++e) out[e] += in[e];
         }
-        for (int f = 0; f < k; ++f) {
+        for (int f = 0; f < kk; ++f) {
             const double t = tt[f], u = 1.0 - t;
             for (int e = 0; e < 3; ++e) out[3 * f + e] = out[3 * f + e] - u * src[3 * i + e] - t * tgt[3 * i + e];
+        }
+    };
+    for (int i = 0; i < m; ++i) {
+        if (k == 1) {  // a constant width: the sums stay in registers
+            gather_row(i, 1, g + 3LL * i);
+        } else {
+            gather_row(i, k, g + 3LL * i * k);
         }
     }
 """
