@@ -371,15 +371,19 @@ _SCATTER = r"""
     const double* __restrict__ q = (const double*)target.data;
     double* __restrict__ out = (double*)points_out.data;
     const double o[3] = {offset[0], offset[1], offset[2]};
-    for (int f = 0; f < k; ++f) {
-        const double t = tt[f], u = 1.0 - t;
-        double* frame = out + 3LL * n * f;
-        for (int i = 0; i < n; ++i) {
-            if (row[i] >= 0) {
-                const double* xi = x + 3 * ((long long)row[i] * k + f);
-                for (int e = 0; e < 3; ++e) frame[3 * i + e] = scale * xi[e] + o[e];
-            } else {
-                for (int e = 0; e < 3; ++e) frame[3 * i + e] = u * p[3 * i + e] + t * q[3 * i + e];
+    // vertex by vertex: a solved row's k frames are read side by side, once
+    for (int i = 0; i < n; ++i) {
+        if (row[i] >= 0) {
+            const double* xi = x + 3LL * row[i] * k;
+            for (int f = 0; f < k; ++f) {
+                double* point = out + 3LL * n * f + 3LL * i;
+                for (int e = 0; e < 3; ++e) point[e] = scale * xi[3 * f + e] + o[e];
+            }
+        } else {
+            for (int f = 0; f < k; ++f) {
+                const double t = tt[f], u = 1.0 - t;
+                double* point = out + 3LL * n * f + 3LL * i;
+                for (int e = 0; e < 3; ++e) point[e] = u * p[3 * i + e] + t * q[3 * i + e];
             }
         }
     }
