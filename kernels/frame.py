@@ -150,3 +150,276 @@ def scatter_solution_kernel(
     else:
         t = times[frame]
         points_out[frame, i] = (wp.float64(1.0) - t) * source[i] + t * target[i]
+
+
+# -- CPU: the same stages as single-thread loops in native C++ ----------------
+#
+# Launched with dim 1 on the CPU only (CUDA runs the per-thread kernels above).
+# Warp's generated array access wraps negative indices and multiplies runtime
+# strides on every load; over flat pointers the loops below run 2-3x faster
+# (bench/NOTES.md, "Per-face shares and gather on the CPU"). Each sums in the
+# same order as its per-thread kernel; the gather and the scatter are bitwise
+# the same, the face loop within an ulp of libm's sin and cos.
+
+# sin and cos of th[b] into sn[b], cs[b] for the nb angles of a block, in a
+# loop the compiler vectorises (libm's sin and cos are scalar calls, and were
+# 40 % of the loop). fdlibm's method, within an ulp of libm: th = n pi/2 + y
+# (Cody-Waite, pi/2 in two parts, y = yh + yl), |y| <= pi/4, then fdlibm's
+# __kernel_sin and __kernel_cos polynomials on y, and the quadrant n mod 4.
+# Exact reduction needs |n| < 2^20: larger angles (never met in a morph) go
+# to libm.
+_SIN_COS_BLOCK = r"""
+            for (int b = 0; b < nb; ++b) {
+                const double n = __builtin_rint(th[b] * 6.36619772367581382433e-01);  // 2 / pi
+                const double r = th[b] - n * 1.57079632673412561417e+00;  // pi/2, first 33 bits
+                const double w = n * 6.07710050650619224932e-11;  // pi/2, the rest
+                const double yh = r - w;
+                const double yl = (r - yh) - w;
+                const double z = yh * yh, v = z * yh;
+                const double ps = 8.33333333332248946124e-03 + z * (-1.98412698298579493134e-04 + z * (
+                    2.75573137070700676789e-06 + z * (-2.50507602534068634195e-08 + z * 1.58969099521155010221e-10)));
+                const double sin_y = yh - ((z * (0.5 * yl - v * ps) - yl) - v * -1.66666666666666324348e-01);
+                const double pc = z * (4.16666666666666019037e-02 + z * (-1.38888888888741095749e-03 + z * (
+                    2.48015872894767294178e-05 + z * (-2.75573143513906633035e-07 + z * (
+                    2.08757232129817482790e-09 + z * -1.13596475577881948265e-11)))));
+                const double hz = 0.5 * z, one_hz = 1.0 - hz;
+                const double cos_y = one_hz + (((1.0 - one_hz) - hz) + (z * pc - yh * yl));
+                const long long q = (long long)n;  // quadrant: sin, cos of y + q pi/2
+                const double s1 = (q & 1) ? cos_y : sin_y, c1 = (q & 1) ? sin_y : cos_y;
+                sn[b] = (q & 2) ? -s1 : s1;
+                cs[b] = ((q + 1) & 2) ? -c1 : c1;
+            }
+            for (int b = 0; b < nb; ++b) {
+                if (!(fabs(th[b]) < 1.0e6)) { sn[b] = sin(th[b]); cs[b] = cos(th[b]); }
+            }
+"""
+
+_RHS_IN_RANGE = r"""
+    const int n_faces = angle.shape[0];
+    const int rows = coef.shape[1];
+    const int k = times.shape[0];
+    const int m = rhs_out.shape[0];
+    const double* __restrict__ tt = times.data;
+    const double* __restrict__ ax = (const double*)axis.data;
+    const double* __restrict__ an = angle.data;
+    const double* __restrict__ c = (const double*)coef.data;
+    const double* __restrict__ sc = (const double*)stretched_coef.data;
+    const int* __restrict__ dest = slot_row.data;
+    const double* __restrict__ src = (const double*)anchor_rhs_source.data;
+    const double* __restrict__ tgt = (const double*)anchor_rhs_target.data;
+    double* __restrict__ g = (double*)rhs_out.data;
+
+    // Rodrigues, as rotation_about_axis above: R = co I + s [a]x + (1 - co) a a^T
+    // about the unit axis a = (x, y, z); entry i of R goes to R[i * stride]
+    auto rotation = [](double s, double co, double x, double y, double z, double* R, int stride) {
+        const double C = 1.0 - co;
+        R[0] = co + x * x * C; R[stride] = x * y * C - z * s; R[2 * stride] = x * z * C + y * s;
+        R[3 * stride] = y * x * C + z * s; R[4 * stride] = co + y * y * C; R[5 * stride] = y * z * C - x * s;
+        R[6 * stride] = z * x * C - y * s; R[7 * stride] = z * y * C + x * s; R[8 * stride] = co + z * z * C;
+    };
+    // out += A_j(t) c_k = R_j(t) ((1 - t) c_k + t S_j c_k), for c_k at cq, S_j c_k at sq
+    auto add_share = [](double* out, const double* R, int stride, double t, const double* cq, const double* sq) {
+        const double u = 1.0 - t;
+        const double v0 = u * cq[0] + t * sq[0], v1 = u * cq[1] + t * sq[1], v2 = u * cq[2] + t * sq[2];
+        out[0] += R[0] * v0 + R[stride] * v1 + R[2 * stride] * v2;
+        out[1] += R[3 * stride] * v0 + R[4 * stride] * v1 + R[5 * stride] * v2;
+        out[2] += R[6 * stride] * v0 + R[7 * stride] * v1 + R[8 * stride] * v2;
+    };
+
+    for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
+    // Faces in order, a block at a time, angles (face b, frame f) at b * k + f:
+    // each row receives its shares of a frame in increasing slot order, the
+    // order in which gather_rhs_kernel sums them.
+    const int E = 256;
+    double th[E], sn[E], cs[E];
+    double R[9 * E];  // a block's rotations, entry i of angle e at R[i * E + e]
+    const int per_block = k < E / 32 ? 32 : (k < E ? E / k : 1);  // 32 faces measured best for k = 1
+    for (int j0 = 0; j0 < n_faces; j0 += per_block) {
+        const int faces_here = n_faces - j0 < per_block ? n_faces - j0 : per_block;
+        const int nb = faces_here * k;
+        for (int b = 0; b < faces_here; ++b)
+            for (int f = 0; f < k; ++f) th[b * k + f] = tt[f] * an[j0 + b];
+""" + _SIN_COS_BLOCK + r"""
+        for (int b = 0; b < faces_here; ++b) {
+            const int j = j0 + b;
+            const double x = ax[3 * j], y = ax[3 * j + 1], z = ax[3 * j + 2];
+            if (k == 1) {  // the rotation stays in registers
+                double R1[9];
+                rotation(sn[b], cs[b], x, y, z, R1, 1);
+                for (int r = 0; r < rows; ++r) {
+                    const int q = j * rows + r;
+                    if (dest[q] >= 0) add_share(g + 3LL * dest[q], R1, 1, tt[0], c + 3 * q, sc + 3 * q);
+                }
+                continue;
+            }
+            // k frames: a face's row adds to k consecutive vec3d of the row
+            for (int f = 0; f < k; ++f) rotation(sn[b * k + f], cs[b * k + f], x, y, z, R + b * k + f, E);
+            for (int r = 0; r < rows; ++r) {
+                const int q = j * rows + r;
+                if (dest[q] < 0) continue;
+                double* out = g + 3LL * dest[q] * k;
+                for (int f = 0; f < k; ++f) add_share(out + 3 * f, R + b * k + f, E, tt[f], c + 3 * q, sc + 3 * q);
+            }
+        }
+    }
+    for (int i = 0; i < m; ++i) {
+        for (int f = 0; f < k; ++f) {
+            const double t = tt[f], u = 1.0 - t;
+            double* out = g + 3 * ((long long)i * k + f);
+            for (int e = 0; e < 3; ++e) out[e] = out[e] - u * src[3 * i + e] - t * tgt[3 * i + e];
+        }
+    }
+"""
+
+
+@wp.func_native(_RHS_IN_RANGE)
+def _rhs_in_range(
+    times: wp.array(dtype=wp.float64),
+    axis: wp.array(dtype=wp.vec3d),
+    angle: wp.array(dtype=wp.float64),
+    coef: wp.array2d(dtype=wp.vec3d),
+    stretched_coef: wp.array2d(dtype=wp.vec3d),
+    slot_row: wp.array(dtype=wp.int32),
+    anchor_rhs_source: wp.array(dtype=wp.vec3d),
+    anchor_rhs_target: wp.array(dtype=wp.vec3d),
+    rhs_out: wp.array2d(dtype=wp.vec3d),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_rhs_in_range_kernel(
+    # inputs
+    times: wp.array(dtype=wp.float64),  # (k,) every one in [0, 1]
+    axis: wp.array(dtype=wp.vec3d),  # (f,)
+    angle: wp.array(dtype=wp.float64),  # (f,)
+    coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) c_k, contiguous
+    stretched_coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) S_j c_k, contiguous
+    slot_row: wp.array(dtype=wp.int32),  # (f * rows,) solver row of each share, -1: a fixed unknown's
+    anchor_rhs_source: wp.array(dtype=wp.vec3d),  # (m,)
+    anchor_rhs_target: wp.array(dtype=wp.vec3d),  # (m,)
+    # outputs
+    rhs_out: wp.array2d(dtype=wp.vec3d),  # (m, k), contiguous
+):
+    """face_rhs_kernel's in-range path and gather_rhs_kernel in one pass over
+    the faces: each share is added to its row as it is made, so no per-face
+    shares are stored. One thread (dim 1, CPU)."""
+    _rhs_in_range(times, axis, angle, coef, stretched_coef, slot_row, anchor_rhs_source, anchor_rhs_target, rhs_out)
+
+
+_GATHER = r"""
+    const int m = rhs_out.shape[0];
+    const int k = times.shape[0];
+    const double* __restrict__ tt = times.data;
+    const double* __restrict__ share = (const double*)contrib.data;
+    const int* __restrict__ off = slot_offsets.data;
+    const int* __restrict__ sl = slots.data;
+    const double* __restrict__ src = (const double*)anchor_rhs_source.data;
+    const double* __restrict__ tgt = (const double*)anchor_rhs_target.data;
+    double* __restrict__ g = (double*)rhs_out.data;
+    // the sum of row i's shares (width kk vec3d) at out, less the anchors' pull
+    auto gather_row = [&](const int i, const int kk, double* out) {
+        for (int e = 0; e < 3 * kk; ++e) out[e] = 0.0;
+        for (int p = off[i]; p < off[i + 1]; ++p) {
+            const double* in = share + 3LL * sl[p] * kk;
+            for (int e = 0; e < 3 * kk; ++e) out[e] += in[e];
+        }
+        for (int f = 0; f < kk; ++f) {
+            const double t = tt[f], u = 1.0 - t;
+            for (int e = 0; e < 3; ++e) out[3 * f + e] = out[3 * f + e] - u * src[3 * i + e] - t * tgt[3 * i + e];
+        }
+    };
+    for (int i = 0; i < m; ++i) {
+        if (k == 1) {  // a constant width: the sums stay in registers
+            gather_row(i, 1, g + 3LL * i);
+        } else {
+            gather_row(i, k, g + 3LL * i * k);
+        }
+    }
+"""
+
+
+@wp.func_native(_GATHER)
+def _gather(
+    times: wp.array(dtype=wp.float64),
+    contrib: wp.array2d(dtype=wp.vec3d),
+    slot_offsets: wp.array(dtype=wp.int32),
+    slots: wp.array(dtype=wp.int32),
+    anchor_rhs_source: wp.array(dtype=wp.vec3d),
+    anchor_rhs_target: wp.array(dtype=wp.vec3d),
+    rhs_out: wp.array2d(dtype=wp.vec3d),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_gather_rhs_kernel(
+    # inputs: as gather_rhs_kernel, every array contiguous
+    times: wp.array(dtype=wp.float64),  # (k,)
+    contrib: wp.array2d(dtype=wp.vec3d),  # (f * rows, k)
+    slot_offsets: wp.array(dtype=wp.int32),  # (m + 1,)
+    slots: wp.array(dtype=wp.int32),  # (f * rows,)
+    anchor_rhs_source: wp.array(dtype=wp.vec3d),  # (m,)
+    anchor_rhs_target: wp.array(dtype=wp.vec3d),  # (m,)
+    # outputs
+    rhs_out: wp.array2d(dtype=wp.vec3d),  # (m, k)
+):
+    """gather_rhs_kernel as one loop over the rows (dim 1, CPU)."""
+    _gather(times, contrib, slot_offsets, slots, anchor_rhs_source, anchor_rhs_target, rhs_out)
+
+
+_SCATTER = r"""
+    const int n = solution_row.shape[0];
+    const int k = times.shape[0];
+    const double* __restrict__ tt = times.data;
+    const double* __restrict__ x = (const double*)solution.data;
+    const int* __restrict__ row = solution_row.data;
+    const double* __restrict__ p = (const double*)source.data;
+    const double* __restrict__ q = (const double*)target.data;
+    double* __restrict__ out = (double*)points_out.data;
+    const double o[3] = {offset[0], offset[1], offset[2]};
+    // vertex by vertex: a solved row's k frames are read side by side, once
+    for (int i = 0; i < n; ++i) {
+        if (row[i] >= 0) {
+            const double* xi = x + 3LL * row[i] * k;
+            for (int f = 0; f < k; ++f) {
+                double* point = out + 3LL * n * f + 3LL * i;
+                for (int e = 0; e < 3; ++e) point[e] = scale * xi[3 * f + e] + o[e];
+            }
+        } else {
+            for (int f = 0; f < k; ++f) {
+                const double t = tt[f], u = 1.0 - t;
+                double* point = out + 3LL * n * f + 3LL * i;
+                for (int e = 0; e < 3; ++e) point[e] = u * p[3 * i + e] + t * q[3 * i + e];
+            }
+        }
+    }
+"""
+
+
+@wp.func_native(_SCATTER)
+def _scatter(
+    times: wp.array(dtype=wp.float64),
+    solution: wp.array2d(dtype=wp.vec3d),
+    solution_row: wp.array(dtype=wp.int32),
+    source: wp.array(dtype=wp.vec3d),
+    target: wp.array(dtype=wp.vec3d),
+    scale: wp.float64,
+    offset: wp.vec3d,
+    points_out: wp.array2d(dtype=wp.vec3d),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_scatter_solution_kernel(
+    # inputs: as scatter_solution_kernel, every array contiguous
+    times: wp.array(dtype=wp.float64),  # (k,)
+    solution: wp.array2d(dtype=wp.vec3d),  # (m, k)
+    solution_row: wp.array(dtype=wp.int32),  # (n,)
+    source: wp.array(dtype=wp.vec3d),  # (n,)
+    target: wp.array(dtype=wp.vec3d),  # (n,)
+    scale: wp.float64,
+    offset: wp.vec3d,
+    # outputs
+    points_out: wp.array2d(dtype=wp.vec3d),  # (k, n)
+):
+    """scatter_solution_kernel as one loop (dim 1, CPU)."""
+    _scatter(times, solution, solution_row, source, target, scale, offset, points_out)
