@@ -100,7 +100,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=21)
     parser.add_argument("--out", default="bench/results/cpu/solve_vs_cholmod.json")
     args = parser.parse_args(argv)
-    results = {"machine": machine(wp.get_device("cpu")), "meshes": {}}
+    results = {"machine": machine(wm.runtime.resolve_device("cpu")), "meshes": {}}
     for mesh in args.meshes.split(","):
         name, entry = bench(load_case(mesh), args.repeats)
         results["meshes"][name] = entry
