@@ -29,7 +29,10 @@ def init_warp():
         wp.config.quiet = True
     cache = os.environ.get("WARPMORPH_KERNEL_CACHE")
     if cache:
-        wp.config.kernel_cache_dir = cache
+        # Warp adds its version folder when it starts; if it has started already,
+        # add it here (artifacts outside it make every later Warp start warn)
+        started = getattr(getattr(getattr(wp, "_src", None), "context", None), "runtime", None) is not None
+        wp.config.kernel_cache_dir = os.path.join(cache, wp.config.version) if started else cache
     with tempfile.TemporaryFile(mode="w+b") as captured:
         saved = os.dup(2)
         os.dup2(captured.fileno(), 2)
