@@ -21,6 +21,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import meshes  # noqa: E402
 from run import copy_bandwidth, machine  # noqa: E402
+from run import median_seconds as median  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
 import warpmorph.arap  # noqa: E402
@@ -44,17 +45,6 @@ def capture_free_block():
 
     warpmorph.arap.make_solver = recording
     return seen
-
-
-def median(fn, repeats, device):
-    runs = []
-    for _ in range(repeats):
-        wp.synchronize_device(device)
-        start = time.perf_counter()
-        fn()
-        wp.synchronize_device(device)
-        runs.append(time.perf_counter() - start)
-    return float(np.median(runs))
 
 
 def solve_variants(morph, matrix, device, repeats, with_mmd):
