@@ -149,7 +149,7 @@ def bench(name, build, device, bandwidth, repeats, seen):
     nbytes = {"face_rhs": f * (24 + 8 + 2 * rows * 24 + rows * 24 + 72 + 24),
               "gather": s.size * (8 + 48 + 24) + slots * (4 + 24)}
     out["bandwidth_fraction"] = {k: (v / bandwidth) / out["stages"][k] for k, v in nbytes.items()}
-    out["solve_variants"] = solve_variants(morph, seen["matrix"], device, repeats, with_mmd=F.shape[0] <= 1_100_000)
+    out["solve_variants"] = solve_variants(morph, seen["matrix"], device, repeats, with_mmd=F.shape[0] <= 250_000)
     out["cholespy_gpu"] = cholespy_gpu(seen["matrix"], repeats)
     if "solve_3_columns" in out["cholespy_gpu"]:
         out["levels_vs_cholespy"] = out["stages"]["solve"] / out["cholespy_gpu"]["solve_3_columns"]
