@@ -54,7 +54,8 @@ def test_batch_in_chunks_bounded_by_bytes(sphere, monkeypatch):
     times = np.linspace(-0.2, 1.2, 7)
     expected = morph.batch(times)
     monkeypatch.setattr(morph, "BATCH_CHUNK_BYTES", 1)  # one frame per chunk
-    assert morph._chunk_size() == 1
+    assert morph._chunk_size(times) == 1  # times outside [0, 1]: the shares buffer counts
+    assert morph._chunk_size(np.array([0.0, 0.5])) == morph.BATCH_CHUNK  # none needed on the CPU
     out = np.empty_like(expected)
     assert morph.batch(times, out=out) is out
     np.testing.assert_allclose(out, expected, rtol=0, atol=1e-12)

@@ -272,7 +272,12 @@ class ARAPMorph:
             buffers = cache[k] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
         return buffers
 
-    def _chunk_size(self):
+    def _chunk_size(self, times):
+        """Frames per chunk for ``times``: the per-face shares of a chunk stay
+        within the byte budget; on the CPU, times in [0, 1] need no shares
+        buffer (the native loop adds each share to its row as it is made)."""
+        if self.device.is_cpu and times.size and times.min() >= 0.0 and times.max() <= 1.0:
+            return self.BATCH_CHUNK
         f = self.faces.shape[0]
         budget = self.CUDA_BATCH_CHUNK_BYTES if self.device.is_cuda else self.BATCH_CHUNK_BYTES
         return max(1, min(self.BATCH_CHUNK, budget // (24 * f * self._rows)))
@@ -346,7 +351,7 @@ class ARAPMorph:
         """
         times = check_times(ts)
         out = check_out(out, (times.size, self.n_vertices, 3))
-        step = self._chunk_size()
+        step = self._chunk_size(times)
         for start in range(0, times.size, step):
             self._frames(times[start:start + step], out[start:start + step])
         return out
