@@ -501,10 +501,7 @@ def _faces_in_row_order(unknowns, free_index, position):
 def _unknown_points(points, faces, free):
     """A position for each free unknown: the vertex's own, or for an extra
     vertex (unknown n + j) its face's centroid; shape (len(free), 3)."""
-    n = points.shape[0]
-    centroids = points[faces].mean(axis=1)
-    everything = np.concatenate([points, centroids])
-    return everything[free] if free.max(initial=-1) < everything.shape[0] else points[free]
+    return np.concatenate([points, points[faces].mean(axis=1)])[free]
 
 
 def extra_vertices(points, faces, device=None):
