@@ -55,7 +55,7 @@ def cases():
 def morphs(src, tgt, faces):
     """One ARAPMorph per branch choice, and the time each choice took (s)."""
     plain = wm.ARAPMorph(src, tgt, faces, consistent_rotations=False)
-    axis, angle = plain._axis.numpy(), plain._angle.numpy()
+    axis, angle = plain.rotation_axes, plain.rotation_angles
     out = {"short arc": (plain, 0.0)}
     for method in ("bfs", "tree unguarded", "tree"):
         start = time.perf_counter()
@@ -66,8 +66,7 @@ def morphs(src, tgt, faces):
             m = wm.ARAPMorph(src, tgt, faces)  # the default path (its frame check may fall back to short arcs)
         else:  # not offered by ARAPMorph: swap the branches into a plain morph
             m = wm.ARAPMorph(src, tgt, faces, consistent_rotations=False)
-            m._axis = wp.array(new_axis, dtype=wp.vec3d, device=m.device)
-            m._angle = wp.array(new_angle, dtype=wp.float64, device=m.device)
+            m.set_rotations(new_axis, new_angle)
         out[method] = (m, seconds)
     return out
 

@@ -63,7 +63,7 @@ def bench(case, repeats):
     for k in (1, 64):
         b = rng.standard_normal((m, k, 3))
         rhs = {kind: wp.array(b, dtype=wp.vec3d, device="cpu") for kind in ("sequential", "levels")}
-        cholmod = morphs["cholmod"].solver._solver
+        cholmod = morphs["cholmod"].solver.cholesky
         b_flat = np.ascontiguousarray(b.reshape(m, 3 * k))
         x_flat = np.empty_like(b_flat)
         fns = {

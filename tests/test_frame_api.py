@@ -329,3 +329,19 @@ def test_morph_reused_after_a_solve_raised_mid_frame(sphere, monkeypatch):
     # frames still right, against the reference (consistent rotations agree with
     # the short arcs on this gentle twist)
     np.testing.assert_allclose(morph(0.3), reference(0.3), rtol=0, atol=1e-9 * scale)
+
+
+def test_set_rotations_turns_faces_as_told(sphere):
+    morph = ARAPMorph(*sphere, device="cpu", consistent_rotations=False)
+    axes, angles = morph.rotation_axes, morph.rotation_angles
+    before = morph(0.4)
+    morph.set_rotations(axes, angles)  # the same rotations: the same frames, bitwise
+    assert np.array_equal(morph(0.4), before)
+    morph.set_rotations(axes, angles - 2 * np.pi * (angles > 0))  # every turned face the long way round
+    np.testing.assert_allclose(morph.rotation_angles, angles - 2 * np.pi * (angles > 0), rtol=0, atol=0)
+    assert np.abs(morph(0.4) - before).max() > 1e-3
+    np.testing.assert_allclose(morph(1.0), sphere[1], rtol=0, atol=1e-9)  # the ends stay the inputs
+    with pytest.raises(ValueError, match="need axes of shape"):
+        morph.set_rotations(axes[:-1], angles)
+    with pytest.raises(ValueError, match="finite"):
+        morph.set_rotations(axes, np.full_like(angles, np.nan))

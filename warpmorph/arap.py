@@ -218,23 +218,41 @@ class ARAPMorph:
         wp.synchronize_device(self.device)
         self.setup_times[stage] = time.perf_counter() - start
 
-    def _set_rotations(self, axis, angle):
-        """Per-face axes and angles in the caller's face order, written into
-        the arrays the frames (and captured graphs) read."""
+    def set_rotations(self, axes, angles):
+        """Replace each face's rotation of the source-to-target map (for
+        experiments with rotation branches; ``bench/rotation_branches.py``).
+
+        Frames computed afterwards turn face j by ``t * angles[j]`` about
+        ``axes[j]``; nothing else changes (the system matrix does not depend
+        on the rotations). Not safe while other threads compute frames.
+
+        Parameters
+        ----------
+        axes : (f, 3) float, unit axes, in the caller's face order
+        angles : (f,) float, radians
+        """
+        f = self.faces.shape[0]
+        axes = np.asarray(axes, dtype=np.float64)
+        angles = np.asarray(angles, dtype=np.float64)
+        if axes.shape != (f, 3) or angles.shape != (f,):
+            raise ValueError(f"need axes of shape ({f}, 3) and angles of shape ({f},), "
+                             f"got {axes.shape} and {angles.shape}")
+        if not (np.isfinite(axes).all() and np.isfinite(angles).all()):
+            raise ValueError("axes and angles must be finite")
         order = np.argsort(self._face_rank)
-        self._faces.axis.assign(np.ascontiguousarray(axis[order]))
-        self._faces.angle.assign(np.ascontiguousarray(angle[order]))
+        self._faces.axis.assign(np.ascontiguousarray(axes[order]))
+        self._faces.angle.assign(np.ascontiguousarray(angles[order]))
 
     def _check_branches(self, labels, short_axis, short_angle, axis, angle):
         """Keep the chosen rotation branches only in the components whose frame
         at ``rotation_branches.CHECK_TIME`` they make better than the short arcs."""
         t = rotation_branches.CHECK_TIME
         frame_chosen = self(t)
-        self._set_rotations(short_axis, short_angle)
+        self.set_rotations(short_axis, short_angle)
         frame_short = self(t)
         keep = rotation_branches.keep_branches(self.source, self.target, self.faces, frame_short, frame_chosen,
                                                labels)[labels[self.faces[:, 0]]]
-        self._set_rotations(np.where(keep[:, None], axis, short_axis), np.where(keep, angle, short_angle))
+        self.set_rotations(np.where(keep[:, None], axis, short_axis), np.where(keep, angle, short_angle))
 
     def _check_ends(self):
         """The frames at t = 0 and 1 must be the source and the target: a solve

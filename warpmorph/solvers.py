@@ -237,6 +237,10 @@ class CholmodSolver(Solver):
     Optional: ``pip install "warpmorph[cholmod]"``. cholespy bundles CHOLMOD
     (LGPL-2.1+, its Supernodal module GPL-2+), which is why it is not the
     default of this MIT package. It copies its right-hand sides.
+
+    Attributes
+    ----------
+    cholesky : cholespy.CholeskySolverD, the factor (its ``solve(b, x)`` takes numpy arrays)
     """
 
     name = "cholmod"
@@ -250,7 +254,7 @@ class CholmodSolver(Solver):
         coo = matrix.tocoo()
         self.size = matrix.shape[0]
         self.position = np.arange(self.size, dtype=np.int32)
-        self._solver = cholespy.CholeskySolverD(
+        self.cholesky = cholespy.CholeskySolverD(
             self.size, coo.row.astype(np.int32), coo.col.astype(np.int32), coo.data.astype(np.float64),
             cholespy.MatrixType.COO,
         )
@@ -260,7 +264,7 @@ class CholmodSolver(Solver):
         m, k = rhs.shape
         values = rhs.numpy().reshape(m, 3 * k)
         solution = np.empty_like(values)
-        self._solver.solve(np.ascontiguousarray(values), solution)
+        self.cholesky.solve(np.ascontiguousarray(values), solution)
         rhs.assign(solution.reshape(m, k, 3))
 
 
