@@ -21,7 +21,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import meshes  # noqa: E402
 from run import copy_bandwidth, machine  # noqa: E402
-from run import median_seconds as median  # noqa: E402
+from warpmorph.runtime import median_seconds as median  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
 import warpmorph.arap  # noqa: E402

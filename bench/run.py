@@ -27,6 +27,7 @@ import report  # noqa: E402
 import warp as wp  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
+from warpmorph.runtime import median_seconds  # noqa: E402
 from warpmorph.reference import ReferenceARAP  # noqa: E402
 
 T_FRAME = 0.37
@@ -55,18 +56,6 @@ def gpu_mb_high(device):
     if not device.is_cuda or not hasattr(wp, "get_mempool_used_mem_high"):
         return None
     return wp.get_mempool_used_mem_high(device) / 2**20
-
-
-def median_seconds(fn, repeats, device):
-    """Median wall time of ``fn()`` over ``repeats`` runs, device synchronised."""
-    runs = []
-    for _ in range(repeats):
-        wp.synchronize_device(device)
-        start = time.perf_counter()
-        fn()
-        wp.synchronize_device(device)
-        runs.append(time.perf_counter() - start)
-    return float(np.median(runs))
 
 
 def copy_bandwidth(device, megabytes):

@@ -17,7 +17,7 @@ from .gather import build_gather_plan
 from .kernels import frame as frame_kernels
 from .kernels import face_setup
 from .mesh_checks import check_anchor, check_faces, check_out, check_pair, check_points, check_time, check_times
-from .runtime import resolve_device
+from .runtime import median_seconds, resolve_device
 from .solvers import SOLVERS, make_solver
 from .system import AnchoredSystem, assemble_matrix, unknown_indices
 from .topology import component_anchors, face_components
@@ -310,11 +310,16 @@ class ARAPMorph:
         frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev, self._scale,
                              self._offset, points_out, d)
 
-    def _run(self, times):
-        """Compute the frames of ``times`` ((k,) float64) into this thread's
-        buffers on CUDA; returns them. Call with ``_device_lock(device)`` held."""
+    def _compute(self, times, points_out=None):
+        """The frames of ``times`` ((k,) float64) in this thread's buffers,
+        which it returns. On CUDA one graph launch into ``buffers.points``
+        (hold ``_device_lock(device)``); on the CPU the stages, written to
+        ``points_out`` ((k, n) vec3d)."""
         buffers = self._buffers(times.shape[0])
         buffers.times_host.numpy()[:] = times
+        if not self.device.is_cuda:
+            self._stages(buffers, points_out)
+            return buffers
         frame_stages.upload_times(buffers, self.device)
         if buffers.graph is None:
             with wp.ScopedCapture(device=self.device) as capture:
@@ -329,12 +334,10 @@ class ARAPMorph:
         points = wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
         if self.device.is_cuda:
             with _device_lock(self.device):
-                wp.copy(points, self._run(times).points)
+                wp.copy(points, self._compute(times).points)
                 wp.synchronize_device(self.device)
-            return
-        buffers = self._buffers(times.shape[0])
-        buffers.times_host.numpy()[:] = times
-        self._stages(buffers, points)
+        else:
+            self._compute(times, points)
 
     def __call__(self, t, out=None):
         """The frame at time ``t`` (finite; outside [0, 1] extrapolates).
@@ -402,11 +405,9 @@ class ARAPMorph:
                              f"{wp.types.type_repr(out.dtype)} on {out.device}")
         if self.device.is_cuda:
             with _device_lock(self.device):
-                wp.copy(out, self._run(np.array([t])).points, count=n)
+                wp.copy(out, self._compute(np.array([t])).points, count=n)
         else:
-            buffers = self._buffers(1)
-            buffers.times_host.numpy()[0] = t
-            self._stages(buffers, wp.array(ptr=out.ptr, dtype=wp.vec3d, shape=(1, n), device=self.device))
+            self._compute(np.array([t]), wp.array(ptr=out.ptr, dtype=wp.vec3d, shape=(1, n), device=self.device))
         return out
 
     def time_stages(self, t=0.37, repeats=7):
@@ -427,14 +428,7 @@ class ARAPMorph:
         points = buffers.points if d.is_cuda else wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
 
         def median(fn):
-            runs = []
-            for _ in range(repeats):
-                wp.synchronize_device(d)
-                start = time.perf_counter()
-                fn()
-                wp.synchronize_device(d)
-                runs.append(time.perf_counter() - start)
-            return float(np.median(runs))
+            return median_seconds(fn, repeats, d)
 
         stages = {
             "face_rhs": median(lambda: frame_stages.face_rhs(self._faces, self._plan, buffers, d)),
@@ -446,7 +440,7 @@ class ARAPMorph:
         }
         if d.is_cuda:
             with _device_lock(d):
-                stages["whole_on_device"] = median(lambda: self._run(np.array([t])))
+                stages["whole_on_device"] = median(lambda: self._compute(np.array([t])))
         return stages
 
     def transforms(self, t):

@@ -58,6 +58,19 @@ def resolve_device(device):
         raise ValueError(f"unknown or unavailable device {device!r}; available: {available}") from exc
 
 
+def median_seconds(fn, repeats, device):
+    """Median wall time of ``fn()`` over ``repeats`` runs, in seconds, the
+    Warp ``device`` synchronised before and after each run (for benchmarks)."""
+    runs = []
+    for _ in range(repeats):
+        wp.synchronize_device(device)
+        start = time.perf_counter()
+        fn()
+        wp.synchronize_device(device)
+        runs.append(time.perf_counter() - start)
+    return float(np.median(runs))
+
+
 def kernel_cache_dir():
     """The folder where Warp keeps compiled kernels (``$WARPMORPH_KERNEL_CACHE`` or Warp's default)."""
     init_warp()
