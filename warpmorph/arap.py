@@ -294,7 +294,7 @@ class ARAPMorph:
         """Frames per chunk for ``times``: the per-face shares of a chunk stay
         within the byte budget; on the CPU, times in [0, 1] need no shares
         buffer (the native loop adds each share to its row as it is made)."""
-        if self.device.is_cpu and times.size and times.min() >= 0.0 and times.max() <= 1.0:
+        if self.device.is_cpu and frame_stages.in_unit_range(times):
             return self.BATCH_CHUNK
         f = self.faces.shape[0]
         budget = self.CUDA_BATCH_CHUNK_BYTES if self.device.is_cuda else self.BATCH_CHUNK_BYTES

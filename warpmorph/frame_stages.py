@@ -4,8 +4,8 @@
 
 A :class:`FrameBuffers` holds one set of per-frame arrays for ``k`` frames at
 once. On CUDA the stages of a buffer set are captured once in a CUDA graph
-and replayed; the time goes in through a pinned host array that the graph
-copies.
+and replayed; the times go in through a pinned host array, copied to the
+device just before each replay.
 
 On the CPU the stages run as single-thread native loops (the ``cpu_*``
 kernels of ``kernels/frame.py``): for times in [0, 1], which the host knows
@@ -55,8 +55,13 @@ class FrameBuffers:
 
     def times_in_unit_range(self):
         """Whether every time is in [0, 1] (read from the host array)."""
-        times = self.times_host.numpy()
-        return bool(np.all((times >= 0.0) & (times <= 1.0)))
+        return in_unit_range(self.times_host.numpy())
+
+
+def in_unit_range(times):
+    """Whether every one of ``times`` ((k,) float64) is in [0, 1]: the CPU's
+    native path then needs no per-face shares buffer."""
+    return bool(np.all((times >= 0.0) & (times <= 1.0)))
 
 
 def upload_times(buffers, device):
