@@ -3,7 +3,7 @@
 Two meshes: the built-in horse (gallop-0001 -> gallop-0012, ARAP frames) and a
 bar of about 100k vertices (198k faces) bent by 90 degrees (linear frames, so
 the set-up is quick), each at 24 and 240 frames. The frames are computed
-first; the times are for ``warpmorph.animation.write_animation`` alone (the
+first; the times are for ``warpmorph.io.animation.write_animation`` alone (the
 median of ``--repeat`` writes; a write includes the checks of the input, the
 fsync and the rename). Prints a markdown table and writes it to
 ``bench/results/animation_sizes.md``.
@@ -22,8 +22,9 @@ import time
 import numpy as np
 
 import warpmorph as wm
-from warpmorph import datasets, shapes
-from warpmorph.animation import write_animation
+from warpmorph import shapes
+from warpmorph.io import datasets
+from warpmorph.io.animation import write_animation
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 FRAME_COUNTS = (24, 240)

@@ -24,10 +24,10 @@ import warp as wp
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from solve_vs_cholmod import load_case  # noqa: E402
+from warpmorph.kernels import frame as frame_kernels  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
-from warpmorph import frame_stages  # noqa: E402
-from warpmorph.kernels import frame as frame_kernels  # noqa: E402
+from warpmorph.frame import stages as frame_stages  # noqa: E402
 
 
 def interleaved_thread_medians(fns, repeats):

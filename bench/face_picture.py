@@ -17,7 +17,7 @@ import warnings
 import numpy as np
 
 import warpmorph as wm
-from warpmorph import render
+from warpmorph.io import render
 from warpmorph.reference import ReferenceARAP
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent

@@ -21,10 +21,10 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import meshes  # noqa: E402
 from run import copy_bandwidth, machine  # noqa: E402
-from warpmorph.runtime import median_seconds as median  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
 import warpmorph.arap  # noqa: E402
+from warpmorph.runtime import median_seconds as median  # noqa: E402
 
 T_FRAME = 0.37
 CASES = {
@@ -50,7 +50,7 @@ def capture_free_block():
 def solve_variants(morph, matrix, device, repeats, with_mmd):
     """The chain-scheduled solve (3 columns, and 48 = 16 frames) for other
     block widths, and in the minimum-degree order instead of nested dissection."""
-    from warpmorph.solvers import LevelScheduledLDL
+    from warpmorph.solve.levels import LevelScheduledLDL
 
     solvers = {"nd": morph.solver}
     if with_mmd:

@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from warpmorph import datasets, shapes
+from warpmorph import shapes
+from warpmorph.io import datasets
 
 
 def bent_bar(n_faces):

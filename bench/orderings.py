@@ -18,9 +18,9 @@ import meshes  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
 import warpmorph.arap  # noqa: E402
-from warpmorph import ordering  # noqa: E402
-from warpmorph.factorization import LDLFactor  # noqa: E402
-from warpmorph.solvers import elimination_chains  # noqa: E402
+from warpmorph.solve import ordering  # noqa: E402
+from warpmorph.solve.factor import LDLFactor  # noqa: E402
+from warpmorph.solve.levels import elimination_chains  # noqa: E402
 
 
 def tree_height(lower):

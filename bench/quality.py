@@ -26,7 +26,7 @@ import numpy as np
 import warp as wp
 
 import warpmorph as wm
-from warpmorph import datasets
+from warpmorph.io import datasets
 from warpmorph.quality import edge_error_stats, edge_length_error
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent

@@ -24,9 +24,10 @@ import warp as wp
 from PIL import Image, ImageDraw
 
 import warpmorph as wm
-from warpmorph import datasets, shapes
+from warpmorph import shapes
+from warpmorph.io import datasets
 from warpmorph.quality import edge_error_stats, edge_length_error, unique_edges
-from warpmorph.rotation_branches import consistent_rotations
+from warpmorph.setup.rotation_branches import consistent_rotations
 
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 TIMES = (0.25, 0.5, 0.75)

@@ -27,8 +27,8 @@ import report  # noqa: E402
 import warp as wp  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
-from warpmorph.runtime import median_seconds  # noqa: E402
 from warpmorph.reference import ReferenceARAP  # noqa: E402
+from warpmorph.runtime import median_seconds  # noqa: E402
 
 T_FRAME = 0.37
 

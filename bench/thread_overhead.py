@@ -16,7 +16,7 @@ import time
 import numpy as np
 
 import warpmorph as wm
-from warpmorph import datasets
+from warpmorph.io import datasets
 
 
 def median_time(fn, repeats):

@@ -1,4 +1,4 @@
-"""One-file animations (warpmorph.animation): glb checked against the glTF 2.0
+"""One-file animations (warpmorph.io.animation): glb checked against the glTF 2.0
 rules and decoded here independently of the writer, usd read back with pxr,
 npz with numpy; atomic writes; bad input."""
 
@@ -12,7 +12,7 @@ import pygltflib
 import pytest
 
 from warpmorph import LinearMorph, MeshError, shapes
-from warpmorph.animation import ANIMATION_FORMATS, animation_format, write_animation
+from warpmorph.io.animation import ANIMATION_FORMATS, animation_format, write_animation
 
 F32 = np.float32
 

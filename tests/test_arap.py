@@ -11,7 +11,8 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import warpmorph as wm
-from warpmorph import datasets, shapes
+from warpmorph import shapes
+from warpmorph.io import datasets
 from warpmorph.reference import ReferenceARAP
 
 # The seed's plain short-arc slerp per face (what ReferenceARAP does), whether

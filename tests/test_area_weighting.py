@@ -15,7 +15,6 @@ from warpmorph import shapes
 from warpmorph.reference import ReferenceARAP
 
 
-
 def _morph(impl, source, target, faces, **options):
     if impl == "reference":
         return ReferenceARAP(source, target, faces, system="reduced", **options)

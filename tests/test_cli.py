@@ -9,7 +9,9 @@ import pytest
 import trimesh
 from PIL import Image
 
-from warpmorph import cli, export, shapes
+from warpmorph import shapes
+from warpmorph.cli import main as cli
+from warpmorph.io import frames as export
 
 BACKGROUND = (250, 250, 250)
 

@@ -12,9 +12,10 @@ import pytest
 import trimesh
 
 import warpmorph as wm
-from warpmorph import cli, shapes
+from warpmorph import shapes
+from warpmorph.cli import main as cli
 
-pytest.importorskip("warpmorph.animation")
+pytest.importorskip("warpmorph.io.animation")
 
 TIMES = [0.0, 0.25, 0.5, 0.75, 1.0]
 

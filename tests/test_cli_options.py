@@ -15,7 +15,8 @@ from PIL import Image
 
 import warpmorph as wm
 from warpmorph import arap as arap_module
-from warpmorph import cli, runtime, shapes
+from warpmorph import runtime, shapes
+from warpmorph.cli import main as cli
 
 OBJ_ATOL = 1e-7
 TIMES = [0.0, 0.3, 0.5, 1.0]
@@ -106,7 +107,7 @@ class _Recording(arap_module.ARAPMorph):
 def test_system_reaches_the_morph(meshes, tmp_path, capsys, monkeypatch, system):
     # the two systems agree to round-off, so the frames cannot tell them apart: look at the morph built
     monkeypatch.setattr(arap_module, "ARAPMorph", _Recording)
-    monkeypatch.setattr(runtime, "load_kernels", lambda device=None: 0.0)
+    monkeypatch.setattr(arap_module, "load_kernels", lambda device=None: 0.0)
     _Recording.made.clear()
     got = _morph_frames(capsys, meshes, tmp_path / "o", "--system", system)
     assert [m.system for m in _Recording.made] == [system]
@@ -297,7 +298,7 @@ def test_force_removes_temporary_files_a_killed_run_left(meshes, tmp_path, capsy
 
 
 def test_compiling_is_announced_and_not_counted(meshes, tmp_path, capsys, monkeypatch):
-    real = runtime.load_kernels
+    real = arap_module.load_kernels
     monkeypatch.setattr(cli, "COMPILE_NOTE_AFTER_S", 0.2)
     pause = 0.6
 
@@ -307,7 +308,7 @@ def test_compiling_is_announced_and_not_counted(meshes, tmp_path, capsys, monkey
         time.sleep(pause)
         return pause + real(device)
 
-    monkeypatch.setattr(runtime, "load_kernels", slow_first_load)
+    monkeypatch.setattr(arap_module, "load_kernels", slow_first_load)
     code, out, err = _run(capsys, "morph", meshes["src"], meshes["tgt"], "--out", tmp_path / "o", "--frames", 2,
                           "--device", "cpu")
     assert code == 0, err
@@ -317,7 +318,7 @@ def test_compiling_is_announced_and_not_counted(meshes, tmp_path, capsys, monkey
     setup = float(summary.split("setup ")[1].split(" s")[0])
     assert setup < pause  # the set-up time leaves the compile out
 
-    monkeypatch.setattr(runtime, "load_kernels", real)
+    monkeypatch.setattr(arap_module, "load_kernels", real)
     code, out, err = _run(capsys, "morph", meshes["src"], meshes["tgt"], "--out", tmp_path / "p", "--frames", 2,
                           "--device", "cpu")
     assert code == 0 and err == "" and "compiling kernels" not in out

@@ -15,9 +15,12 @@ import pytest
 import trimesh
 
 import warpmorph as wm
-from warpmorph import cli, shapes, stops
 
 # argv: HOOK SIGNAL warpmorph-args...; HOOK is "write:K" (the K-th low-level
+from warpmorph import shapes
+from warpmorph.cli import main as cli
+from warpmorph.cli import stops
+
 # frame write) or "import:NAME" (when module NAME is looked up).
 CHILD = r"""
 import os, signal, sys
@@ -38,10 +41,10 @@ if kind == "import":
             return None
     sys.meta_path.insert(0, Kick())
 
-from warpmorph import cli
+from warpmorph.cli import main as cli
 
 if kind == "write":
-    from warpmorph import export
+    from warpmorph.io import frames as export
     real = export._write_all
     calls = []
     def writer(fh, data):
@@ -169,7 +172,7 @@ def test_first_run_on_a_cold_kernel_cache(pair, tmp_path):
 
 def test_the_command_starts_before_the_heavy_libraries():
     # the stop handlers go in before Warp, trimesh and numpy load: none may come with the command's own import
-    probe = ("import sys, warpmorph.cli, warpmorph as wm; "
+    probe = ("import sys, warpmorph.cli.main, warpmorph as wm; "
              "heavy = [m for m in ('warp', 'trimesh', 'numpy', 'scipy') if m in sys.modules]; "
              "assert not heavy, heavy; assert wm.MeshError is wm.errors.MeshError; print('ok')")
     run = subprocess.run([sys.executable, "-c", probe], capture_output=True, text=True, timeout=120)

@@ -6,9 +6,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from warpmorph import export, shapes
-
 # OBJ keeps 8 decimals; PLY and GLB store float32
+from warpmorph import shapes
+from warpmorph.io import frames as export
+
 TOLERANCE = {"obj": 1e-7, "ply": 1e-6, "glb": 1e-6}
 
 

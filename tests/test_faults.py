@@ -29,7 +29,8 @@ import pytest
 import trimesh
 
 import warpmorph as wm
-from warpmorph import cli, export
+from warpmorph.cli import main as cli
+from warpmorph.io import frames as export
 from warpmorph.mesh_checks import MAX_ABS_TIME
 from warpmorph.reference import ReferenceARAP
 

@@ -6,10 +6,11 @@ reference ReferenceARAP. All on Warp's CPU backend."""
 import numpy as np
 import pytest
 import warp as wp
+from warpmorph.kernels import frame as frame_kernels
 
 import warpmorph as wm
-from warpmorph import frame_stages, shapes
-from warpmorph.kernels import frame as frame_kernels
+from warpmorph import shapes
+from warpmorph.frame import stages as frame_stages
 from warpmorph.reference import ReferenceARAP
 
 IN_RANGE = [[0.37], [0.0, 0.2, 0.5, 0.9, 1.0]]

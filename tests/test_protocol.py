@@ -1,7 +1,6 @@
 """The Morph protocol: every morph class offers call, batch, n_vertices and faces."""
 
 import numpy as np
-import pytest
 
 import warpmorph as wm
 from warpmorph import Morph, shapes

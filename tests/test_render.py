@@ -3,7 +3,8 @@
 import numpy as np
 import pytest
 
-from warpmorph import render, shapes
+from warpmorph import shapes
+from warpmorph.io import render
 
 BG = (0, 0, 0)
 

@@ -1,4 +1,4 @@
-"""Robust per-face transforms (``warpmorph.robust``): folded-face detection,
+"""Robust per-face transforms (``warpmorph.setup.robust``): folded-face detection,
 thin and stretched faces, their blend and weights in ``ARAPMorph``, and
 slivers (issue 10 item 2) that either morph with exact ends or are refused."""
 
@@ -9,10 +9,11 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import warpmorph as wm
-from warpmorph import robust, shapes
+from warpmorph import shapes
 from warpmorph.mesh_checks import degenerate_faces
 from warpmorph.quality import edge_error_stats, edge_length_error
 from warpmorph.reference import ReferenceARAP, frames
+from warpmorph.setup import robust
 
 ROTATION = Rotation.from_rotvec([0.3, -0.5, 0.7]).as_matrix()
 

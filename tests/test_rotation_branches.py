@@ -1,4 +1,4 @@
-"""Consistent rotation branches: ``warpmorph.rotation_branches`` and
+"""Consistent rotation branches: ``warpmorph.setup.rotation_branches`` and
 ``ARAPMorph(consistent_rotations=...)``."""
 
 import numpy as np
@@ -6,10 +6,15 @@ import pytest
 from scipy.spatial.transform import Rotation
 
 import warpmorph as wm
-from warpmorph import datasets, shapes
+from warpmorph import shapes
+from warpmorph.io import datasets
 from warpmorph.quality import edge_error_stats, edge_length_error
 from warpmorph.reference import ReferenceARAP
-from warpmorph.rotation_branches import branch_distance, consistent_rotations, face_adjacency
+from warpmorph.setup.rotation_branches import (
+    branch_distance,
+    consistent_rotations,
+    face_adjacency,
+)
 
 TWO_PI = 2 * np.pi
 
@@ -306,7 +311,7 @@ def test_treated_faces_keep_their_short_arc_and_block_propagation():
 
 
 def test_keep_branches_compares_the_two_frames():
-    from warpmorph.rotation_branches import keep_branches
+    from warpmorph.setup.rotation_branches import keep_branches
 
     V, F = shapes.bar(6, 2, 2)
     exact = V.copy()
@@ -323,7 +328,7 @@ def test_keep_branches_compares_the_two_frames():
 
 def test_keep_branches_decides_per_component():
     from warpmorph.quality import edge_length_error, unique_edges
-    from warpmorph.rotation_branches import _group_stats, keep_branches
+    from warpmorph.setup.rotation_branches import _group_stats, keep_branches
 
     V, F = shapes.bar(6, 2, 2)
     two = np.vstack([V, V + [20.0, 0, 0]])

@@ -1,4 +1,4 @@
-"""The solvers of ``warpmorph.solvers`` against scipy's own sparse solves, on
+"""The solvers of ``warpmorph.solve.solvers`` against scipy's own sparse solves, on
 a system matrix assembled by the numpy reference and on a random sparse SPD
 matrix; the chain schedule of the level-scheduled solve as an invariant; the
 nested-dissection order."""
@@ -12,10 +12,14 @@ import scipy.sparse as sp
 import scipy.sparse.linalg as spla
 import warp as wp
 
-from warpmorph import ordering, shapes, solvers
-from warpmorph.factorization import LDLFactor
+from warpmorph import shapes
 from warpmorph.reference import ReferenceARAP
 from warpmorph.runtime import resolve_device
+from warpmorph.solve import ordering, solvers
+from warpmorph.solve.factor import LDLFactor
+from warpmorph.solve.cholmod import CholmodSolver
+from warpmorph.solve.levels import LevelScheduledLDL, elimination_chains
+from warpmorph.solve.sequential import SequentialLDL
 
 HAVE_CHOLESPY = importlib.util.find_spec("cholespy") is not None
 needs_cholespy = pytest.mark.skipif(not HAVE_CHOLESPY, reason='cholespy is not installed (pip install "warpmorph[cholmod]")')
@@ -47,13 +51,13 @@ RANDOM_POINTS = np.random.default_rng(5).uniform(size=(RANDOM_H.shape[0], 3))
 
 def make(name, matrix, points):
     if name == "sequential":
-        return solvers.SequentialLDL(matrix)
+        return SequentialLDL(matrix)
     if name == "levels-mmd":
-        return solvers.LevelScheduledLDL(matrix, "cpu")
+        return LevelScheduledLDL(matrix, "cpu")
     if name == "levels-nd":
-        return solvers.LevelScheduledLDL(matrix, "cpu", points=points)
+        return LevelScheduledLDL(matrix, "cpu", points=points)
     if name == "cholmod":
-        return solvers.CholmodSolver(matrix)
+        return CholmodSolver(matrix)
     raise AssertionError(name)
 
 
@@ -130,13 +134,13 @@ def test_sequential_and_levels_report_factor_size():
 
 def test_auto_is_sequential_on_the_cpu():
     solver = solvers.make_solver("auto", BAR_H, resolve_device("cpu"), points=BAR_POINTS)
-    assert isinstance(solver, solvers.SequentialLDL)
+    assert isinstance(solver, SequentialLDL)
     assert solver.name == "sequential"
 
 
 def test_make_solver_levels_on_the_cpu_uses_the_points():
     solver = solvers.make_solver("levels", BAR_H, resolve_device("cpu"), points=BAR_POINTS)
-    assert isinstance(solver, solvers.LevelScheduledLDL)
+    assert isinstance(solver, LevelScheduledLDL)
     order = ordering.nested_dissection(BAR_H, BAR_POINTS)
     assert solver.factor.nnz == LDLFactor(BAR_H, pre_order=order).nnz
 
@@ -176,7 +180,7 @@ def check_chain_schedule(lower):
     """Every row's forward dependencies (its entries in the strictly lower
     factor, by rows) lie in a chain of a lower level, or earlier in its own
     chain; chains are contiguous runs of increasing rows."""
-    chain_of, level = solvers.elimination_chains(lower)
+    chain_of, level = elimination_chains(lower)
     m = lower.shape[0]
     assert chain_of.shape == (m,)
     assert chain_of.min() >= 0 and chain_of.max() == level.size - 1
@@ -227,7 +231,7 @@ def test_nested_dissection_of_a_bar_gives_few_levels():
     vertices, faces = shapes.bar(40, 3, 3)
     reference = ReferenceARAP(vertices, shapes.bend(vertices, 1.0), faces, system="reduced")
     matrix, points = sp.csc_matrix(reference.H_ff), vertices[reference.free]
-    solver = solvers.LevelScheduledLDL(matrix, "cpu", points=points)
+    solver = LevelScheduledLDL(matrix, "cpu", points=points)
     m = matrix.shape[0]
     assert solver.levels <= m / 25, (solver.levels, m)  # 8 levels for 499 rows, measured
     assert solver.launches == (solver.levels, solver.levels)

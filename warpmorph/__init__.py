@@ -39,8 +39,8 @@ _PUBLIC = {
     "LinearMorph": "linear",
     "MeshError": "errors",
     "Morph": "protocol",
-    "load_mesh": "io",
-    "load_pair": "io",
+    "load_mesh": "io.meshes",
+    "load_pair": "io.meshes",
 }
 
 __all__ = sorted(_PUBLIC)

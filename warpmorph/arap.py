@@ -8,19 +8,28 @@ import warnings
 import numpy as np
 import warp as wp
 
-from . import frame_stages, robust, rotation_branches
 from .errors import InvertedFacesWarning, MeshError
-from .face_data import add_coefficient_rows, affine_fits, polar_decompositions
-from .factorization import NotPositiveDefinite
-from .frame_stages import FrameBuffers
-from .gather import build_gather_plan
-from .kernels import frame as frame_kernels
+from .frame import stages as frame_stages
+from .frame.gather import build_gather_plan
+from .frame.stages import FrameBuffers
 from .kernels import face_setup
-from .mesh_checks import check_anchor, check_faces, check_out, check_pair, check_points, check_time, check_times
+from .kernels import frame as frame_kernels
+from .mesh_checks import (
+    check_anchor,
+    check_faces,
+    check_out,
+    check_pair,
+    check_points,
+    check_time,
+    check_times,
+)
 from .runtime import median_seconds, resolve_device
-from .solvers import SOLVERS, make_solver
-from .system import AnchoredSystem, assemble_matrix, unknown_indices
-from .topology import component_anchors, face_components
+from .setup import robust, rotation_branches
+from .setup.face_data import add_coefficient_rows, affine_fits, polar_decompositions
+from .setup.system import AnchoredSystem, assemble_matrix, unknown_indices
+from .setup.topology import component_anchors, face_components
+from .solve.factor import NotPositiveDefinite
+from .solve.solvers import SOLVERS, make_solver
 
 SYSTEMS = ("reduced", "full")
 
@@ -57,9 +66,9 @@ class ARAPMorph:
     consistent_rotations : bool, default True: choose each face's rotation
         branch (``theta`` or ``theta - 2 pi`` about its axis, or more turns) so
         that neighbouring faces agree, per connected component (see
-        ``warpmorph.rotation_branches``); False: every face takes the short
+        ``warpmorph.setup.rotation_branches``); False: every face takes the short
         arc, the seed's plain form.
-    solver : one of ``warpmorph.solvers.SOLVERS``: "auto" (default) takes
+    solver : one of ``warpmorph.solve.solvers.SOLVERS``: "auto" (default) takes
         "sequential" on the CPU (SuperLU's factor, a single-thread Warp
         substitution) and "levels" on CUDA (the same factor in
         nested-dissection order, substituted level by level on the GPU);
@@ -72,13 +81,13 @@ class ARAPMorph:
     anchors : (c,) int array, the anchor vertex of each component
     inverted_faces : (d,) int array, faces whose affine fit has det < 0
     folded_faces : (d,) int64 array, faces that fold over between the poses
-        (``warpmorph.robust.folded_faces``)
+        (``warpmorph.setup.robust.folded_faces``)
     robust_faces : (r,) int64 array, faces the robust path treats (folded,
         thin or strongly stretched): their transform is the linear blend
-        ``(1-t) I + t A_j`` (``warpmorph.robust.face_trust``)
+        ``(1-t) I + t A_j`` (``warpmorph.setup.robust.face_trust``)
     face_weight : (f,) float64, each face's weight factor in the energy
         (1, or less for folded and thin faces)
-    solver : warpmorph.solvers.Solver, the factorised system
+    solver : warpmorph.solve.base.Solver, the factorised system
     setup_times : dict, seconds spent in each setup stage ("fits", "polar",
         "robust", "rotation_branches", "build_H", "factorize", "branch_check"
         when some face is put past 180 degrees, "check_ends")
@@ -540,3 +549,33 @@ def face_areas(points, faces):
     """Triangle areas, shape (f,), in the square of the points' unit."""
     a, b, c = points[faces[:, 0]], points[faces[:, 1]], points[faces[:, 2]]
     return 0.5 * np.linalg.norm(np.cross(b - a, c - a), axis=1)
+
+
+# A tetrahedron and a turned, stretched copy: the smallest morph that runs every kernel.
+_TETRAHEDRON = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
+_TETRAHEDRON_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+_QUARTER_TURN = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
+
+
+def load_kernels(device=None):
+    """Compile (the first time) or load from the cache every kernel a morph runs, now.
+
+    Warp compiles a kernel module when it is first launched: seconds on a
+    CPU, once, then it loads from the kernel cache (see ``warpmorph.runtime.init_warp``) in
+    milliseconds. Call this first to keep that cost out of timings; it morphs
+    a tetrahedron on ``device``, one frame and a batch of two.
+
+    Parameters
+    ----------
+    device : str or None, Warp device ("cpu", "cuda:0", None = Warp's default)
+
+    Returns
+    -------
+    float, seconds taken
+    """
+    start = time.perf_counter()
+    target = _TETRAHEDRON @ _QUARTER_TURN.T * np.array([1.5, 1.0, 0.8])
+    morph = ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device)
+    morph(0.5)
+    morph.batch([0.25, 0.75])
+    return time.perf_counter() - start

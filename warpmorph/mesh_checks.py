@@ -9,7 +9,7 @@ from .errors import MeshError
 #: included, see DESIGN.md) has a (Frobenius) condition number above this, or has
 #: zero area, is degenerate. Thin faces below it morph correctly (the robust
 #: path gives them weights that fall with the square of their condition
-#: number, ``warpmorph.robust``); at 1e12 a frame's inverse still has about
+#: number, ``warpmorph.setup.robust``); at 1e12 a frame's inverse still has about
 #: four correct digits, and the thinness is no longer told apart from the
 #: rounding of the coordinates.
 MAX_FRAME_CONDITION = 1e12

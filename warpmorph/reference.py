@@ -61,7 +61,7 @@ class ReferenceARAP:
     system : "full" (default, the seed's form) or "reduced"
     area_weighted : bool
     robust : bool, default True (as ``ARAPMorph``): the faces that
-        ``warpmorph.robust.face_trust`` treats (folded, thin, strongly
+        ``warpmorph.setup.robust.face_trust`` treats (folded, thin, strongly
         stretched) take the linear blend ``(1-t) I + t A_j`` of their affine
         map at every t, and its weight factors multiply the energy weights;
         False: every face on ``R_j(t) ((1-t) I + t S_j)`` with weight 1 (the seed)
@@ -94,7 +94,7 @@ class ReferenceARAP:
         trust_weight = np.ones(f)
         self.treated = np.empty(0, dtype=np.int64)
         if robust:
-            from .robust import face_trust  # robust uses this module's frames()
+            from .setup.robust import face_trust  # robust uses this module's frames()
 
             trust = face_trust(self.source, self.target, self.faces, np.linalg.svd(affine, compute_uv=False))
             trust_weight, self.treated = trust.weight, trust.treated

@@ -5,7 +5,6 @@ import tempfile
 import time
 
 import numpy as np
-
 import warp as wp
 
 _initialised = False
@@ -75,38 +74,6 @@ def kernel_cache_dir():
     """The folder where Warp keeps compiled kernels (``$WARPMORPH_KERNEL_CACHE`` or Warp's default)."""
     init_warp()
     return wp.config.kernel_cache_dir
-
-
-# A tetrahedron and a turned, stretched copy: the smallest morph that runs every kernel.
-_TETRAHEDRON = np.array([[0.0, 0.0, 0.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]])
-_TETRAHEDRON_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
-_QUARTER_TURN = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
-
-
-def load_kernels(device=None):
-    """Compile (the first time) or load from the cache every kernel a morph runs, now.
-
-    Warp compiles a kernel module when it is first launched: seconds on a
-    CPU, once, then it loads from the kernel cache (see :func:`init_warp`) in
-    milliseconds. Call this first to keep that cost out of timings; it morphs
-    a tetrahedron on ``device``, one frame and a batch of two.
-
-    Parameters
-    ----------
-    device : str or None, Warp device ("cpu", "cuda:0", None = Warp's default)
-
-    Returns
-    -------
-    float, seconds taken
-    """
-    from .arap import ARAPMorph
-
-    start = time.perf_counter()
-    target = _TETRAHEDRON @ _QUARTER_TURN.T * np.array([1.5, 1.0, 0.8])
-    morph = ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device)
-    morph(0.5)
-    morph.batch([0.25, 0.75])
-    return time.perf_counter() - start
 
 
 # Every module that runs kernels imports this one first: Warp starts quietly,

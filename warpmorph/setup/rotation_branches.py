@@ -51,7 +51,11 @@ component, the better one.
 
 import numpy as np
 import scipy.sparse as sp
-from scipy.sparse.csgraph import breadth_first_order, connected_components, minimum_spanning_tree
+from scipy.sparse.csgraph import (
+    breadth_first_order,
+    connected_components,
+    minimum_spanning_tree,
+)
 
 __all__ = ["branch_distance", "consistent_rotations", "face_adjacency", "keep_branches"]
 
@@ -151,7 +155,7 @@ def consistent_rotations(faces, axis, angle, method="tree", treated=None, guarde
         "bfs": breadth-first tree from the same roots, every neighbour pair
         alike (kept to compare against; it is often worse than no choice).
     treated : (r,) array_like of int or None, faces whose rotation is not to
-        be trusted (``warpmorph.robust``): left out of the trees, so that no
+        be trusted (``warpmorph.setup.robust``): left out of the trees, so that no
         branch propagates across them, and kept on their short arc
     guarded : bool, default True: after unwrapping, keep a branch off the
         short arc only where the neighbours clearly support it (see
@@ -227,7 +231,7 @@ def keep_branches(source, target, faces, frame_short, frame_chosen, vertex_label
     -------
     (c,) bool, one per component label ``0 .. c-1``
     """
-    from .quality import edge_length_error, unique_edges
+    from ..quality import edge_length_error, unique_edges
 
     edges = unique_edges(faces)
     label = np.zeros(edges.shape[0], dtype=np.int64) if vertex_label is None else np.asarray(vertex_label)[edges[:, 0]]

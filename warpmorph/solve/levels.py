@@ -1,104 +1,21 @@
-"""Solvers for ``H_ff u = g``: one factorisation, made once, and a solve per frame.
-
-Every solver has the same contract (:class:`Solver`): it owns its order of the
-unknowns (``position``) and solves ``(m, k)`` ``vec3d`` right-hand sides in
-place, on its device, without synchronising the host, so a frame can be
-captured in a CUDA graph.
-
-- :class:`SequentialLDL` (``"sequential"``, the CPU default): SuperLU's
-  ``L D L^T`` walked by one thread in a Warp kernel.
-- :class:`LevelScheduledLDL` (``"levels"``, the CUDA default): the same factor
-  in the nested-dissection order, its rows grouped by dependency level.
-- :class:`CholmodSolver` (``"cholmod"``, optional: ``pip install
-  "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
-"""
+"""``"levels"``, the CUDA default: the factor in nested-dissection order, its
+elimination tree cut into chains, each level of chains one launch."""
 
 import threading
 
 import numpy as np
 import warp as wp
 
+from ..kernels import triangular_solve as ts
 from . import ordering
-from .factorization import LDLFactor
-from .kernels import triangular_solve as ts
-
-SOLVERS = ("auto", "sequential", "levels", "cholmod")
+from .base import Solver, _csr_of_lower, _float64, _int32
+from .factor import LDLFactor
 
 #: Warp's CPU backend keeps a tile kernel's shared memory in one static
 #: variable, and a CPU launch releases the GIL: two threads running the
 #: chain kernel at once corrupt each other (a crash, seen). One lock for every
 #: level-scheduled solve on the CPU.
 _CPU_TILE_LOCK = threading.Lock()
-
-
-class Solver:
-    """The interface of a factorised ``H_ff``.
-
-    Attributes
-    ----------
-    device : Warp device the right-hand sides live on
-    size : int, m, the number of free unknowns
-    position : (m,) int32, row of the right-hand side (and solution) that
-        unknown i occupies
-    factor_nnz : int, nonzeros of the factor below the diagonal
-    """
-
-    name = None
-
-    def solve(self, rhs):
-        """Solve ``H_ff x = rhs`` for every column, in place.
-
-        Parameters
-        ----------
-        rhs : (m, k) Warp array of vec3d on ``device``, C-contiguous, rows in
-            ``position`` order; holds the solutions on return.
-        """
-        raise NotImplementedError
-
-
-def _csr_of_lower(lower):
-    """The strictly lower factor by rows, sorted (scipy CSR)."""
-    by_rows = lower.tocsr()
-    by_rows.sort_indices()
-    return by_rows
-
-
-def _int32(values, device):
-    return wp.array(np.ascontiguousarray(values, dtype=np.int32), dtype=wp.int32, device=device)
-
-
-def _float64(values, device):
-    return wp.array(np.ascontiguousarray(values, dtype=np.float64), dtype=wp.float64, device=device)
-
-
-class SequentialLDL(Solver):
-    """SuperLU's ``L D L^T``, both substitutions in one single-thread Warp
-    kernel on the CPU (by rows forward, by columns backward).
-
-    Parameters
-    ----------
-    matrix : (m, m) scipy sparse, symmetric positive definite
-    """
-
-    name = "sequential"
-
-    def __init__(self, matrix):
-        self.device = wp.get_device("cpu")
-        factor = LDLFactor(matrix)
-        self.factor = factor
-        self.size, self.position, self.factor_nnz = factor.size, factor.position, factor.nnz
-        rows = _csr_of_lower(factor.lower)
-        cpu = self.device
-        self._inputs = [
-            _int32(rows.indptr, cpu), _int32(rows.indices, cpu), _float64(rows.data, cpu),
-            _int32(factor.lower.indptr, cpu), _int32(factor.lower.indices, cpu), _float64(factor.lower.data, cpu),
-            _float64(1.0 / factor.diag, cpu),
-        ]
-
-    def solve(self, rhs):
-        m, k = rhs.shape
-        flat = wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * m * k,), device=self.device)
-        wp.launch(ts.ldl_sequential_kernel, dim=1, inputs=self._inputs + [3 * k, flat], device=self.device)
 
 
 class LevelScheduledLDL(Solver):
@@ -229,56 +146,3 @@ def elimination_chains(lower):
         if level_list[c] + 1 > level_list[p]:
             level_list[p] = level_list[c] + 1
     return chain_of, np.asarray(level_list, dtype=np.int64)
-
-
-class CholmodSolver(Solver):
-    """CHOLMOD (``cholespy``) on the CPU, the matrix in the given order.
-
-    Optional: ``pip install "warpmorph[cholmod]"``. cholespy bundles CHOLMOD
-    (LGPL-2.1+, its Supernodal module GPL-2+), which is why it is not the
-    default of this MIT package. It copies its right-hand sides.
-
-    Attributes
-    ----------
-    cholesky : cholespy.CholeskySolverD, the factor (its ``solve(b, x)`` takes numpy arrays)
-    """
-
-    name = "cholmod"
-
-    def __init__(self, matrix):
-        try:
-            import cholespy
-        except ImportError as exc:
-            raise ImportError('solver="cholmod" needs cholespy: pip install "warpmorph[cholmod]"') from exc
-        self.device = wp.get_device("cpu")
-        coo = matrix.tocoo()
-        self.size = matrix.shape[0]
-        self.position = np.arange(self.size, dtype=np.int32)
-        self.cholesky = cholespy.CholeskySolverD(
-            self.size, coo.row.astype(np.int32), coo.col.astype(np.int32), coo.data.astype(np.float64),
-            cholespy.MatrixType.COO,
-        )
-        self.factor_nnz = None
-
-    def solve(self, rhs):
-        m, k = rhs.shape
-        values = rhs.numpy().reshape(m, 3 * k)
-        solution = np.empty_like(values)
-        self.cholesky.solve(np.ascontiguousarray(values), solution)
-        rhs.assign(solution.reshape(m, k, 3))
-
-
-def make_solver(kind, matrix, device, points=None):
-    """The solver ``kind`` (one of SOLVERS) for ``matrix`` with right-hand
-    sides on ``device``; "auto": sequential on the CPU, levels on CUDA."""
-    if kind not in SOLVERS:
-        raise ValueError(f"solver must be one of {SOLVERS}, got {kind!r}")
-    if kind == "auto":
-        kind = "levels" if device.is_cuda else "sequential"
-    if kind in ("sequential", "cholmod") and device.is_cuda:
-        raise ValueError(f'solver="{kind}" runs on the CPU only; on {device} use "levels" or "auto"')
-    if kind == "sequential":
-        return SequentialLDL(matrix)
-    if kind == "cholmod":
-        return CholmodSolver(matrix)
-    return LevelScheduledLDL(matrix, device, points=points)

@@ -14,7 +14,7 @@ from typing import NamedTuple
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
-from .export import atomic_write_bytes
+from .frames import atomic_write_bytes
 
 #: Mesh colours per method (RGB in [0, 1]); other names get ``DEFAULT_COLOR``.
 METHOD_COLORS = {"linear": (0.42, 0.60, 0.86), "arap": (0.95, 0.58, 0.28)}

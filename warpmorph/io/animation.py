@@ -18,7 +18,7 @@
   morph times ``t``), ``faces`` (f, 3) int32 and ``fps`` (a float64 scalar).
 
 Every file is written under a temporary name in its folder and renamed when
-complete (:func:`warpmorph.export.atomic_output`), so a failed or interrupted
+complete (:func:`warpmorph.io.frames.atomic_output`), so a failed or interrupted
 write leaves no file and no temporary file behind. The glb and npz writers
 stream frame by frame; they hold no second copy of the frames.
 """
@@ -30,8 +30,8 @@ import zipfile
 import numpy as np
 import pygltflib as gl
 
-from .export import atomic_output
-from .mesh_checks import check_faces, check_times
+from ..mesh_checks import check_faces, check_times
+from .frames import atomic_output
 
 #: One-file animation formats.
 ANIMATION_FORMATS = ("glb", "usd", "npz")

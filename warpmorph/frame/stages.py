@@ -18,7 +18,7 @@ gathers them.
 import numpy as np
 import warp as wp
 
-from .kernels import frame as frame_kernels
+from ..kernels import frame as frame_kernels
 
 
 class FrameBuffers:

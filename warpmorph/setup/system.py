@@ -10,7 +10,6 @@ import numpy as np
 import scipy.sparse as sp
 
 
-
 def unknown_indices(faces, n_vertices, rows):
     """The unknown of each coefficient row, shape (f, rows).
 

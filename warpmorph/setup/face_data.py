@@ -6,7 +6,7 @@ from dataclasses import dataclass
 import numpy as np
 import warp as wp
 
-from .kernels import face_setup
+from ..kernels import face_setup
 
 
 @dataclass

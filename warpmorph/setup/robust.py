@@ -27,10 +27,23 @@ from typing import NamedTuple
 
 import numpy as np
 
-from .reference import frames
 from .rotation_branches import face_adjacency
 
 __all__ = ["FaceTrust", "bending_angles", "blend_treated", "face_trust", "folded_faces", "frame_condition"]
+
+
+def frames(points, faces):
+    """``[p_b - p_a, p_c - p_a, p_e - p_a]`` as columns, (f, 3, 3) float64: the
+    seed's frames, ``p_e`` the extra vertex (centroid + mean edge length times
+    the unit normal). numpy, for the once-only checks here; the oracle
+    (``warpmorph.reference``) keeps its own copy on purpose."""
+    a, b, c = (np.asarray(points, dtype=np.float64)[faces[:, i]] for i in range(3))
+    normal = np.cross(b - a, c - a)
+    normal /= np.linalg.norm(normal, axis=1, keepdims=True)
+    mean_edge = (np.linalg.norm(b - a, axis=1) + np.linalg.norm(c - b, axis=1) + np.linalg.norm(a - c, axis=1)) / 3
+    extra = (a + b + c) / 3 + mean_edge[:, None] * normal
+    return np.stack([b - a, c - a, extra - a], axis=2)
+
 
 #: A bending angle that changes by more than this (radians) between the poses folds its edge.
 FOLD_ANGLE = 0.5 * np.pi

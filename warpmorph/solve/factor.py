@@ -2,7 +2,7 @@
 
 SuperLU runs in its symmetric mode (diagonal pivots), the right choice for
 the symmetric positive definite ``H``: it yields ``L U`` with ``U = D L^T``,
-so only ``L`` and ``D`` are kept. The solvers (``warpmorph.solvers``) copy
+so only ``L`` and ``D`` are kept. The solvers (``warpmorph.solve.solvers``) copy
 them into Warp arrays in the layout their kernels stream.
 
 Orderings:
@@ -12,7 +12,7 @@ Orderings:
   0.2 s for a 41k-vertex icosphere in trimesh's order, measured); RCM's order
   avoids that at a few per cent more fill on other meshes.
 - a given permutation (``pre_order``), kept as it is (SuperLU's ``NATURAL``):
-  for the nested-dissection order of ``warpmorph.ordering``, whose shallow
+  for the nested-dissection order of ``warpmorph.solve.ordering``, whose shallow
   elimination tree the level-scheduled GPU solve needs.
 """
 

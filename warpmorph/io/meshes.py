@@ -7,8 +7,8 @@ import os
 import numpy as np
 import trimesh
 
-from .errors import MeshError
-from .mesh_checks import check_faces, check_pair, check_points
+from ..errors import MeshError
+from ..mesh_checks import check_faces, check_pair, check_points
 
 #: File extensions trimesh can read (OBJ, PLY, OFF, STL, GLB and more).
 READABLE = tuple(sorted(trimesh.available_formats()))

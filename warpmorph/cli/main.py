@@ -24,8 +24,8 @@ import time
 import traceback
 import warnings
 
-from . import __version__
-from .errors import InvertedFacesWarning, MeshError
+from .. import __version__
+from ..errors import InvertedFacesWarning, MeshError
 from .stops import (
     EXIT_PIPE_CLOSED,
     StdoutClosed,
@@ -367,7 +367,9 @@ def _import_library():
     """Load numpy, Warp, trimesh and the morph modules (the slow part of starting)."""
     import numpy  # noqa: F401
 
-    from . import arap, export, io, keyframes, linear, quality  # noqa: F401
+    from .. import (
+        arap,  # noqa: F401
+        )
 
 
 def load_poses(paths):
@@ -378,7 +380,7 @@ def load_poses(paths):
     poses : list of (n, 3) float64, one per file
     faces : (f, 3) int32, from the first file
     """
-    from .io import load_pair
+    from ..io.meshes import load_pair
 
     if len(paths) < 2:
         raise ValueError(f"need at least two mesh files (SRC TGT), got {len(paths)}")
@@ -431,9 +433,9 @@ def build_morph(method, poses, faces, args):
     Two poses: :class:`LinearMorph` or :class:`ARAPMorph`. More, or
     ``--times`` / ``--timing``: :class:`KeyframeMorph` with that method.
     """
-    from .arap import ARAPMorph
-    from .keyframes import KeyframeMorph
-    from .linear import LinearMorph
+    from ..arap import ARAPMorph
+    from ..keyframes import KeyframeMorph
+    from ..linear import LinearMorph
 
     options = _arap_options(args) if method == "arap" else {}
     if not _is_sequence(args, poses):
@@ -472,7 +474,8 @@ def _load_kernels(args):
     Returns the seconds it took when that was long enough to be a compile
     (a note says so on stderr while it runs), else None.
     """
-    from .runtime import kernel_cache_dir, load_kernels
+    from ..arap import load_kernels
+    from ..runtime import kernel_cache_dir
 
     noted = []
 
@@ -513,7 +516,7 @@ def _key_range(args):
 
 def _write_morph_frames(morph, times, faces, out, file_format, args, desc="writing frames", chunk=16):
     """Compute frames in chunks and write them; returns (paths, compute seconds, write seconds)."""
-    from .export import write_frames
+    from ..io.frames import write_frames
 
     bar = _progress(len(times), args, desc)
     compute = write = 0.0
@@ -566,7 +569,7 @@ def _suffixes(fmt):
 
 
 def _check_animation_path(path, fmt, force):
-    from .animation import animation_format
+    from ..io.animation import animation_format
 
     animation_format(path, fmt)  # e.g. usd-core missing: say so before the work
     if os.path.isdir(path):
@@ -581,7 +584,7 @@ def _check_animation_path(path, fmt, force):
 
 def cmd_morph(args):
     """``warpmorph morph``: frame files or one animation file."""
-    from .export import check_directory, prepare_directory
+    from ..io.frames import check_directory, prepare_directory
 
     kind, fmt = _output_kind(args)
     _check_method_options(args)
@@ -611,9 +614,9 @@ def cmd_morph(args):
 
 def _write_animation(morph, times, n_vertices, faces, args, fmt, chunk=16):
     """Every frame, then one animation file; returns (frames, compute seconds, write seconds)."""
-    from .animation import write_animation
-
     import numpy as np
+
+    from ..io.animation import write_animation
 
     parent = os.path.dirname(os.path.abspath(args.out))
     os.makedirs(parent, exist_ok=True)
@@ -654,7 +657,7 @@ def _check_picture(args, times, methods):
 
 def cmd_render(args):
     """``warpmorph render``: a side-by-side GIF or a PNG strip."""
-    from . import render
+    from ..io import render
 
     methods = ("linear", "arap") if args.method == "both" else (args.method,)
     _check_method_options(args)
@@ -695,7 +698,7 @@ def cmd_render(args):
 
 def _demo_directory_ok(out):
     """True when ``out`` is missing, empty, or holds only an earlier demo's output."""
-    from .export import existing_frames, leftover_temporary_frames
+    from ..io.frames import existing_frames, leftover_temporary_frames
 
     if not os.path.exists(out):
         return True
@@ -716,11 +719,11 @@ def cmd_demo(args):
     """``warpmorph demo``: the built-in horse, frames and a GIF."""
     import numpy as np
 
-    from . import render
-    from .arap import ARAPMorph
-    from .datasets import horse_pair
-    from .export import prepare_directory
-    from .linear import LinearMorph
+    from ..arap import ARAPMorph
+    from ..io import render
+    from ..io.datasets import horse_pair
+    from ..io.frames import prepare_directory
+    from ..linear import LinearMorph
 
     out = args.out
     if not args.force and not _demo_directory_ok(out):
@@ -771,7 +774,7 @@ def _listing(indices, limit=10):
 
 def _capped_volume(points, faces):
     """Enclosed volume with holes capped, or None where it has none (see quality.enclosed_volume)."""
-    from .quality import enclosed_volume
+    from ..quality import enclosed_volume
 
     try:
         return enclosed_volume(points, faces, cap_holes=True)
@@ -783,11 +786,11 @@ def cmd_info(args):
     """``warpmorph info``: checks and quality numbers."""
     import numpy as np
 
-    from .arap import ARAPMorph
-    from .io import load_pair
-    from .mesh_checks import degenerate_faces
-    from .quality import boundary_edges, frame_quality, hole_count, is_closed
-    from .topology import face_components
+    from ..arap import ARAPMorph
+    from ..io.meshes import load_pair
+    from ..mesh_checks import degenerate_faces
+    from ..quality import boundary_edges, frame_quality, hole_count, is_closed
+    from ..setup.topology import face_components
 
     path_a, path_b = args.meshes
     src, tgt, faces = load_pair(path_a, path_b, allow_degenerate=True)  # degenerate faces are reported here
@@ -892,7 +895,7 @@ def _run(args):
         _import_library()
         _stop.check()
         if getattr(args, "device", None) is not None:
-            from .runtime import resolve_device
+            from ..runtime import resolve_device
 
             resolve_device(args.device)  # a bad --device is an error for either method
         code = int(args.func(args) or 0)

@@ -1,0 +1,1 @@
+"""Files in and out: meshes in, frames, animations and pictures out, and the built-in data."""

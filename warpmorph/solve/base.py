@@ -1,0 +1,46 @@
+"""The contract every solver meets, and the helpers that copy a factor into Warp arrays."""
+
+import numpy as np
+import warp as wp
+
+
+class Solver:
+    """The interface of a factorised ``H_ff``.
+
+    Attributes
+    ----------
+    device : Warp device the right-hand sides live on
+    size : int, m, the number of free unknowns
+    position : (m,) int32, row of the right-hand side (and solution) that
+        unknown i occupies
+    factor_nnz : int, nonzeros of the factor below the diagonal
+    """
+
+    name = None
+
+    def solve(self, rhs):
+        """Solve ``H_ff x = rhs`` for every column, in place.
+
+        Parameters
+        ----------
+        rhs : (m, k) Warp array of vec3d on ``device``, C-contiguous, rows in
+            ``position`` order; holds the solutions on return.
+        """
+        raise NotImplementedError
+
+
+def _csr_of_lower(lower):
+    """The strictly lower factor by rows, sorted (scipy CSR)."""
+    by_rows = lower.tocsr()
+    by_rows.sort_indices()
+    return by_rows
+
+
+def _int32(values, device):
+    return wp.array(np.ascontiguousarray(values, dtype=np.int32), dtype=wp.int32, device=device)
+
+
+def _float64(values, device):
+    return wp.array(np.ascontiguousarray(values, dtype=np.float64), dtype=wp.float64, device=device)
+
+
