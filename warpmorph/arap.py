@@ -23,6 +23,7 @@ from .mesh_checks import (
     check_time,
     check_times,
 )
+from .refine import shells
 from .runtime import median_seconds, resolve_device
 from .setup import robust, rotation_branches
 from .setup.face_data import add_coefficient_rows, affine_fits, polar_decompositions
@@ -73,6 +74,13 @@ class ARAPMorph:
         substitution) and "levels" on CUDA (the same factor in
         nested-dissection order, substituted level by level on the GPU);
         "cholmod" needs the optional cholespy (CPU). All are exact to round-off.
+    refine : None (default) or "shells": each frame is then refined towards
+        the blended edge lengths and dihedral angles of the poses
+        (``warpmorph.refine.shells``; needs ``system="reduced"``)
+    refine_iterations : int >= 1 or None (``shells.ITERATIONS``), damped
+        Gauss-Newton steps per frame
+    bending_weight : float >= 0 or None (``shells.BENDING_WEIGHT``), weight of
+        the dihedral-angle term against the edge-length term
 
     Attributes
     ----------
@@ -90,7 +98,8 @@ class ARAPMorph:
     solver : warpmorph.solve.base.Solver, the factorised system
     setup_times : dict, seconds spent in each setup stage ("fits", "polar",
         "robust", "rotation_branches", "build_H", "factorize", "branch_check"
-        when some face is put past 180 degrees, "check_ends")
+        when some face is put past 180 degrees, "check_ends", "refine_setup"
+        with ``refine``)
 
     A morph may be used from several threads at once (each thread gets its
     own frame buffers), pickled and copied (the copy repeats the setup).
@@ -105,7 +114,7 @@ class ARAPMorph:
     CUDA_BATCH_CHUNK_BYTES = 2**30
 
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
-                 consistent_rotations=True, solver="auto"):
+                 consistent_rotations=True, solver="auto", refine=None, refine_iterations=None, bending_weight=None):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n = self.source.shape[0]
         self.anchor = check_anchor(anchor, n)
@@ -116,13 +125,15 @@ class ARAPMorph:
                              f'("levels"); choose one of {SOLVERS}')
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
+        refine_options = shells.check_options(refine, refine_iterations, bending_weight, system)
         self.system = system
         self.device = resolve_device(device)
         self.area_weighted = bool(area_weighted)
         self.consistent_rotations = bool(consistent_rotations)
         self._arguments = dict(anchor=self.anchor, device=self.device.alias, system=system,
                                area_weighted=self.area_weighted, consistent_rotations=self.consistent_rotations,
-                               solver=solver)
+                               solver=solver, refine=refine, refine_iterations=refine_iterations,
+                               bending_weight=bending_weight)
         self.n_vertices = n
         f = self.faces.shape[0]
         rows = 3 if system == "reduced" else 4
@@ -211,11 +222,18 @@ class ARAPMorph:
         self._rows = rows
         self._n_free = anchored.n_free
         self._local = threading.local()
+        self._refiner = None
         if short_arcs is not None:
             with self._timed("branch_check"):
                 self._check_branches(labels, *short_arcs)
         with self._timed("check_ends"):
             self._check_ends()
+        if refine_options is not None:
+            with self._timed("refine_setup"):
+                self._refiner = shells.ShellRefiner(source_n, target_n, self._source_dev, self._target_dev,
+                                                    self._scale, self._offset, self.faces, self.face_weight,
+                                                    anchored.free_block, anchored.free, self.solver,
+                                                    device=d, **refine_options)
 
     @contextlib.contextmanager
     def _timed(self, stage):
@@ -316,6 +334,9 @@ class ARAPMorph:
         frame_stages.face_rhs(self._faces, self._plan, buffers, d)
         frame_stages.gather(self._plan, buffers, d)
         self.solver.solve(buffers.rhs)
+        if self._refiner is not None:
+            self._refiner.refine(buffers.times, buffers.rhs, points_out)
+            return
         frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev, self._scale,
                              self._offset, points_out, d)
 

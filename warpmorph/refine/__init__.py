@@ -1,0 +1,1 @@
+"""Shell-space refinement of ARAP frames: edge lengths and dihedral angles."""

@@ -1,0 +1,140 @@
+"""A plain numpy/scipy version of the shell-space refinement, independent of
+the Warp kernels: its own residuals, explicit sparse Jacobians, the same
+damped Gauss-Newton step solved by the same preconditioned conjugate
+gradients. The tests compare the kernels with it, and its Jacobians with
+finite differences. The rest lengths and angles (``ShellTargets``) are
+shared with the kernels' path.
+
+Energy, for a frame ``x`` at time ``t`` (unitless):
+
+    E(x) = sum_edges w_e ((l_e - L_e(t)) / L_e(t))^2 + w sum_hinges w_h wrap(theta_h - Theta_h(t))^2
+
+``L(t) = (1-t) l0 + t l1``; ``Theta(t) = (1-t) theta0 + t theta1'`` with
+``theta1'`` the representative of the target's dihedral angle nearest the
+source's (so a hinge never winds the long way round the +-pi wrap); the
+weights ``w_e``, ``w_h`` as in ``targets.ShellTargets``.
+"""
+
+import numpy as np
+import scipy.sparse as sp
+
+from .targets import dihedral_angles, lengths, wrap
+
+
+def dihedral_gradients(points, hinge):
+    """d theta / d (x0, x1, x2, x3) of each hinge, (h, 4, 3) (Bridson,
+    Marino & Fedkiw 2003, in the sign convention of ``targets.dihedral_angles``)."""
+    x0, x1, x2, x3 = (points[hinge[:, i]] for i in range(4))
+    e = x1 - x0
+    length = np.linalg.norm(e, axis=1)[:, None]
+    na = np.cross(e, x2 - x0)
+    nb = np.cross(x3 - x0, e)
+    ua = na / np.einsum("ij,ij->i", na, na)[:, None]
+    ub = nb / np.einsum("ij,ij->i", nb, nb)[:, None]
+    g2 = -length * ua
+    g3 = -length * ub
+    g0 = -(np.einsum("ij,ij->i", x2 - x1, e)[:, None] * ua + np.einsum("ij,ij->i", x3 - x1, e)[:, None] * ub) / length
+    g1 = (np.einsum("ij,ij->i", x2 - x0, e)[:, None] * ua + np.einsum("ij,ij->i", x3 - x0, e)[:, None] * ub) / length
+    return np.stack([g0, g1, g2, g3], axis=1)
+
+
+def residuals(points, targets, t, bending_weight):
+    """Weighted edge residuals (e,) (``sqrt(w_e) (l - L) / L``) and hinge
+    residuals (h,) (``sqrt(w w_h)`` times the wrapped angle difference)."""
+    rest, theta_t = targets.at(t)
+    edge = np.sqrt(targets.edge_weight) * (lengths(points, targets.edges) - rest) / rest
+    bend = np.sqrt(bending_weight * targets.hinge_weight) * wrap(dihedral_angles(points, targets.hinge) - theta_t)
+    return edge, bend
+
+
+def energy(points, targets, t, bending_weight):
+    """The energy of the module docstring (unitless)."""
+    edge, bend = residuals(points, targets, t, bending_weight)
+    return float(edge @ edge + bend @ bend)
+
+
+def jacobian(points, targets, t, bending_weight):
+    """The Jacobian of ``residuals`` with respect to the coordinates, as a
+    sparse ``(e + h, 3 n)`` matrix, column ``3 i + c`` coordinate c of vertex i."""
+    n = points.shape[0]
+    rest, _ = targets.at(t)
+    edges = targets.edges
+    d = points[edges[:, 1]] - points[edges[:, 0]]
+    g = np.sqrt(targets.edge_weight)[:, None] * d / (np.linalg.norm(d, axis=1) * rest)[:, None]
+    e = edges.shape[0]
+    rows = np.repeat(np.arange(e), 6)
+    cols = (3 * edges[:, [0, 0, 0, 1, 1, 1]] + np.array([0, 1, 2, 0, 1, 2])).ravel()
+    vals = np.concatenate([-g, g], axis=1).ravel()
+    grad = np.sqrt(bending_weight * targets.hinge_weight)[:, None, None] * dihedral_gradients(points, targets.hinge)
+    h = targets.hinge.shape[0]
+    hrows = e + np.repeat(np.arange(h), 12)
+    hcols = (3 * np.repeat(targets.hinge, 3, axis=1) + np.tile([0, 1, 2], 4)).ravel()
+    return sp.csr_matrix((np.concatenate([vals, grad.ravel()]), (np.concatenate([rows, hrows]),
+                                                                 np.concatenate([cols, hcols]))), shape=(e + h, 3 * n))
+
+
+def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damping, bending_weight):
+    """``iterations`` Levenberg-Marquardt steps from ``points`` ((n, 3), not changed).
+
+    Each step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with
+    ``cg_iterations`` of conjugate gradients preconditioned by ``H``, starting
+    at d = 0. A step that lowers the energy is taken and halves ``mu``; one
+    that does not is dropped and multiplies ``mu`` by 4. ``mu`` starts at
+    ``damping``.
+
+    Parameters
+    ----------
+    points : (n, 3) float64, the start (the ARAP frame)
+    targets : ShellTargets
+    t : float
+    free : (m,) int64, the vertices that move, in the order of ``H``'s rows
+    H : (m, m) scipy sparse, the ARAP matrix over ``free`` (acts per coordinate)
+    H_solve : callable (m, 3) -> (m, 3), ``H^-1`` applied per coordinate
+    iterations, cg_iterations : int
+    damping : float, the first ``mu``
+    bending_weight : float
+
+    Returns
+    -------
+    (n, 3) float64
+    """
+    x = np.array(points, dtype=np.float64)
+    cols = (3 * free[:, None] + np.arange(3)).ravel()
+    mu = damping
+    current = energy(x, targets, t, bending_weight)
+    for _ in range(iterations):
+        edge, bend = residuals(x, targets, t, bending_weight)
+        J = jacobian(x, targets, t, bending_weight)[:, cols]
+        step = pcg(J, H, H_solve, -(J.T @ np.concatenate([edge, bend])).reshape(-1, 3), mu, cg_iterations)
+        trial = x.copy()
+        trial[free] += step
+        trial_energy = energy(trial, targets, t, bending_weight)
+        if trial_energy < current:
+            x, current, mu = trial, trial_energy, 0.5 * mu
+        else:
+            mu = 4.0 * mu
+    return x
+
+
+def pcg(J, H, H_solve, b, mu, iterations):
+    """``iterations`` steps of conjugate gradients on ``(J^T J + mu H) d = b``
+    ((m, 3) per coordinate block), preconditioned by ``H``, from d = 0."""
+    JT = J.T.tocsr()
+    residual = b.copy()
+    step = np.zeros_like(b)
+    z = H_solve(residual)
+    p = z.copy()
+    rz = np.einsum("ij,ij->", residual, z)
+    for it in range(iterations):
+        q = (JT @ (J @ p.ravel())).reshape(-1, 3) + mu * (H @ p)
+        pq = np.einsum("ij,ij->", p, q)
+        alpha = rz / pq if pq > 0 else 0.0
+        step += alpha * p
+        if it + 1 == iterations:
+            break
+        residual -= alpha * q
+        z = H_solve(residual)
+        rz_new = np.einsum("ij,ij->", residual, z)
+        p = z + (rz_new / rz if rz > 0 else 0.0) * p
+        rz = rz_new
+    return step

@@ -1,0 +1,294 @@
+"""Shell-space refinement of ARAP frames (``ARAPMorph(refine="shells")``).
+
+Each frame of the ARAP morph is the start of ``iterations`` Levenberg-Marquardt
+steps on
+
+    E(x) = sum_edges w_e ((l_e - L_e(t)) / L_e(t))^2 + w_b sum_hinges w_h wrap(theta_h - Theta_h(t))^2
+
+with ``L(t) = (1-t) l0 + t l1`` the blended edge lengths and
+``Theta(t) = (1-t) theta0 + t theta1`` the blended dihedral angles (theta1 the
+target's angle moved by 2 pi k to within pi of the source's, so no hinge
+winds the long way round). ``w_e`` and ``w_h`` are the least
+``ARAPMorph.face_weight`` of the faces of the edge or hinge: folded and thin
+faces, which the robust path already distrusts, pull less here too (without
+that, on face poses 2 -> 3 the hinges of the 399 folded faces are 80 % of the
+energy and the steps barely move the rest; ``bench/shells_quality.py``).
+
+A step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with a
+fixed number of conjugate-gradient iterations preconditioned by the ARAP
+matrix ``H`` (its factor is already there: one ARAP back-substitution per
+CG iteration, no factorisation per frame). ``H`` acts on each coordinate
+alone; the Gauss-Newton matrix couples them, so ``H`` preconditions each
+coordinate block of it. A step that lowers the energy is taken and halves
+``mu``; one that does not is dropped and multiplies ``mu`` by 4, per frame,
+on the device (no host round trip, so on CUDA the whole refinement is part
+of the frame's graph).
+
+Anchors and vertices on their linear paths stay where ARAP puts them; t = 0
+and t = 1 return the source and the target exactly.
+"""
+
+import threading
+
+import numpy as np
+import scipy.sparse as sp
+import warp as wp
+
+from ..kernels import frame as frame_kernels
+from ..kernels import shells as kernels
+from .targets import ShellTargets
+
+#: Measured defaults (bench/results/shells_quality.md).
+ITERATIONS = 4
+CG_ITERATIONS = 4
+BENDING_WEIGHT = 0.1
+#: The first ``mu``, relative to the ratio of the traces of J^T J and H at the source.
+DAMPING = 0.1
+
+
+REFINEMENTS = (None, "shells")
+
+
+def check_options(refine, iterations, bending_weight, system):
+    """The refiner's options from ``ARAPMorph``'s arguments (defaults filled
+    in), or None when ``refine`` is None; a ValueError names a bad one."""
+    if refine not in REFINEMENTS:
+        raise ValueError(f"refine must be one of {REFINEMENTS}, got {refine!r}")
+    if refine is None:
+        if iterations is not None or bending_weight is not None:
+            raise ValueError('refine_iterations and bending_weight need refine="shells"')
+        return None
+    if system != "reduced":
+        raise ValueError(f'refine="shells" needs system="reduced", got system={system!r}')
+    iterations = ITERATIONS if iterations is None else iterations
+    if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) or iterations < 1:
+        raise ValueError(f"refine_iterations must be an integer >= 1, got {iterations!r}")
+    bending_weight = BENDING_WEIGHT if bending_weight is None else bending_weight
+    try:
+        bending_weight = float(bending_weight)
+    except (TypeError, ValueError):
+        raise ValueError(f"bending_weight must be a number >= 0, got {bending_weight!r}") from None
+    if not (np.isfinite(bending_weight) and bending_weight >= 0.0):
+        raise ValueError(f"bending_weight must be a finite number >= 0, got {bending_weight!r}")
+    return dict(iterations=int(iterations), cg_iterations=CG_ITERATIONS, bending_weight=bending_weight,
+                damping=DAMPING)
+
+
+class ShellBuffers:
+    """Per-frame arrays of the refinement for ``k`` frames (one set per thread).
+
+    Attributes
+    ----------
+    x, trial : (k, n) vec3d, current and trial positions (normalised)
+    values : (e + h, k) float64, residuals, then J p
+    edge_grad : (e, k) vec3d; hinge_grad : (4 h, k) vec3d
+    b, residual, z, p, q, step : (m, k) vec3d, the CG vectors in solver order
+    partial : (k, blocks) float64; rz, rz_new, pq, energy, trial_energy, damping : (k,) float64
+    """
+
+    def __init__(self, k, n, n_edges, n_hinges, m, device):
+        def vec(*shape):
+            return wp.zeros(shape, dtype=wp.vec3d, device=device)
+
+        def real(*shape):
+            return wp.zeros(shape, dtype=wp.float64, device=device)
+
+        self.x, self.trial = vec(k, n), vec(k, n)
+        self.values = real(n_edges + n_hinges, k)
+        self.edge_grad, self.hinge_grad = vec(n_edges, k), vec(4 * n_hinges, k)
+        self.residual, self.z, self.p, self.q, self.step = (vec(m, k) for _ in range(5))
+        blocks = max(1, -(-max(m, n_edges + n_hinges) // int(kernels.BLOCK)))
+        self.partial = real(k, blocks)
+        self.rz, self.rz_new, self.pq, self.energy, self.trial_energy, self.damping = (real(k) for _ in range(6))
+
+
+class ShellRefiner:
+    """The refinement's fixed data for one morph, on the morph's device.
+
+    Parameters
+    ----------
+    source_n, target_n : (n, 3) float64, the poses in the morph's normalised coordinates
+    source, target : (n,) vec3d Warp arrays, the poses as given
+    scale, offset : float and (3,), normalised times scale plus offset are the caller's coordinates
+    faces : (f, 3) int
+    face_weight : (f,) float64
+    free_block : (m', m') scipy sparse, ``H_ff`` over the free vertices in increasing order
+    free : (m',) int64, those vertices
+    solver : warpmorph.solve.base.Solver, the factorised ``H_ff``
+    iterations, cg_iterations : int >= 0 and >= 1
+    bending_weight : float >= 0
+    device : Warp device
+    """
+
+    def __init__(self, source_n, target_n, source, target, scale, offset, faces, face_weight, free_block, free,
+                 solver, iterations, cg_iterations, bending_weight, damping, device):
+        self.iterations, self.cg_iterations = int(iterations), int(cg_iterations)
+        self.bending_weight = float(bending_weight)
+        self.solver, self.device = solver, device
+        self._source, self._target, self._scale, self._offset = source, target, float(scale), offset
+        n = source_n.shape[0]
+        self.targets = targets = ShellTargets(source_n, target_n, faces, face_weight)
+        d = device
+        position = np.asarray(solver.position, dtype=np.int64)
+        m = free.size
+        vertex_row = np.full(n, -1, dtype=np.int32)
+        vertex_row[free] = position
+        row_vertex = np.empty(m, dtype=np.int64)
+        row_vertex[position] = free
+        self.n_vertices, self.n_rows = n, m
+        self.n_edges, self.n_hinges = targets.edges.shape[0], targets.hinge.shape[0]
+        self._normalised_source = wp.array(source_n, dtype=wp.vec3d, device=d)
+        self._normalised_target = wp.array(target_n, dtype=wp.vec3d, device=d)
+        self._vertex_row = wp.array(vertex_row, dtype=wp.int32, device=d)
+        self._edges = wp.array(targets.edges.astype(np.int32), dtype=wp.vec2i, device=d)
+        self._l0 = wp.array(targets.l0, dtype=wp.float64, device=d)
+        self._l1 = wp.array(targets.l1, dtype=wp.float64, device=d)
+        self._edge_sqrt_weight = wp.array(np.sqrt(targets.edge_weight), dtype=wp.float64, device=d)
+        self._hinge = wp.array(targets.hinge.astype(np.int32), dtype=wp.vec4i, device=d)
+        self._theta0 = wp.array(targets.theta0, dtype=wp.float64, device=d)
+        self._theta1 = wp.array(targets.theta1, dtype=wp.float64, device=d)
+        self._hinge_sqrt_weight = wp.array(np.sqrt(self.bending_weight * targets.hinge_weight), dtype=wp.float64,
+                                           device=d)
+        offsets, terms = _term_lists(targets.edges, targets.hinge, vertex_row, m)
+        self._term_offsets = wp.array(offsets, dtype=wp.int32, device=d)
+        self._terms = wp.array(terms, dtype=wp.int32, device=d)
+        permuted = sp.csr_matrix(free_block)[np.argsort(position)][:, np.argsort(position)].tocsr()
+        permuted.sort_indices()
+        self._h_offsets = wp.array(permuted.indptr.astype(np.int32), dtype=wp.int32, device=d)
+        self._h_columns = wp.array(permuted.indices.astype(np.int32), dtype=wp.int32, device=d)
+        self._h_values = wp.array(permuted.data, dtype=wp.float64, device=d)
+        self._no_damping = wp.empty(0, dtype=wp.float64, device=d)
+        self.damping = float(damping) * _trace_ratio(source_n, targets, self.bending_weight, free, free_block)
+        self._local = threading.local()
+
+    def _buffers(self, k):
+        cache = getattr(self._local, "buffers", None)
+        if cache is None:
+            cache = self._local.buffers = {}
+        buffers = cache.get(k)
+        if buffers is None:
+            buffers = cache[k] = ShellBuffers(k, self.n_vertices, self.n_edges, self.n_hinges, self.n_rows,
+                                              self.device)
+        return buffers
+
+    def refine(self, times, solution, points_out):
+        """Refine the ARAP frames in ``solution`` and write them to ``points_out``.
+
+        Parameters
+        ----------
+        times : (k,) float64 Warp array on the device
+        solution : (m, k) vec3d, the ARAP solve's result in solver order (normalised);
+            used as scratch afterwards
+        points_out : (k, n) vec3d on the device, the frames in the caller's coordinates
+
+        No host synchronisation: on CUDA it may be captured in a graph.
+        """
+        k = times.shape[0]
+        b = self._buffers(k)
+        d = self.device
+        n, m = self.n_vertices, self.n_rows
+        wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, k),
+                  inputs=[times, solution, self._vertex_row, self._normalised_source, self._normalised_target,
+                          wp.float64(1.0), wp.vec3d()], outputs=[b.x], device=d)
+        wp.launch(kernels.fill_kernel, dim=k, inputs=[wp.float64(self.damping)], outputs=[b.damping], device=d)
+        for _ in range(self.iterations):
+            self._terms_at(times, b)
+            self._energy(b.values, b.energy, b)
+            self._normal(b, b.values, -1.0, None, b.residual)  # -J^T r
+            self._pcg(b)
+            wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_row],
+                      outputs=[b.trial], device=d)
+            wp.launch(kernels.trial_residuals_kernel, dim=(self.n_edges + self.n_hinges, k),
+                      inputs=[times, b.trial, self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge,
+                              self._theta0, self._theta1, self._hinge_sqrt_weight], outputs=[b.values], device=d)
+            self._energy(b.values, b.trial_energy, b)
+            wp.launch(kernels.accept_points_kernel, dim=(k, n), inputs=[b.energy, b.trial_energy, b.trial],
+                      outputs=[b.x], device=d)
+            wp.launch(kernels.update_damping_kernel, dim=k, inputs=[b.energy, b.trial_energy], outputs=[b.damping],
+                      device=d)
+        del m
+        wp.launch(kernels.write_frames_kernel, dim=(k, n),
+                  inputs=[times, b.x, self._source, self._target, wp.float64(self._scale), wp.vec3d(*self._offset)],
+                  outputs=[points_out], device=d)
+
+    def _terms_at(self, times, b):
+        """Residuals and gradients of every edge and hinge at ``b.x``."""
+        k, d = times.shape[0], self.device
+        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k),
+                  inputs=[times, b.x, self._edges, self._l0, self._l1, self._edge_sqrt_weight],
+                  outputs=[b.values[: self.n_edges], b.edge_grad], device=d)
+        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k),
+                  inputs=[times, b.x, self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight],
+                  outputs=[b.values[self.n_edges:], b.hinge_grad], device=d)
+
+    def _energy(self, values, out, b):
+        k = out.shape[0]
+        wp.launch(kernels.square_partial_kernel, dim=(k, b.partial.shape[1]), inputs=[values], outputs=[b.partial],
+                  device=self.device)
+        wp.launch(kernels.sum_partials_kernel, dim=k, inputs=[b.partial], outputs=[out], device=self.device)
+
+    def _dot(self, a, c, out, b):
+        k = out.shape[0]
+        wp.launch(kernels.dot_partial_kernel, dim=(k, b.partial.shape[1]), inputs=[a, c], outputs=[b.partial],
+                  device=self.device)
+        wp.launch(kernels.sum_partials_kernel, dim=k, inputs=[b.partial], outputs=[out], device=self.device)
+
+    def _normal(self, b, values, sign, p, out):
+        """``sign J^T values``, plus ``mu H p`` when ``p`` is given, into ``out``."""
+        damping = self._no_damping if p is None else b.damping
+        wp.launch(kernels.normal_product_kernel, dim=(self.n_rows, out.shape[1]),
+                  inputs=[values, b.edge_grad, b.hinge_grad, self._term_offsets, self._terms, wp.float64(sign),
+                          damping, self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p],
+                  outputs=[out], device=self.device)
+
+    def _pcg(self, b):
+        """``cg_iterations`` of CG on ``(J^T J + mu H) step = b.residual``
+        preconditioned by ``H``, from step = 0."""
+        d, k = self.device, b.step.shape[1]
+        b.step.zero_()
+        wp.copy(b.z, b.residual)
+        self.solver.solve(b.z)
+        wp.copy(b.p, b.z)
+        self._dot(b.residual, b.z, b.rz, b)
+        for it in range(self.cg_iterations):
+            wp.launch(kernels.jacobian_product_kernel, dim=(self.n_edges + self.n_hinges, k),
+                      inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_row, b.p],
+                      outputs=[b.values], device=d)
+            self._normal(b, b.values, 1.0, b.p, b.q)
+            self._dot(b.p, b.q, b.pq, b)
+            wp.launch(kernels.cg_step_kernel, dim=(self.n_rows, k), inputs=[b.rz, b.pq, b.p, b.q],
+                      outputs=[b.step, b.residual, b.z], device=d)
+            if it + 1 == self.cg_iterations:
+                break
+            self.solver.solve(b.z)
+            self._dot(b.residual, b.z, b.rz_new, b)
+            wp.launch(kernels.cg_direction_kernel, dim=(self.n_rows, k), inputs=[b.rz_new, b.rz, b.z],
+                      outputs=[b.p], device=d)
+            wp.copy(b.rz, b.rz_new)
+
+
+def _term_lists(edges, hinge, vertex_row, m):
+    """CSR over solver rows of the terms touching each row's vertex: ``2 e + 1``
+    for edge e ending there, ``2 e`` for one starting there, ``-(4 h + s) - 1``
+    for slot s of hinge h; ordered by code within a row (a fixed order)."""
+    edge_ids = np.arange(edges.shape[0], dtype=np.int64)
+    codes = np.concatenate([2 * edge_ids, 2 * edge_ids + 1, -(np.arange(4 * hinge.shape[0], dtype=np.int64)) - 1])
+    vertices = np.concatenate([edges[:, 0], edges[:, 1], hinge.ravel()])
+    rows = vertex_row[vertices]
+    keep = rows >= 0
+    rows, codes = rows[keep], codes[keep]
+    order = np.lexsort((codes, rows))
+    counts = np.bincount(rows, minlength=m)
+    return np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), codes[order].astype(np.int32)
+
+
+def _trace_ratio(points, targets, bending_weight, free, free_block):
+    """``trace(J^T J) / (3 trace(H))`` over the free vertices at ``points``
+    (t = 0): the scale that makes ``mu`` unitless."""
+    from .reference import jacobian
+
+    J = jacobian(points, targets, 0.0, bending_weight)
+    cols = (3 * free[:, None] + np.arange(3)).ravel()
+    jtj = float(J[:, cols].multiply(J[:, cols]).sum())
+    h = 3.0 * float(free_block.diagonal().sum())
+    return jtj / h if h > 0 else 1.0

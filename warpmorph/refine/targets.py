@@ -1,0 +1,87 @@
+"""The fixed data of the shell-space energy: edges, hinges, and the rest
+lengths and dihedral angles of both poses (numpy, once per morph)."""
+
+import numpy as np
+
+from ..quality import unique_edges
+
+
+def hinges(faces):
+    """Interior edges shared by exactly two faces, as ``(h, 4)`` int64 rows
+    ``(x0, x1, x2, x3)``: the edge ``x0 -> x1`` as the first face runs it, ``x2``
+    that face's third vertex, ``x3`` the other face's; and the two faces, (h, 2)
+    int64. Edges of more than two faces (non-manifold) and boundary edges have
+    no hinge."""
+    faces = np.asarray(faces, dtype=np.int64)
+    directed = faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2)
+    opposite = faces[:, [2, 0, 1]].reshape(-1)
+    key = np.sort(directed, axis=1)
+    _, inverse, counts = np.unique(key, axis=0, return_inverse=True, return_counts=True)
+    inverse = inverse.ravel()
+    order = np.argsort(inverse, kind="stable")
+    starts = np.concatenate([[0], np.cumsum(counts)])
+    two = np.flatnonzero(counts == 2)
+    first, second = order[starts[two]], order[starts[two] + 1]
+    hinge = np.column_stack([directed[first, 0], directed[first, 1], opposite[first], opposite[second]])
+    return hinge, np.column_stack([first // 3, second // 3])
+
+
+def wrap(angle):
+    """Angles into [-pi, pi)."""
+    return (angle + np.pi) % (2.0 * np.pi) - np.pi
+
+
+def dihedral_angles(points, hinge):
+    """Signed turning angle of each hinge (0 where flat), radians, (h,)."""
+    x0, x1, x2, x3 = (points[hinge[:, i]] for i in range(4))
+    e = x1 - x0
+    na = np.cross(e, x2 - x0)
+    nb = np.cross(x3 - x0, e)
+    unit = e / np.linalg.norm(e, axis=1)[:, None]
+    return np.arctan2(np.einsum("ij,ij->i", np.cross(na, nb), unit), np.einsum("ij,ij->i", na, nb))
+
+
+class ShellTargets:
+    """Rest lengths and dihedral angles of both poses, and the weight of each term.
+
+    Parameters
+    ----------
+    source, target : (n, 3) float64
+    faces : (f, 3) int
+    face_weight : (f,) float64 or None (all 1): an edge's and a hinge's
+        weight is the least of its faces' (ARAPMorph.face_weight gives folded
+        and thin faces less)
+
+    Attributes
+    ----------
+    edges : (e, 2) int64; hinge : (h, 4) int64 (see :func:`hinges`)
+    l0, l1 : (e,) float64 edge lengths of source and target
+    theta0, theta1 : (h,) float64, radians; ``theta1`` within pi of ``theta0``
+    edge_weight : (e,) float64; hinge_weight : (h,) float64
+    """
+
+    def __init__(self, source, target, faces, face_weight=None):
+        faces = np.asarray(faces, dtype=np.int64)
+        face_weight = np.ones(faces.shape[0]) if face_weight is None else np.asarray(face_weight, np.float64)
+        self.edges = unique_edges(faces)
+        self.hinge, hinge_faces = hinges(faces)
+        self.l0 = lengths(source, self.edges)
+        self.l1 = lengths(target, self.edges)
+        self.theta0 = dihedral_angles(source, self.hinge)
+        self.theta1 = self.theta0 + wrap(dihedral_angles(target, self.hinge) - self.theta0)
+        key = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
+        slot = np.searchsorted(self.edges[:, 0] * (faces.max() + 1) + self.edges[:, 1],
+                               key[:, 0] * (faces.max() + 1) + key[:, 1])
+        self.edge_weight = np.full(self.edges.shape[0], np.inf)
+        np.minimum.at(self.edge_weight, slot, np.repeat(face_weight, 3))
+        self.hinge_weight = face_weight[hinge_faces].min(axis=1)
+
+    def at(self, t):
+        """``L(t)`` (e,) and ``Theta(t)`` (h,)."""
+        return (1.0 - t) * self.l0 + t * self.l1, (1.0 - t) * self.theta0 + t * self.theta1
+
+
+def lengths(points, edges):
+    return np.linalg.norm(points[edges[:, 1]] - points[edges[:, 0]], axis=1)
+
+
