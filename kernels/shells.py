@@ -69,9 +69,11 @@ def edge_terms_kernel(
     l0: wp.array(dtype=wp.float64),  # (e,)
     l1: wp.array(dtype=wp.float64),  # (e,)
     sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
+    edge_term: wp.array2d(dtype=wp.int32),  # (e, 2) place of d r_e / d x_a, d x_b in term_grad_out, -1: fixed
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (e, k)
     grad_out: wp.array2d(dtype=wp.vec3d),  # (e, k) d r_e / d x_b
+    term_grad_out: wp.array2d(dtype=wp.vec3d),  # (terms, k) the gradients in the order the rows sum them
 ):
     """Launched over (e, k)."""
     i, frame = wp.tid()
@@ -83,6 +85,10 @@ def edge_terms_kernel(
     if length > wp.float64(0.0):
         grad = (sqrt_weight[i] / (length * rest)) * d
     grad_out[i, frame] = grad
+    if edge_term[i, 0] >= 0:
+        term_grad_out[edge_term[i, 0], frame] = -grad
+    if edge_term[i, 1] >= 0:
+        term_grad_out[edge_term[i, 1], frame] = grad
 
 
 @wp.kernel(enable_backward=False)
@@ -94,9 +100,11 @@ def hinge_terms_kernel(
     theta0: wp.array(dtype=wp.float64),  # (h,)
     theta1: wp.array(dtype=wp.float64),  # (h,) within pi of theta0
     sqrt_weight: wp.array(dtype=wp.float64),  # (h,) sqrt(bending weight * hinge weight)
+    hinge_term: wp.array(dtype=wp.int32),  # (4 h,) place of d r_h / d x_s in term_grad_out, -1: fixed
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (h, k)
     grad_out: wp.array2d(dtype=wp.vec3d),  # (4 h, k) d r_h / d x_s at row 4 h + s
+    term_grad_out: wp.array2d(dtype=wp.vec3d),  # (terms, k)
 ):
     """Launched over (h, k). A hinge with a collapsed face or edge gets a
     zero gradient (its residual is still reported)."""
@@ -132,6 +140,10 @@ def hinge_terms_kernel(
     grad_out[4 * i + 1, frame] = g1
     grad_out[4 * i + 2, frame] = g2
     grad_out[4 * i + 3, frame] = g3
+    for slot in range(4):
+        place = hinge_term[4 * i + slot]
+        if place >= 0:
+            term_grad_out[place, frame] = grad_out[4 * i + slot, frame]
 
 
 @wp.kernel(enable_backward=False)
@@ -184,7 +196,7 @@ def jacobian_product_kernel(
     edge_grad: wp.array2d(dtype=wp.vec3d),  # (e, k)
     hinge: wp.array(dtype=wp.vec4i),  # (h,)
     hinge_grad: wp.array2d(dtype=wp.vec3d),  # (4 h, k)
-    vertex_row: wp.array(dtype=wp.int32),  # (n,) solver row of each vertex, -1 fixed
+    vertex_row: wp.array(dtype=wp.int32),  # (n,) row of each vertex in p, -1 fixed
     p: wp.array2d(dtype=wp.vec3d),  # (m, k) in solver order
     # outputs
     jp_out: wp.array2d(dtype=wp.float64),  # (e + h, k) J p, edges first
@@ -208,37 +220,24 @@ def jacobian_product_kernel(
 def normal_product_kernel(
     # inputs
     values: wp.array2d(dtype=wp.float64),  # (e + h, k) a value per term (r or J p)
-    edge_grad: wp.array2d(dtype=wp.vec3d),  # (e, k)
-    hinge_grad: wp.array2d(dtype=wp.vec3d),  # (4 h, k)
-    term_offsets: wp.array(dtype=wp.int32),  # (m + 1,) CSR over solver rows
-    terms: wp.array(dtype=wp.int32),  # 2 e' + 1 for an edge e' ending at the row's vertex, 2 e' for one starting
-                                      # there; -(4 h' + s) - 1 for slot s of hinge h'
+    term_grad: wp.array2d(dtype=wp.vec3d),  # (terms, k) the gradients, row by row
+    term_offsets: wp.array(dtype=wp.int32),  # (m + 1,) CSR over the rows
+    term_value: wp.array(dtype=wp.int32),  # (terms,) the value each term multiplies (e, or e + h' for hinge h')
     sign: wp.float64,  # the result is sign * J^T values (+ the damping term)
     damping: wp.array(dtype=wp.float64),  # (k,) mu, or empty: no damping term
-    h_offsets: wp.array(dtype=wp.int32),  # (m + 1,) H in solver order (CSR)
+    h_offsets: wp.array(dtype=wp.int32),  # (m + 1,) H over the same rows (CSR)
     h_columns: wp.array(dtype=wp.int32),
     h_values: wp.array(dtype=wp.float64),
     p: wp.array2d(dtype=wp.vec3d),  # (m, k) the vector the damping term multiplies
     # outputs
     out: wp.array2d(dtype=wp.vec3d),  # (m, k)
 ):
-    """``sign J^T v + mu H p`` per solver row: each row sums its own terms in a
+    """``sign J^T v + mu H p`` per row: each row sums its own terms in a
     fixed order (a gather, no atomics). Launched over (m, k)."""
     row, frame = wp.tid()
-    n_edges = edge_grad.shape[0]
     acc = wp.vec3d()
     for q in range(term_offsets[row], term_offsets[row + 1]):
-        code = terms[q]
-        if code >= 0:
-            e = code // 2
-            g = edge_grad[e, frame] * values[e, frame]
-            if code % 2 == 1:
-                acc += g
-            else:
-                acc -= g
-        else:
-            slot = -code - 1
-            acc += hinge_grad[slot, frame] * values[n_edges + slot // 4, frame]
+        acc += term_grad[q, frame] * values[term_value[q], frame]
     acc = sign * acc
     if damping.shape[0] > 0:
         hp = wp.vec3d()
@@ -417,3 +416,202 @@ def write_frames_kernel(
         points_out[frame, i] = target[i]
     else:
         points_out[frame, i] = scale * x[frame, i] + offset
+
+
+# -- CPU: the two products of the CG loop as single-thread native loops -------
+#
+# Launched with dim 1 on the CPU only (CUDA runs the per-thread kernels
+# above); plain C++ over flat pointers, no compiler builtins, so the module
+# still compiles for CUDA. Each sums in the order of its per-thread kernel.
+
+_NORMAL_PRODUCT = r"""
+    const int m = out.shape[0];
+    const int k = out.shape[1];
+    const double* __restrict__ val = values.data;
+    const double* __restrict__ tg = (const double*)term_grad.data;
+    const int* __restrict__ off = term_offsets.data;
+    const int* __restrict__ tv = term_value.data;
+    const bool damp = damping.shape[0] > 0;
+    const double* __restrict__ mu = damping.data;
+    const int* __restrict__ ho = h_offsets.data;
+    const int* __restrict__ hc = h_columns.data;
+    const double* __restrict__ hv = h_values.data;
+    const double* __restrict__ pp = (const double*)p.data;
+    double* __restrict__ o = (double*)out.data;
+    for (int row = 0; row < m; ++row) {
+        for (int f = 0; f < k; ++f) {
+            double a0 = 0.0, a1 = 0.0, a2 = 0.0;
+            for (int q = off[row]; q < off[row + 1]; ++q) {
+                const double* g = tg + 3 * ((long long)q * k + f);
+                const double v = val[(long long)tv[q] * k + f];
+                a0 += g[0] * v;
+                a1 += g[1] * v;
+                a2 += g[2] * v;
+            }
+            a0 *= sign;
+            a1 *= sign;
+            a2 *= sign;
+            if (damp) {
+                double h0 = 0.0, h1 = 0.0, h2 = 0.0;
+                for (int q = ho[row]; q < ho[row + 1]; ++q) {
+                    const double* pc = pp + 3 * ((long long)hc[q] * k + f);
+                    h0 += hv[q] * pc[0];
+                    h1 += hv[q] * pc[1];
+                    h2 += hv[q] * pc[2];
+                }
+                a0 += mu[f] * h0;
+                a1 += mu[f] * h1;
+                a2 += mu[f] * h2;
+            }
+            double* dst = o + 3 * ((long long)row * k + f);
+            dst[0] = a0;
+            dst[1] = a1;
+            dst[2] = a2;
+        }
+    }
+"""
+
+
+@wp.func_native(_NORMAL_PRODUCT)
+def _normal_product(
+    values: wp.array2d(dtype=wp.float64),
+    term_grad: wp.array2d(dtype=wp.vec3d),
+    term_offsets: wp.array(dtype=wp.int32),
+    term_value: wp.array(dtype=wp.int32),
+    sign: wp.float64,
+    damping: wp.array(dtype=wp.float64),
+    h_offsets: wp.array(dtype=wp.int32),
+    h_columns: wp.array(dtype=wp.int32),
+    h_values: wp.array(dtype=wp.float64),
+    p: wp.array2d(dtype=wp.vec3d),
+    out: wp.array2d(dtype=wp.vec3d),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_normal_product_kernel(
+    # inputs: as normal_product_kernel, every array contiguous
+    values: wp.array2d(dtype=wp.float64),  # (e + h, k)
+    term_grad: wp.array2d(dtype=wp.vec3d),  # (terms, k)
+    term_offsets: wp.array(dtype=wp.int32),  # (m + 1,)
+    term_value: wp.array(dtype=wp.int32),  # (terms,)
+    sign: wp.float64,
+    damping: wp.array(dtype=wp.float64),  # (k,) or empty
+    h_offsets: wp.array(dtype=wp.int32),  # (m + 1,)
+    h_columns: wp.array(dtype=wp.int32),
+    h_values: wp.array(dtype=wp.float64),
+    p: wp.array2d(dtype=wp.vec3d),  # (m, k)
+    # outputs
+    out: wp.array2d(dtype=wp.vec3d),  # (m, k)
+):
+    """normal_product_kernel as one loop over the rows (dim 1, CPU)."""
+    _normal_product(values, term_grad, term_offsets, term_value, sign, damping, h_offsets, h_columns, h_values, p,
+                    out)
+
+
+_JACOBIAN_PRODUCT = r"""
+    const int n_edges = edges.shape[0];
+    const int n_hinges = hinge.shape[0];
+    const int k = p.shape[1];
+    const int* __restrict__ ev = (const int*)edges.data;
+    const int* __restrict__ hv = (const int*)hinge.data;
+    const double* __restrict__ eg = (const double*)edge_grad.data;
+    const double* __restrict__ hg = (const double*)hinge_grad.data;
+    const int* __restrict__ vr = vertex_row.data;
+    const double* __restrict__ pp = (const double*)p.data;
+    double* __restrict__ jp = jp_out.data;
+    const double zero[3] = {0.0, 0.0, 0.0};
+    // p at a vertex in frame f (zero for a fixed vertex)
+    #define SHELL_P(v, f) (vr[v] < 0 ? zero : pp + 3 * ((long long)vr[v] * k + (f)))
+    for (long long i = 0; i < n_edges; ++i) {
+        for (int f = 0; f < k; ++f) {
+            const double* pa = SHELL_P(ev[2 * i], f);
+            const double* pb = SHELL_P(ev[2 * i + 1], f);
+            const double* g = eg + 3 * (i * k + f);
+            jp[i * k + f] = g[0] * (pb[0] - pa[0]) + g[1] * (pb[1] - pa[1]) + g[2] * (pb[2] - pa[2]);
+        }
+    }
+    for (long long j = 0; j < n_hinges; ++j) {
+        for (int f = 0; f < k; ++f) {
+            double acc = 0.0;
+            for (int s = 0; s < 4; ++s) {
+                const double* ps = SHELL_P(hv[4 * j + s], f);
+                const double* g = hg + 3 * ((4 * j + s) * k + f);
+                acc += g[0] * ps[0] + g[1] * ps[1] + g[2] * ps[2];
+            }
+            jp[(n_edges + j) * k + f] = acc;
+        }
+    }
+    #undef SHELL_P
+"""
+
+
+@wp.func_native(_JACOBIAN_PRODUCT)
+def _jacobian_product(
+    edges: wp.array(dtype=wp.vec2i),
+    edge_grad: wp.array2d(dtype=wp.vec3d),
+    hinge: wp.array(dtype=wp.vec4i),
+    hinge_grad: wp.array2d(dtype=wp.vec3d),
+    vertex_row: wp.array(dtype=wp.int32),
+    p: wp.array2d(dtype=wp.vec3d),
+    jp_out: wp.array2d(dtype=wp.float64),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_jacobian_product_kernel(
+    # inputs: as jacobian_product_kernel, every array contiguous
+    edges: wp.array(dtype=wp.vec2i),  # (e,)
+    edge_grad: wp.array2d(dtype=wp.vec3d),  # (e, k)
+    hinge: wp.array(dtype=wp.vec4i),  # (h,)
+    hinge_grad: wp.array2d(dtype=wp.vec3d),  # (4 h, k)
+    vertex_row: wp.array(dtype=wp.int32),  # (n,)
+    p: wp.array2d(dtype=wp.vec3d),  # (m, k)
+    # outputs
+    jp_out: wp.array2d(dtype=wp.float64),  # (e + h, k)
+):
+    """jacobian_product_kernel as one loop over the terms (dim 1, CPU)."""
+    _jacobian_product(edges, edge_grad, hinge, hinge_grad, vertex_row, p, jp_out)
+
+
+@wp.kernel(enable_backward=False)
+def permute_kernel(
+    # inputs
+    source: wp.array2d(dtype=wp.vec3d),  # (m, k)
+    index: wp.array(dtype=wp.int32),  # (m,) the row of source that each row of out takes
+    # outputs
+    out: wp.array2d(dtype=wp.vec3d),  # (m, k), not source
+):
+    """Launched over (m, k)."""
+    row, frame = wp.tid()
+    out[row, frame] = source[index[row], frame]
+
+
+_PERMUTE = r"""
+    const int m = out.shape[0];
+    const int k = out.shape[1];
+    const double* __restrict__ src = (const double*)source.data;
+    const int* __restrict__ ix = index.data;
+    double* __restrict__ o = (double*)out.data;
+    for (long long row = 0; row < m; ++row) {
+        const double* in = src + 3LL * ix[row] * k;
+        for (int e = 0; e < 3 * k; ++e) o[3 * row * k + e] = in[e];
+    }
+"""
+
+
+@wp.func_native(_PERMUTE)
+def _permute(source: wp.array2d(dtype=wp.vec3d), index: wp.array(dtype=wp.int32), out: wp.array2d(dtype=wp.vec3d)):
+    ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_permute_kernel(
+    # inputs: as permute_kernel, every array contiguous
+    source: wp.array2d(dtype=wp.vec3d),  # (m, k)
+    index: wp.array(dtype=wp.int32),  # (m,)
+    # outputs
+    out: wp.array2d(dtype=wp.vec3d),  # (m, k)
+):
+    """permute_kernel as one loop (dim 1, CPU)."""
+    _permute(source, index, out)

@@ -82,11 +82,12 @@ class ShellBuffers:
     x, trial : (k, n) vec3d, current and trial positions (normalised)
     values : (e + h, k) float64, residuals, then J p
     edge_grad : (e, k) vec3d; hinge_grad : (4 h, k) vec3d
+    term_grad : (terms, k) vec3d, the same gradients in the order the rows sum them
     b, residual, z, p, q, step : (m, k) vec3d, the CG vectors in solver order
     partial : (k, blocks) float64; rz, rz_new, pq, energy, trial_energy, damping : (k,) float64
     """
 
-    def __init__(self, k, n, n_edges, n_hinges, m, device):
+    def __init__(self, k, n, n_edges, n_hinges, n_terms, m, device):
         def vec(*shape):
             return wp.zeros(shape, dtype=wp.vec3d, device=device)
 
@@ -96,6 +97,7 @@ class ShellBuffers:
         self.x, self.trial = vec(k, n), vec(k, n)
         self.values = real(n_edges + n_hinges, k)
         self.edge_grad, self.hinge_grad = vec(n_edges, k), vec(4 * n_hinges, k)
+        self.term_grad = vec(n_terms, k)
         self.residual, self.z, self.p, self.q, self.step = (vec(m, k) for _ in range(5))
         blocks = max(1, -(-max(m, n_edges + n_hinges) // int(kernels.BLOCK)))
         self.partial = real(k, blocks)
@@ -129,17 +131,23 @@ class ShellRefiner:
         n = source_n.shape[0]
         self.targets = targets = ShellTargets(source_n, target_n, faces, face_weight)
         d = device
+        # the CG vectors are kept over the free vertices in vertex order (a mesh's
+        # neighbours are near each other there, unlike in the solver's fill-reducing
+        # order: the gathers run 2x faster), moved to the solver's order for each solve
         position = np.asarray(solver.position, dtype=np.int64)
         m = free.size
+        vertex_free = np.full(n, -1, dtype=np.int32)
+        vertex_free[free] = np.arange(m)
         vertex_row = np.full(n, -1, dtype=np.int32)
         vertex_row[free] = position
-        row_vertex = np.empty(m, dtype=np.int64)
-        row_vertex[position] = free
         self.n_vertices, self.n_rows = n, m
         self.n_edges, self.n_hinges = targets.edges.shape[0], targets.hinge.shape[0]
         self._normalised_source = wp.array(source_n, dtype=wp.vec3d, device=d)
         self._normalised_target = wp.array(target_n, dtype=wp.vec3d, device=d)
         self._vertex_row = wp.array(vertex_row, dtype=wp.int32, device=d)
+        self._vertex_free = wp.array(vertex_free, dtype=wp.int32, device=d)
+        self._row_of_free = wp.array(position.astype(np.int32), dtype=wp.int32, device=d)
+        self._free_of_row = wp.array(np.argsort(position).astype(np.int32), dtype=wp.int32, device=d)
         self._edges = wp.array(targets.edges.astype(np.int32), dtype=wp.vec2i, device=d)
         self._l0 = wp.array(targets.l0, dtype=wp.float64, device=d)
         self._l1 = wp.array(targets.l1, dtype=wp.float64, device=d)
@@ -149,14 +157,17 @@ class ShellRefiner:
         self._theta1 = wp.array(targets.theta1, dtype=wp.float64, device=d)
         self._hinge_sqrt_weight = wp.array(np.sqrt(self.bending_weight * targets.hinge_weight), dtype=wp.float64,
                                            device=d)
-        offsets, terms = _term_lists(targets.edges, targets.hinge, vertex_row, m)
+        offsets, value, edge_term, hinge_term = _term_lists(targets.edges, targets.hinge, vertex_free, m)
+        self.n_terms = value.size
         self._term_offsets = wp.array(offsets, dtype=wp.int32, device=d)
-        self._terms = wp.array(terms, dtype=wp.int32, device=d)
-        permuted = sp.csr_matrix(free_block)[np.argsort(position)][:, np.argsort(position)].tocsr()
-        permuted.sort_indices()
-        self._h_offsets = wp.array(permuted.indptr.astype(np.int32), dtype=wp.int32, device=d)
-        self._h_columns = wp.array(permuted.indices.astype(np.int32), dtype=wp.int32, device=d)
-        self._h_values = wp.array(permuted.data, dtype=wp.float64, device=d)
+        self._term_value = wp.array(value, dtype=wp.int32, device=d)
+        self._edge_term = wp.array(edge_term, dtype=wp.int32, device=d)
+        self._hinge_term = wp.array(hinge_term, dtype=wp.int32, device=d)
+        matrix = sp.csr_matrix(free_block)
+        matrix.sort_indices()
+        self._h_offsets = wp.array(matrix.indptr.astype(np.int32), dtype=wp.int32, device=d)
+        self._h_columns = wp.array(matrix.indices.astype(np.int32), dtype=wp.int32, device=d)
+        self._h_values = wp.array(matrix.data, dtype=wp.float64, device=d)
         self._no_damping = wp.empty(0, dtype=wp.float64, device=d)
         self.damping = float(damping) * _trace_ratio(source_n, targets, self.bending_weight, free, free_block)
         self._local = threading.local()
@@ -167,7 +178,7 @@ class ShellRefiner:
             cache = self._local.buffers = {}
         buffers = cache.get(k)
         if buffers is None:
-            buffers = cache[k] = ShellBuffers(k, self.n_vertices, self.n_edges, self.n_hinges, self.n_rows,
+            buffers = cache[k] = ShellBuffers(k, self.n_vertices, self.n_edges, self.n_hinges, self.n_terms, self.n_rows,
                                               self.device)
         return buffers
 
@@ -195,8 +206,8 @@ class ShellRefiner:
             self._terms_at(times, b)
             self._energy(b.values, b.energy, b)
             self._normal(b, b.values, -1.0, None, b.residual)  # -J^T r
-            self._pcg(b)
-            wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_row],
+            self._pcg(b, solution)
+            wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_free],
                       outputs=[b.trial], device=d)
             wp.launch(kernels.trial_residuals_kernel, dim=(self.n_edges + self.n_hinges, k),
                       inputs=[times, b.trial, self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge,
@@ -215,11 +226,12 @@ class ShellRefiner:
         """Residuals and gradients of every edge and hinge at ``b.x``."""
         k, d = times.shape[0], self.device
         wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k),
-                  inputs=[times, b.x, self._edges, self._l0, self._l1, self._edge_sqrt_weight],
-                  outputs=[b.values[: self.n_edges], b.edge_grad], device=d)
+                  inputs=[times, b.x, self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._edge_term],
+                  outputs=[b.values[: self.n_edges], b.edge_grad, b.term_grad], device=d)
         wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k),
-                  inputs=[times, b.x, self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight],
-                  outputs=[b.values[self.n_edges:], b.hinge_grad], device=d)
+                  inputs=[times, b.x, self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight,
+                          self._hinge_term],
+                  outputs=[b.values[self.n_edges:], b.hinge_grad, b.term_grad], device=d)
 
     def _energy(self, values, out, b):
         k = out.shape[0]
@@ -236,23 +248,35 @@ class ShellRefiner:
     def _normal(self, b, values, sign, p, out):
         """``sign J^T values``, plus ``mu H p`` when ``p`` is given, into ``out``."""
         damping = self._no_damping if p is None else b.damping
-        wp.launch(kernels.normal_product_kernel, dim=(self.n_rows, out.shape[1]),
-                  inputs=[values, b.edge_grad, b.hinge_grad, self._term_offsets, self._terms, wp.float64(sign),
+        cpu = self.device.is_cpu
+        wp.launch(kernels.cpu_normal_product_kernel if cpu else kernels.normal_product_kernel,
+                  dim=1 if cpu else (self.n_rows, out.shape[1]),
+                  inputs=[values, b.term_grad, self._term_offsets, self._term_value, wp.float64(sign),
                           damping, self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p],
                   outputs=[out], device=self.device)
 
-    def _pcg(self, b):
+    def _precondition(self, source, out, solve_buffer):
+        """``out = H^-1 source`` ((m, k) vec3d in free-vertex order; may be the
+        same array), through ``solve_buffer`` ((m, k) in the solver's order)."""
+        cpu = self.device.is_cpu
+        kernel = kernels.cpu_permute_kernel if cpu else kernels.permute_kernel
+        dim = 1 if cpu else source.shape
+        wp.launch(kernel, dim=dim, inputs=[source, self._free_of_row], outputs=[solve_buffer], device=self.device)
+        self.solver.solve(solve_buffer)
+        wp.launch(kernel, dim=dim, inputs=[solve_buffer, self._row_of_free], outputs=[out], device=self.device)
+
+    def _pcg(self, b, solve_buffer):
         """``cg_iterations`` of CG on ``(J^T J + mu H) step = b.residual``
         preconditioned by ``H``, from step = 0."""
         d, k = self.device, b.step.shape[1]
         b.step.zero_()
-        wp.copy(b.z, b.residual)
-        self.solver.solve(b.z)
+        self._precondition(b.residual, b.z, solve_buffer)
         wp.copy(b.p, b.z)
         self._dot(b.residual, b.z, b.rz, b)
         for it in range(self.cg_iterations):
-            wp.launch(kernels.jacobian_product_kernel, dim=(self.n_edges + self.n_hinges, k),
-                      inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_row, b.p],
+            wp.launch(kernels.cpu_jacobian_product_kernel if d.is_cpu else kernels.jacobian_product_kernel,
+                      dim=1 if d.is_cpu else (self.n_edges + self.n_hinges, k),
+                      inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p],
                       outputs=[b.values], device=d)
             self._normal(b, b.values, 1.0, b.p, b.q)
             self._dot(b.p, b.q, b.pq, b)
@@ -260,7 +284,7 @@ class ShellRefiner:
                       outputs=[b.step, b.residual, b.z], device=d)
             if it + 1 == self.cg_iterations:
                 break
-            self.solver.solve(b.z)
+            self._precondition(b.z, b.z, solve_buffer)
             self._dot(b.residual, b.z, b.rz_new, b)
             wp.launch(kernels.cg_direction_kernel, dim=(self.n_rows, k), inputs=[b.rz_new, b.rz, b.z],
                       outputs=[b.p], device=d)
@@ -268,18 +292,28 @@ class ShellRefiner:
 
 
 def _term_lists(edges, hinge, vertex_row, m):
-    """CSR over solver rows of the terms touching each row's vertex: ``2 e + 1``
-    for edge e ending there, ``2 e`` for one starting there, ``-(4 h + s) - 1``
-    for slot s of hinge h; ordered by code within a row (a fixed order)."""
-    edge_ids = np.arange(edges.shape[0], dtype=np.int64)
-    codes = np.concatenate([2 * edge_ids, 2 * edge_ids + 1, -(np.arange(4 * hinge.shape[0], dtype=np.int64)) - 1])
-    vertices = np.concatenate([edges[:, 0], edges[:, 1], hinge.ravel()])
-    rows = vertex_row[vertices]
-    keep = rows >= 0
-    rows, codes = rows[keep], codes[keep]
-    order = np.lexsort((codes, rows))
-    counts = np.bincount(rows, minlength=m)
-    return np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), codes[order].astype(np.int32)
+    """The terms each row sums for ``J^T v``, row by row (``vertex_row``: the
+    row of each vertex, -1 for a fixed one); within a row, edges first in
+    edge order, then hinge slots in hinge order.
+
+    Returns
+    -------
+    offsets : (m + 1,) int32, CSR over the rows
+    value : (terms,) int32, the entry of v (edge e: e; hinge h: e_count + h) each term multiplies
+    edge_term : (e, 2) int32, the term of each edge's gradient at its ends a, b (-1: fixed end)
+    hinge_term : (4 h,) int32, the term of each hinge slot's gradient (-1: fixed vertex)
+    """
+    n_edges, n_hinges = edges.shape[0], hinge.shape[0]
+    vertices = np.concatenate([edges.ravel(), hinge.ravel()])
+    rows = vertex_row[vertices].astype(np.int64)
+    keep = np.flatnonzero(rows >= 0)
+    order = keep[np.argsort(rows[keep], kind="stable")]
+    place = np.full(vertices.size, -1, dtype=np.int64)
+    place[order] = np.arange(order.size)
+    value = np.concatenate([np.repeat(np.arange(n_edges), 2), n_edges + np.repeat(np.arange(n_hinges), 4)])
+    counts = np.bincount(rows[keep], minlength=m)
+    return (np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), value[order].astype(np.int32),
+            place[: 2 * n_edges].reshape(n_edges, 2).astype(np.int32), place[2 * n_edges:].astype(np.int32))
 
 
 def _trace_ratio(points, targets, bending_weight, free, free_block):
