@@ -418,66 +418,106 @@ def write_frames_kernel(
         points_out[frame, i] = scale * x[frame, i] + offset
 
 
-# -- CPU: the two products of the CG loop as single-thread native loops -------
+# -- CPU: single-thread native loops ------------------------------------------
 #
 # Launched with dim 1 on the CPU only (CUDA runs the per-thread kernels
 # above); plain C++ over flat pointers, no compiler builtins, so the module
-# still compiles for CUDA. Each sums in the order of its per-thread kernel.
+# still compiles for CUDA.
 
-_NORMAL_PRODUCT = r"""
+# J^T v and J^T J p + mu H p in one pass over the terms: one thread adds each
+# term's share to its vertices in term order (edges, then hinges), so the
+# sums are in a fixed order without the per-row lists the parallel gather
+# needs (and the gradients are read once, front to back).
+_GAUSS_NEWTON_PRODUCT = r"""
     const int m = out.shape[0];
     const int k = out.shape[1];
+    const int n_edges = edges.shape[0];
+    const int n_hinges = hinge.shape[0];
+    const int* __restrict__ ev = (const int*)edges.data;
+    const int* __restrict__ hv = (const int*)hinge.data;
+    const double* __restrict__ eg = (const double*)edge_grad.data;
+    const double* __restrict__ hg = (const double*)hinge_grad.data;
+    const int* __restrict__ vr = vertex_row.data;
     const double* __restrict__ val = values.data;
-    const double* __restrict__ tg = (const double*)term_grad.data;
-    const int* __restrict__ off = term_offsets.data;
-    const int* __restrict__ tv = term_value.data;
-    const bool damp = damping.shape[0] > 0;
-    const double* __restrict__ mu = damping.data;
-    const int* __restrict__ ho = h_offsets.data;
-    const int* __restrict__ hc = h_columns.data;
-    const double* __restrict__ hv = h_values.data;
     const double* __restrict__ pp = (const double*)p.data;
     double* __restrict__ o = (double*)out.data;
-    for (int row = 0; row < m; ++row) {
+    const double zero[3] = {0.0, 0.0, 0.0};
+    for (long long e = 0; e < 3LL * m * k; ++e) o[e] = 0.0;
+    // p at vertex v in frame f (zero for a fixed vertex)
+    auto pv = [&](int v, int f) { return vr[v] < 0 ? zero : pp + 3 * ((long long)vr[v] * k + f); };
+    // out at vertex v in frame f += c g
+    auto add = [&](int v, int f, double c, const double* g) {
+        if (vr[v] < 0) return;
+        double* dst = o + 3 * ((long long)vr[v] * k + f);
+        dst[0] += c * g[0];
+        dst[1] += c * g[1];
+        dst[2] += c * g[2];
+    };
+    for (long long i = 0; i < n_edges; ++i) {
+        const int a = ev[2 * i], b = ev[2 * i + 1];
         for (int f = 0; f < k; ++f) {
-            double a0 = 0.0, a1 = 0.0, a2 = 0.0;
-            for (int q = off[row]; q < off[row + 1]; ++q) {
-                const double* g = tg + 3 * ((long long)q * k + f);
-                const double v = val[(long long)tv[q] * k + f];
-                a0 += g[0] * v;
-                a1 += g[1] * v;
-                a2 += g[2] * v;
+            const double* g = eg + 3 * (i * k + f);
+            double v;
+            if (use_p) {
+                const double* pa = pv(a, f);
+                const double* pb = pv(b, f);
+                v = g[0] * (pb[0] - pa[0]) + g[1] * (pb[1] - pa[1]) + g[2] * (pb[2] - pa[2]);
+            } else {
+                v = val[i * k + f];
             }
-            a0 *= sign;
-            a1 *= sign;
-            a2 *= sign;
-            if (damp) {
+            add(a, f, -sign * v, g);
+            add(b, f, sign * v, g);
+        }
+    }
+    for (long long j = 0; j < n_hinges; ++j) {
+        for (int f = 0; f < k; ++f) {
+            const double* g = hg + 3 * (4 * j * k + f);
+            double v = 0.0;
+            if (use_p) {
+                for (int s = 0; s < 4; ++s) {
+                    const double* ps = pv(hv[4 * j + s], f);
+                    const double* gs = g + 3 * s * k;
+                    v += gs[0] * ps[0] + gs[1] * ps[1] + gs[2] * ps[2];
+                }
+            } else {
+                v = val[(n_edges + j) * k + f];
+            }
+            for (int s = 0; s < 4; ++s) add(hv[4 * j + s], f, sign * v, g + 3 * s * k);
+        }
+    }
+    if (damping.shape[0] > 0) {
+        const int* __restrict__ ho = h_offsets.data;
+        const int* __restrict__ hc = h_columns.data;
+        const double* __restrict__ hvals = h_values.data;
+        for (int row = 0; row < m; ++row) {
+            for (int f = 0; f < k; ++f) {
                 double h0 = 0.0, h1 = 0.0, h2 = 0.0;
                 for (int q = ho[row]; q < ho[row + 1]; ++q) {
                     const double* pc = pp + 3 * ((long long)hc[q] * k + f);
-                    h0 += hv[q] * pc[0];
-                    h1 += hv[q] * pc[1];
-                    h2 += hv[q] * pc[2];
+                    h0 += hvals[q] * pc[0];
+                    h1 += hvals[q] * pc[1];
+                    h2 += hvals[q] * pc[2];
                 }
-                a0 += mu[f] * h0;
-                a1 += mu[f] * h1;
-                a2 += mu[f] * h2;
+                double* dst = o + 3 * ((long long)row * k + f);
+                const double mu = damping.data[f];
+                dst[0] += mu * h0;
+                dst[1] += mu * h1;
+                dst[2] += mu * h2;
             }
-            double* dst = o + 3 * ((long long)row * k + f);
-            dst[0] = a0;
-            dst[1] = a1;
-            dst[2] = a2;
         }
     }
 """
 
 
-@wp.func_native(_NORMAL_PRODUCT)
-def _normal_product(
+@wp.func_native(_GAUSS_NEWTON_PRODUCT)
+def _gauss_newton_product(
+    edges: wp.array(dtype=wp.vec2i),
+    edge_grad: wp.array2d(dtype=wp.vec3d),
+    hinge: wp.array(dtype=wp.vec4i),
+    hinge_grad: wp.array2d(dtype=wp.vec3d),
+    vertex_row: wp.array(dtype=wp.int32),
     values: wp.array2d(dtype=wp.float64),
-    term_grad: wp.array2d(dtype=wp.vec3d),
-    term_offsets: wp.array(dtype=wp.int32),
-    term_value: wp.array(dtype=wp.int32),
+    use_p: wp.int32,
     sign: wp.float64,
     damping: wp.array(dtype=wp.float64),
     h_offsets: wp.array(dtype=wp.int32),
@@ -489,89 +529,27 @@ def _normal_product(
 
 
 @wp.kernel(enable_backward=False)
-def cpu_normal_product_kernel(
-    # inputs: as normal_product_kernel, every array contiguous
-    values: wp.array2d(dtype=wp.float64),  # (e + h, k)
-    term_grad: wp.array2d(dtype=wp.vec3d),  # (terms, k)
-    term_offsets: wp.array(dtype=wp.int32),  # (m + 1,)
-    term_value: wp.array(dtype=wp.int32),  # (terms,)
-    sign: wp.float64,
-    damping: wp.array(dtype=wp.float64),  # (k,) or empty
-    h_offsets: wp.array(dtype=wp.int32),  # (m + 1,)
-    h_columns: wp.array(dtype=wp.int32),
-    h_values: wp.array(dtype=wp.float64),
-    p: wp.array2d(dtype=wp.vec3d),  # (m, k)
-    # outputs
-    out: wp.array2d(dtype=wp.vec3d),  # (m, k)
-):
-    """normal_product_kernel as one loop over the rows (dim 1, CPU)."""
-    _normal_product(values, term_grad, term_offsets, term_value, sign, damping, h_offsets, h_columns, h_values, p,
-                    out)
-
-
-_JACOBIAN_PRODUCT = r"""
-    const int n_edges = edges.shape[0];
-    const int n_hinges = hinge.shape[0];
-    const int k = p.shape[1];
-    const int* __restrict__ ev = (const int*)edges.data;
-    const int* __restrict__ hv = (const int*)hinge.data;
-    const double* __restrict__ eg = (const double*)edge_grad.data;
-    const double* __restrict__ hg = (const double*)hinge_grad.data;
-    const int* __restrict__ vr = vertex_row.data;
-    const double* __restrict__ pp = (const double*)p.data;
-    double* __restrict__ jp = jp_out.data;
-    const double zero[3] = {0.0, 0.0, 0.0};
-    // p at a vertex in frame f (zero for a fixed vertex)
-    #define SHELL_P(v, f) (vr[v] < 0 ? zero : pp + 3 * ((long long)vr[v] * k + (f)))
-    for (long long i = 0; i < n_edges; ++i) {
-        for (int f = 0; f < k; ++f) {
-            const double* pa = SHELL_P(ev[2 * i], f);
-            const double* pb = SHELL_P(ev[2 * i + 1], f);
-            const double* g = eg + 3 * (i * k + f);
-            jp[i * k + f] = g[0] * (pb[0] - pa[0]) + g[1] * (pb[1] - pa[1]) + g[2] * (pb[2] - pa[2]);
-        }
-    }
-    for (long long j = 0; j < n_hinges; ++j) {
-        for (int f = 0; f < k; ++f) {
-            double acc = 0.0;
-            for (int s = 0; s < 4; ++s) {
-                const double* ps = SHELL_P(hv[4 * j + s], f);
-                const double* g = hg + 3 * ((4 * j + s) * k + f);
-                acc += g[0] * ps[0] + g[1] * ps[1] + g[2] * ps[2];
-            }
-            jp[(n_edges + j) * k + f] = acc;
-        }
-    }
-    #undef SHELL_P
-"""
-
-
-@wp.func_native(_JACOBIAN_PRODUCT)
-def _jacobian_product(
-    edges: wp.array(dtype=wp.vec2i),
-    edge_grad: wp.array2d(dtype=wp.vec3d),
-    hinge: wp.array(dtype=wp.vec4i),
-    hinge_grad: wp.array2d(dtype=wp.vec3d),
-    vertex_row: wp.array(dtype=wp.int32),
-    p: wp.array2d(dtype=wp.vec3d),
-    jp_out: wp.array2d(dtype=wp.float64),
-): ...
-
-
-@wp.kernel(enable_backward=False)
-def cpu_jacobian_product_kernel(
-    # inputs: as jacobian_product_kernel, every array contiguous
+def cpu_gauss_newton_product_kernel(
+    # inputs, every array contiguous
     edges: wp.array(dtype=wp.vec2i),  # (e,)
     edge_grad: wp.array2d(dtype=wp.vec3d),  # (e, k)
     hinge: wp.array(dtype=wp.vec4i),  # (h,)
     hinge_grad: wp.array2d(dtype=wp.vec3d),  # (4 h, k)
-    vertex_row: wp.array(dtype=wp.int32),  # (n,)
+    vertex_row: wp.array(dtype=wp.int32),  # (n,) row of each vertex in p and out, -1 fixed
+    values: wp.array2d(dtype=wp.float64),  # (e + h, k) the values v (read when use_p is 0)
+    use_p: wp.int32,  # 1: v = J p
+    sign: wp.float64,
+    damping: wp.array(dtype=wp.float64),  # (k,) mu, or empty: no damping term
+    h_offsets: wp.array(dtype=wp.int32),  # (m + 1,) H over the rows (CSR)
+    h_columns: wp.array(dtype=wp.int32),
+    h_values: wp.array(dtype=wp.float64),
     p: wp.array2d(dtype=wp.vec3d),  # (m, k)
     # outputs
-    jp_out: wp.array2d(dtype=wp.float64),  # (e + h, k)
+    out: wp.array2d(dtype=wp.vec3d),  # (m, k) sign J^T v + mu H p
 ):
-    """jacobian_product_kernel as one loop over the terms (dim 1, CPU)."""
-    _jacobian_product(edges, edge_grad, hinge, hinge_grad, vertex_row, p, jp_out)
+    """jacobian_product_kernel and normal_product_kernel as one loop (dim 1, CPU)."""
+    _gauss_newton_product(edges, edge_grad, hinge, hinge_grad, vertex_row, values, use_p, sign, damping, h_offsets,
+                          h_columns, h_values, p, out)
 
 
 @wp.kernel(enable_backward=False)
@@ -615,3 +593,228 @@ def cpu_permute_kernel(
 ):
     """permute_kernel as one loop (dim 1, CPU)."""
     _permute(source, index, out)
+
+
+# The residuals (and gradients) of every edge and hinge, as one loop each.
+# Shared C++ pieces: the hinge angle and the wrap into [-pi, pi), as in
+# dihedral_angle and wrap_angle above.
+_HINGE_ANGLE = r"""
+    const double two_pi = 6.28318530717958647692;
+    const double pi = 3.14159265358979323846;
+    auto wrap = [=](double a) { return a - two_pi * floor((a + pi) / two_pi); };
+    auto sub = [](const double* a, const double* b, double* out) {
+        out[0] = a[0] - b[0]; out[1] = a[1] - b[1]; out[2] = a[2] - b[2];
+    };
+    auto cross = [](const double* a, const double* b, double* out) {
+        out[0] = a[1] * b[2] - a[2] * b[1]; out[1] = a[2] * b[0] - a[0] * b[2]; out[2] = a[0] * b[1] - a[1] * b[0];
+    };
+    auto dot = [](const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; };
+"""
+
+_TERMS = _HINGE_ANGLE + r"""
+    const int n_edges = edges.shape[0];
+    const int n_hinges = hinge.shape[0];
+    const int k = times.shape[0];
+    const int n = x.shape[1];
+    const double* __restrict__ tt = times.data;
+    const double* __restrict__ xx = (const double*)x.data;
+    const int* __restrict__ ev = (const int*)edges.data;
+    const int* __restrict__ hv = (const int*)hinge.data;
+    const int* __restrict__ et = edge_term.data;
+    const int* __restrict__ ht = hinge_term.data;
+    double* __restrict__ res = residual_out.data;
+    double* __restrict__ eg = (double*)edge_grad_out.data;
+    double* __restrict__ hg = (double*)hinge_grad_out.data;
+    double* __restrict__ tg = (double*)term_grad_out.data;
+    const bool with_terms = term_grad_out.shape[0] > 0;
+    for (int f = 0; f < k; ++f) {
+        const double t = tt[f], u = 1.0 - t;
+        const double* xf = xx + 3LL * n * f;
+        for (long long i = 0; i < n_edges; ++i) {
+            const double rest = u * l0.data[i] + t * l1.data[i];
+            double d[3];
+            sub(xf + 3 * ev[2 * i + 1], xf + 3 * ev[2 * i], d);
+            const double length = sqrt(dot(d, d));
+            const double s = edge_sqrt_weight.data[i];
+            res[i * k + f] = s * (length - rest) / rest;
+            const double c = length > 0.0 ? s / (length * rest) : 0.0;
+            double* g = eg + 3 * (i * k + f);
+            for (int e = 0; e < 3; ++e) g[e] = c * d[e];
+            if (with_terms && et[2 * i] >= 0) {
+                double* o = tg + 3 * ((long long)et[2 * i] * k + f);
+                for (int e = 0; e < 3; ++e) o[e] = -g[e];
+            }
+            if (with_terms && et[2 * i + 1] >= 0) {
+                double* o = tg + 3 * ((long long)et[2 * i + 1] * k + f);
+                for (int e = 0; e < 3; ++e) o[e] = g[e];
+            }
+        }
+        for (long long j = 0; j < n_hinges; ++j) {
+            const double* x0 = xf + 3 * hv[4 * j];
+            const double* x1 = xf + 3 * hv[4 * j + 1];
+            const double* x2 = xf + 3 * hv[4 * j + 2];
+            const double* x3 = xf + 3 * hv[4 * j + 3];
+            double e[3], a[3], b[3], na[3], nb[3], c[3];
+            sub(x1, x0, e);
+            sub(x2, x0, a);
+            sub(x3, x0, b);
+            cross(e, a, na);
+            cross(b, e, nb);
+            const double length = sqrt(dot(e, e));
+            const double aa = dot(na, na), bb = dot(nb, nb);
+            const double s = hinge_sqrt_weight.data[j];
+            double theta = 0.0;
+            if (length > 0.0) {
+                cross(na, nb, c);
+                theta = atan2(dot(c, e) / length, dot(na, nb));
+            }
+            res[(n_edges + j) * k + f] = s * wrap(theta - (u * theta0.data[j] + t * theta1.data[j]));
+            double g[4][3] = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}};
+            if (length > 0.0 && aa > 0.0 && bb > 0.0) {
+                double d21[3], d31[3];
+                sub(x2, x1, d21);
+                sub(x3, x1, d31);
+                const double c21 = dot(d21, e), c31 = dot(d31, e), c20 = dot(a, e), c30 = dot(b, e);
+                for (int q = 0; q < 3; ++q) {
+                    const double ua = na[q] / aa, ub = nb[q] / bb;
+                    g[2][q] = -(s * length) * ua;
+                    g[3][q] = -(s * length) * ub;
+                    g[0][q] = -(s / length) * (c21 * ua + c31 * ub);
+                    g[1][q] = (s / length) * (c20 * ua + c30 * ub);
+                }
+            }
+            for (int slot = 0; slot < 4; ++slot) {
+                double* o = hg + 3 * ((4 * j + slot) * k + f);
+                for (int q = 0; q < 3; ++q) o[q] = g[slot][q];
+                const int place = with_terms ? ht[4 * j + slot] : -1;
+                if (place >= 0) {
+                    double* p = tg + 3 * ((long long)place * k + f);
+                    for (int q = 0; q < 3; ++q) p[q] = g[slot][q];
+                }
+            }
+        }
+    }
+"""
+
+
+@wp.func_native(_TERMS)
+def _terms(
+    times: wp.array(dtype=wp.float64),
+    x: wp.array2d(dtype=wp.vec3d),
+    edges: wp.array(dtype=wp.vec2i),
+    l0: wp.array(dtype=wp.float64),
+    l1: wp.array(dtype=wp.float64),
+    edge_sqrt_weight: wp.array(dtype=wp.float64),
+    edge_term: wp.array2d(dtype=wp.int32),
+    hinge: wp.array(dtype=wp.vec4i),
+    theta0: wp.array(dtype=wp.float64),
+    theta1: wp.array(dtype=wp.float64),
+    hinge_sqrt_weight: wp.array(dtype=wp.float64),
+    hinge_term: wp.array(dtype=wp.int32),
+    residual_out: wp.array2d(dtype=wp.float64),
+    edge_grad_out: wp.array2d(dtype=wp.vec3d),
+    hinge_grad_out: wp.array2d(dtype=wp.vec3d),
+    term_grad_out: wp.array2d(dtype=wp.vec3d),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_terms_kernel(
+    # inputs: as edge_terms_kernel and hinge_terms_kernel, every array contiguous
+    times: wp.array(dtype=wp.float64),  # (k,)
+    x: wp.array2d(dtype=wp.vec3d),  # (k, n)
+    edges: wp.array(dtype=wp.vec2i),  # (e,)
+    l0: wp.array(dtype=wp.float64),  # (e,)
+    l1: wp.array(dtype=wp.float64),  # (e,)
+    edge_sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
+    edge_term: wp.array2d(dtype=wp.int32),  # (e, 2)
+    hinge: wp.array(dtype=wp.vec4i),  # (h,)
+    theta0: wp.array(dtype=wp.float64),  # (h,)
+    theta1: wp.array(dtype=wp.float64),  # (h,)
+    hinge_sqrt_weight: wp.array(dtype=wp.float64),  # (h,)
+    hinge_term: wp.array(dtype=wp.int32),  # (4 h,)
+    # outputs
+    residual_out: wp.array2d(dtype=wp.float64),  # (e + h, k)
+    edge_grad_out: wp.array2d(dtype=wp.vec3d),  # (e, k)
+    hinge_grad_out: wp.array2d(dtype=wp.vec3d),  # (4 h, k)
+    term_grad_out: wp.array2d(dtype=wp.vec3d),  # (terms, k), or empty (0, k): not written
+):
+    """edge_terms_kernel and hinge_terms_kernel as one loop (dim 1, CPU)."""
+    _terms(times, x, edges, l0, l1, edge_sqrt_weight, edge_term, hinge, theta0, theta1, hinge_sqrt_weight, hinge_term,
+           residual_out, edge_grad_out, hinge_grad_out, term_grad_out)
+
+
+_TRIAL = _HINGE_ANGLE + r"""
+    const int n_edges = edges.shape[0];
+    const int n_hinges = hinge.shape[0];
+    const int k = times.shape[0];
+    const int n = x.shape[1];
+    const double* __restrict__ xx = (const double*)x.data;
+    const int* __restrict__ ev = (const int*)edges.data;
+    const int* __restrict__ hv = (const int*)hinge.data;
+    double* __restrict__ res = residual_out.data;
+    for (int f = 0; f < k; ++f) {
+        const double t = times.data[f], u = 1.0 - t;
+        const double* xf = xx + 3LL * n * f;
+        for (long long i = 0; i < n_edges; ++i) {
+            const double rest = u * l0.data[i] + t * l1.data[i];
+            double d[3];
+            sub(xf + 3 * ev[2 * i + 1], xf + 3 * ev[2 * i], d);
+            res[i * k + f] = edge_sqrt_weight.data[i] * (sqrt(dot(d, d)) - rest) / rest;
+        }
+        for (long long j = 0; j < n_hinges; ++j) {
+            const double* x0 = xf + 3 * hv[4 * j];
+            double e[3], a[3], b[3], na[3], nb[3], c[3];
+            sub(xf + 3 * hv[4 * j + 1], x0, e);
+            sub(xf + 3 * hv[4 * j + 2], x0, a);
+            sub(xf + 3 * hv[4 * j + 3], x0, b);
+            cross(e, a, na);
+            cross(b, e, nb);
+            const double length = sqrt(dot(e, e));
+            double theta = 0.0;
+            if (length > 0.0) {
+                cross(na, nb, c);
+                theta = atan2(dot(c, e) / length, dot(na, nb));
+            }
+            res[(n_edges + j) * k + f] = hinge_sqrt_weight.data[j] * wrap(
+                theta - (u * theta0.data[j] + t * theta1.data[j]));
+        }
+    }
+"""
+
+
+@wp.func_native(_TRIAL)
+def _trial_residuals(
+    times: wp.array(dtype=wp.float64),
+    x: wp.array2d(dtype=wp.vec3d),
+    edges: wp.array(dtype=wp.vec2i),
+    l0: wp.array(dtype=wp.float64),
+    l1: wp.array(dtype=wp.float64),
+    edge_sqrt_weight: wp.array(dtype=wp.float64),
+    hinge: wp.array(dtype=wp.vec4i),
+    theta0: wp.array(dtype=wp.float64),
+    theta1: wp.array(dtype=wp.float64),
+    hinge_sqrt_weight: wp.array(dtype=wp.float64),
+    residual_out: wp.array2d(dtype=wp.float64),
+): ...
+
+
+@wp.kernel(enable_backward=False)
+def cpu_trial_residuals_kernel(
+    # inputs: as trial_residuals_kernel, every array contiguous
+    times: wp.array(dtype=wp.float64),  # (k,)
+    x: wp.array2d(dtype=wp.vec3d),  # (k, n)
+    edges: wp.array(dtype=wp.vec2i),  # (e,)
+    l0: wp.array(dtype=wp.float64),  # (e,)
+    l1: wp.array(dtype=wp.float64),  # (e,)
+    edge_sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
+    hinge: wp.array(dtype=wp.vec4i),  # (h,)
+    theta0: wp.array(dtype=wp.float64),  # (h,)
+    theta1: wp.array(dtype=wp.float64),  # (h,)
+    hinge_sqrt_weight: wp.array(dtype=wp.float64),  # (h,)
+    # outputs
+    residual_out: wp.array2d(dtype=wp.float64),  # (e + h, k)
+):
+    """trial_residuals_kernel as one loop (dim 1, CPU)."""
+    _trial_residuals(times, x, edges, l0, l1, edge_sqrt_weight, hinge, theta0, theta1, hinge_sqrt_weight,
+                     residual_out)

@@ -170,16 +170,21 @@ class ShellRefiner:
         self._h_values = wp.array(matrix.data, dtype=wp.float64, device=d)
         self._no_damping = wp.empty(0, dtype=wp.float64, device=d)
         self.damping = float(damping) * _trace_ratio(source_n, targets, self.bending_weight, free, free_block)
+        #: On the CPU the products and residuals run as single-thread native
+        #: loops; False runs the per-thread kernels of CUDA instead (for tests).
+        self.native = device.is_cpu
         self._local = threading.local()
 
     def _buffers(self, k):
         cache = getattr(self._local, "buffers", None)
         if cache is None:
             cache = self._local.buffers = {}
-        buffers = cache.get(k)
+        buffers = cache.get((k, self.native))
         if buffers is None:
-            buffers = cache[k] = ShellBuffers(k, self.n_vertices, self.n_edges, self.n_hinges, self.n_terms, self.n_rows,
-                                              self.device)
+            # the native loops need no gradients in row order
+            terms = 0 if self.native else self.n_terms
+            buffers = cache[k, self.native] = ShellBuffers(k, self.n_vertices, self.n_edges, self.n_hinges, terms,
+                                                           self.n_rows, self.device)
         return buffers
 
     def refine(self, times, solution, points_out):
@@ -205,14 +210,11 @@ class ShellRefiner:
         for _ in range(self.iterations):
             self._terms_at(times, b)
             self._energy(b.values, b.energy, b)
-            self._normal(b, b.values, -1.0, None, b.residual)  # -J^T r
+            self._gradient(b)
             self._pcg(b, solution)
             wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_free],
                       outputs=[b.trial], device=d)
-            wp.launch(kernels.trial_residuals_kernel, dim=(self.n_edges + self.n_hinges, k),
-                      inputs=[times, b.trial, self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge,
-                              self._theta0, self._theta1, self._hinge_sqrt_weight], outputs=[b.values], device=d)
-            self._energy(b.values, b.trial_energy, b)
+            self._trial_energy(times, b)
             wp.launch(kernels.accept_points_kernel, dim=(k, n), inputs=[b.energy, b.trial_energy, b.trial],
                       outputs=[b.x], device=d)
             wp.launch(kernels.update_damping_kernel, dim=k, inputs=[b.energy, b.trial_energy], outputs=[b.damping],
@@ -225,13 +227,25 @@ class ShellRefiner:
     def _terms_at(self, times, b):
         """Residuals and gradients of every edge and hinge at ``b.x``."""
         k, d = times.shape[0], self.device
-        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k),
-                  inputs=[times, b.x, self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._edge_term],
+        edge_inputs = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._edge_term]
+        hinge_inputs = [self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight, self._hinge_term]
+        if self.native:
+            wp.launch(kernels.cpu_terms_kernel, dim=1, inputs=[times, b.x] + edge_inputs + hinge_inputs,
+                      outputs=[b.values, b.edge_grad, b.hinge_grad, b.term_grad], device=d)
+            return
+        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k), inputs=[times, b.x] + edge_inputs,
                   outputs=[b.values[: self.n_edges], b.edge_grad, b.term_grad], device=d)
-        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k),
-                  inputs=[times, b.x, self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight,
-                          self._hinge_term],
+        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k), inputs=[times, b.x] + hinge_inputs,
                   outputs=[b.values[self.n_edges:], b.hinge_grad, b.term_grad], device=d)
+
+    def _trial_energy(self, times, b):
+        """The energy at ``b.trial`` into ``b.trial_energy`` (``b.values`` as scratch)."""
+        d = self.device
+        wp.launch(kernels.cpu_trial_residuals_kernel if self.native else kernels.trial_residuals_kernel,
+                  dim=1 if self.native else (self.n_edges + self.n_hinges, times.shape[0]),
+                  inputs=[times, b.trial, self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge,
+                          self._theta0, self._theta1, self._hinge_sqrt_weight], outputs=[b.values], device=d)
+        self._energy(b.values, b.trial_energy, b)
 
     def _energy(self, values, out, b):
         k = out.shape[0]
@@ -248,19 +262,40 @@ class ShellRefiner:
     def _normal(self, b, values, sign, p, out):
         """``sign J^T values``, plus ``mu H p`` when ``p`` is given, into ``out``."""
         damping = self._no_damping if p is None else b.damping
-        cpu = self.device.is_cpu
-        wp.launch(kernels.cpu_normal_product_kernel if cpu else kernels.normal_product_kernel,
-                  dim=1 if cpu else (self.n_rows, out.shape[1]),
+        wp.launch(kernels.normal_product_kernel, dim=(self.n_rows, out.shape[1]),
                   inputs=[values, b.term_grad, self._term_offsets, self._term_value, wp.float64(sign),
                           damping, self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p],
                   outputs=[out], device=self.device)
 
+    def _gradient(self, b):
+        """``-J^T r`` into ``b.residual``."""
+        if self.native:
+            wp.launch(kernels.cpu_gauss_newton_product_kernel, dim=1,
+                      inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.values, 0,
+                              wp.float64(-1.0), self._no_damping, self._h_offsets, self._h_columns, self._h_values,
+                              b.p], outputs=[b.residual], device=self.device)
+            return
+        self._normal(b, b.values, -1.0, None, b.residual)
+
+    def _product(self, b):
+        """``(J^T J + mu H) b.p`` into ``b.q``."""
+        d = self.device
+        if self.native:
+            wp.launch(kernels.cpu_gauss_newton_product_kernel, dim=1,
+                      inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.values, 1,
+                              wp.float64(1.0), b.damping, self._h_offsets, self._h_columns, self._h_values, b.p],
+                      outputs=[b.q], device=d)
+            return
+        wp.launch(kernels.jacobian_product_kernel, dim=(self.n_edges + self.n_hinges, b.p.shape[1]),
+                  inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p],
+                  outputs=[b.values], device=d)
+        self._normal(b, b.values, 1.0, b.p, b.q)
+
     def _precondition(self, source, out, solve_buffer):
         """``out = H^-1 source`` ((m, k) vec3d in free-vertex order; may be the
         same array), through ``solve_buffer`` ((m, k) in the solver's order)."""
-        cpu = self.device.is_cpu
-        kernel = kernels.cpu_permute_kernel if cpu else kernels.permute_kernel
-        dim = 1 if cpu else source.shape
+        kernel = kernels.cpu_permute_kernel if self.native else kernels.permute_kernel
+        dim = 1 if self.native else source.shape
         wp.launch(kernel, dim=dim, inputs=[source, self._free_of_row], outputs=[solve_buffer], device=self.device)
         self.solver.solve(solve_buffer)
         wp.launch(kernel, dim=dim, inputs=[solve_buffer, self._row_of_free], outputs=[out], device=self.device)
@@ -274,11 +309,7 @@ class ShellRefiner:
         wp.copy(b.p, b.z)
         self._dot(b.residual, b.z, b.rz, b)
         for it in range(self.cg_iterations):
-            wp.launch(kernels.cpu_jacobian_product_kernel if d.is_cpu else kernels.jacobian_product_kernel,
-                      dim=1 if d.is_cpu else (self.n_edges + self.n_hinges, k),
-                      inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p],
-                      outputs=[b.values], device=d)
-            self._normal(b, b.values, 1.0, b.p, b.q)
+            self._product(b)
             self._dot(b.p, b.q, b.pq, b)
             wp.launch(kernels.cg_step_kernel, dim=(self.n_rows, k), inputs=[b.rz, b.pq, b.p, b.q],
                       outputs=[b.step, b.residual, b.z], device=d)
