@@ -51,6 +51,16 @@ def dihedral_angle(x0: wp.vec3d, x1: wp.vec3d, x2: wp.vec3d, x3: wp.vec3d) -> wp
 
 
 @wp.func
+def refined(t: wp.float64) -> wp.float64:
+    """1 for a time the refinement works on (0 < t < 1), else 0: at the ends the
+    poses are exact, outside [0, 1] the blended lengths may pass zero, and
+    the frame stays the ARAP one (every residual and gradient zero)."""
+    if t > wp.float64(0.0) and t < wp.float64(1.0):
+        return wp.float64(1.0)
+    return wp.float64(0.0)
+
+
+@wp.func
 def rest_length(t: wp.float64, l0: wp.float64, l1: wp.float64) -> wp.float64:
     return (wp.float64(1.0) - t) * l0 + t * l1
 
@@ -77,13 +87,18 @@ def edge_terms_kernel(
 ):
     """Launched over (e, k)."""
     i, frame = wp.tid()
-    rest = rest_length(times[frame], l0[i], l1[i])
+    t = times[frame]
+    rest = rest_length(t, l0[i], l1[i])
+    s = sqrt_weight[i]
     d = x[frame, edges[i][1]] - x[frame, edges[i][0]]
     length = wp.length(d)
-    residual_out[i, frame] = sqrt_weight[i] * (length - rest) / rest
+    residual = wp.float64(0.0)
     grad = wp.vec3d()
-    if length > wp.float64(0.0):
-        grad = (sqrt_weight[i] / (length * rest)) * d
+    if refined(t) > wp.float64(0.0):
+        residual = s * (length - rest) / rest
+        if length > wp.float64(0.0):
+            grad = (s / (length * rest)) * d
+    residual_out[i, frame] = residual
     grad_out[i, frame] = grad
     if edge_term[i, 0] >= 0:
         term_grad_out[edge_term[i, 0], frame] = -grad
@@ -120,7 +135,7 @@ def hinge_terms_kernel(
     length = wp.length(e)
     aa = wp.dot(na, na)
     bb = wp.dot(nb, nb)
-    s = sqrt_weight[i]
+    s = refined(times[frame]) * sqrt_weight[i]
     theta = wp.float64(0.0)
     if length > wp.float64(0.0):
         theta = wp.atan2(wp.dot(wp.cross(na, nb), e) / length, wp.dot(na, nb))
@@ -167,7 +182,9 @@ def trial_residuals_kernel(
     i, frame = wp.tid()
     t = times[frame]
     n_edges = edges.shape[0]
-    if i < n_edges:
+    if refined(t) == wp.float64(0.0):
+        residual_out[i, frame] = wp.float64(0.0)
+    elif i < n_edges:
         residual_out[i, frame] = edge_residual(x, frame, edges[i][0], edges[i][1], rest_length(t, l0[i], l1[i]),
                                                edge_sqrt_weight[i])
     else:
@@ -609,6 +626,7 @@ _HINGE_ANGLE = r"""
         out[0] = a[1] * b[2] - a[2] * b[1]; out[1] = a[2] * b[0] - a[0] * b[2]; out[2] = a[0] * b[1] - a[1] * b[0];
     };
     auto dot = [](const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; };
+    auto refined = [](double t) { return (t > 0.0 && t < 1.0) ? 1.0 : 0.0; };  // as refined() above
 """
 
 _TERMS = _HINGE_ANGLE + r"""
@@ -628,7 +646,7 @@ _TERMS = _HINGE_ANGLE + r"""
     double* __restrict__ tg = (double*)term_grad_out.data;
     const bool with_terms = term_grad_out.shape[0] > 0;
     for (int f = 0; f < k; ++f) {
-        const double t = tt[f], u = 1.0 - t;
+        const double t = tt[f], u = 1.0 - t, on = refined(t);
         const double* xf = xx + 3LL * n * f;
         for (long long i = 0; i < n_edges; ++i) {
             const double rest = u * l0.data[i] + t * l1.data[i];
@@ -636,8 +654,8 @@ _TERMS = _HINGE_ANGLE + r"""
             sub(xf + 3 * ev[2 * i + 1], xf + 3 * ev[2 * i], d);
             const double length = sqrt(dot(d, d));
             const double s = edge_sqrt_weight.data[i];
-            res[i * k + f] = s * (length - rest) / rest;
-            const double c = length > 0.0 ? s / (length * rest) : 0.0;
+            res[i * k + f] = on > 0.0 ? s * (length - rest) / rest : 0.0;
+            const double c = (on > 0.0 && length > 0.0) ? s / (length * rest) : 0.0;
             double* g = eg + 3 * (i * k + f);
             for (int e = 0; e < 3; ++e) g[e] = c * d[e];
             if (with_terms && et[2 * i] >= 0) {
@@ -662,7 +680,7 @@ _TERMS = _HINGE_ANGLE + r"""
             cross(b, e, nb);
             const double length = sqrt(dot(e, e));
             const double aa = dot(na, na), bb = dot(nb, nb);
-            const double s = hinge_sqrt_weight.data[j];
+            const double s = on * hinge_sqrt_weight.data[j];
             double theta = 0.0;
             if (length > 0.0) {
                 cross(na, nb, c);
@@ -754,13 +772,13 @@ _TRIAL = _HINGE_ANGLE + r"""
     const int* __restrict__ hv = (const int*)hinge.data;
     double* __restrict__ res = residual_out.data;
     for (int f = 0; f < k; ++f) {
-        const double t = times.data[f], u = 1.0 - t;
+        const double t = times.data[f], u = 1.0 - t, on = refined(t);
         const double* xf = xx + 3LL * n * f;
         for (long long i = 0; i < n_edges; ++i) {
             const double rest = u * l0.data[i] + t * l1.data[i];
             double d[3];
             sub(xf + 3 * ev[2 * i + 1], xf + 3 * ev[2 * i], d);
-            res[i * k + f] = edge_sqrt_weight.data[i] * (sqrt(dot(d, d)) - rest) / rest;
+            res[i * k + f] = on > 0.0 ? edge_sqrt_weight.data[i] * (sqrt(dot(d, d)) - rest) / rest : 0.0;
         }
         for (long long j = 0; j < n_hinges; ++j) {
             const double* x0 = xf + 3 * hv[4 * j];
@@ -776,7 +794,7 @@ _TRIAL = _HINGE_ANGLE + r"""
                 cross(na, nb, c);
                 theta = atan2(dot(c, e) / length, dot(na, nb));
             }
-            res[(n_edges + j) * k + f] = hinge_sqrt_weight.data[j] * wrap(
+            res[(n_edges + j) * k + f] = on * hinge_sqrt_weight.data[j] * wrap(
                 theta - (u * theta0.data[j] + t * theta1.data[j]));
         }
     }

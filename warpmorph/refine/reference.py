@@ -74,7 +74,8 @@ def jacobian(points, targets, t, bending_weight):
 
 
 def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damping, bending_weight):
-    """``iterations`` Levenberg-Marquardt steps from ``points`` ((n, 3), not changed).
+    """``iterations`` Levenberg-Marquardt steps from ``points`` ((n, 3), not
+    changed), for 0 < t < 1 (other times: ``points`` as they are).
 
     Each step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with
     ``cg_iterations`` of conjugate gradients preconditioned by ``H``, starting
@@ -99,6 +100,8 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
     (n, 3) float64
     """
     x = np.array(points, dtype=np.float64)
+    if not 0.0 < t < 1.0:  # the ends are the poses; outside [0, 1] the blended lengths may pass zero
+        return x
     cols = (3 * free[:, None] + np.arange(3)).ravel()
     mu = damping
     current = energy(x, targets, t, bending_weight)

@@ -1,0 +1,203 @@
+"""The shell-space refinement (``ARAPMorph(refine="shells")``): its kernels
+against the independent numpy reference (``warpmorph.refine.reference``),
+whose Jacobians are checked against finite differences; exact ends,
+determinism, threads, pickling, bad options."""
+
+import pickle
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+import pytest
+import scipy.sparse as sp
+from scipy.sparse.linalg import splu
+
+from warpmorph import ARAPMorph, MeshError, shapes
+from warpmorph.quality import edge_error_stats, edge_length_error
+from warpmorph.refine import reference
+from warpmorph.refine.targets import ShellTargets, dihedral_angles, hinges, wrap
+
+ITERATIONS = 3
+
+
+@pytest.fixture(scope="module")
+def sphere_pair():
+    vertices, faces = shapes.icosphere(2)
+    target = shapes.twist(vertices, 1.2) * np.array([1.3, 1.0, 0.8])
+    return vertices, target, faces
+
+
+@pytest.fixture(scope="module")
+def morphs(sphere_pair):
+    source, target, faces = sphere_pair
+    plain = ARAPMorph(source, target, faces, device="cpu")
+    refined = ARAPMorph(source, target, faces, device="cpu", refine="shells", refine_iterations=ITERATIONS)
+    return plain, refined
+
+
+def reference_frame(plain, refined, t, iterations=ITERATIONS):
+    """The numpy reference's refinement of ``plain``'s frame at ``t``, in the
+    caller's coordinates, with the morph's H, free vertices and damping."""
+    r = refined._refiner
+    offset, scale = refined._offset, refined._scale
+    source = (refined.source - offset) / scale
+    target = (refined.target - offset) / scale
+    targets = ShellTargets(source, target, refined.faces, refined.face_weight)
+    free = np.flatnonzero(r._vertex_free.numpy() >= 0)
+    H = sp.csr_matrix((r._h_values.numpy(), r._h_columns.numpy(), r._h_offsets.numpy()), shape=(free.size,) * 2)
+    factor = splu(H.tocsc())
+    start = (plain(t) - offset) / scale
+    x = reference.refine(start, targets, t, free, H, factor.solve, iterations, r.cg_iterations, r.damping,
+                         r.bending_weight)
+    return x * scale + offset, targets, (start, x)
+
+
+def test_jacobian_matches_finite_differences():
+    vertices, faces = shapes.icosphere(1)
+    rng = np.random.default_rng(3)
+    source = vertices + 0.05 * rng.standard_normal(vertices.shape)
+    targets = ShellTargets(source, shapes.twist(source, 1.0), faces, rng.uniform(0.2, 1.0, faces.shape[0]))
+    x = source + 0.03 * rng.standard_normal(source.shape)
+    J = reference.jacobian(x, targets, 0.4, 0.7).toarray()
+    eps = 1e-6
+    numeric = np.empty_like(J)
+    for c in range(x.size):
+        step = np.zeros(x.size)
+        step[c] = eps
+        plus = np.concatenate(reference.residuals(x + step.reshape(-1, 3), targets, 0.4, 0.7))
+        minus = np.concatenate(reference.residuals(x - step.reshape(-1, 3), targets, 0.4, 0.7))
+        numeric[:, c] = (plus - minus) / (2 * eps)
+    assert np.abs(J - numeric).max() < 1e-7 * np.abs(numeric).max()
+
+
+def test_hinges_and_angles_of_a_known_mesh():
+    # two triangles folded along x: flat, then the second turned by 90 degrees about the hinge
+    points = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, -1, 0]])
+    faces = np.array([[0, 1, 2], [1, 0, 3]])
+    hinge, hinge_faces = hinges(faces)
+    assert hinge.tolist() == [[0, 1, 2, 3]] and hinge_faces.tolist() == [[0, 1]]
+    assert dihedral_angles(points, hinge)[0] == 0.0
+    folded = points.copy()
+    folded[3] = [0.5, 0.0, 1.0]
+    assert abs(abs(dihedral_angles(folded, hinge)[0]) - np.pi / 2) < 1e-15
+    # a closed tetrahedron: six hinges; an open strip of two faces: one
+    tetra = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
+    assert hinges(tetra)[0].shape == (6, 4)
+    assert hinges(faces[:1])[0].shape == (0, 4)
+    assert np.allclose(wrap(np.array([np.pi + 0.1, -np.pi - 0.1, 0.3])), [-np.pi + 0.1, np.pi - 0.1, 0.3])
+
+
+def test_target_angle_is_the_branch_nearest_the_source():
+    points = np.array([[0.0, 0, 0], [1, 0, 0], [0.5, 1, 0], [0.5, -1, 0.0]])
+    faces = np.array([[0, 1, 2], [1, 0, 3]])
+    source, target = points.copy(), points.copy()
+    source[3] = [0.5, np.cos(2.9), np.sin(2.9)]  # nearly folded shut, one way
+    target[3] = [0.5, np.cos(-2.9), np.sin(-2.9)]  # and just past it
+    targets = ShellTargets(source, target, faces)
+    assert abs(targets.theta1[0] - targets.theta0[0]) < 0.6  # through the fold, not back round the flat side
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["native-loops", "per-thread-kernels"])
+def test_kernels_match_numpy_reference(sphere_pair, native):
+    source, target, faces = sphere_pair
+    plain = ARAPMorph(source, target, faces, device="cpu")
+    refined = ARAPMorph(source, target, faces, device="cpu", refine="shells", refine_iterations=ITERATIONS)
+    refined._refiner.native = native
+    for t in (0.3, 0.5):
+        expected, targets, (start, x) = reference_frame(plain, refined, t)
+        frame = refined(t)
+        assert np.abs(frame - expected).max() < 1e-9 * np.abs(expected).max()
+        # and the refinement did something: lower energy than the ARAP frame
+        assert reference.energy(x, targets, t, refined._refiner.bending_weight) < 0.5 * reference.energy(
+            start, targets, t, refined._refiner.bending_weight)
+
+
+def test_batch_matches_reference_and_single_frames(morphs):
+    plain, refined = morphs
+    times = np.array([0.2, 0.5, 0.9])
+    frames = refined.batch(times)
+    for frame, t in zip(frames, times):
+        assert np.abs(frame - reference_frame(plain, refined, t)[0]).max() < 1e-9
+        assert np.abs(frame - refined(t)).max() < 1e-12
+
+
+def test_ends_are_the_poses_exactly(morphs, sphere_pair):
+    source, target, _ = sphere_pair
+    _, refined = morphs
+    assert np.array_equal(refined(0.0), source) and np.array_equal(refined(1.0), target)
+    frames = refined.batch([0.0, 0.5, 1.0])
+    assert np.array_equal(frames[0], source) and np.array_equal(frames[2], target)
+
+
+def test_outside_unit_range_is_the_arap_frame(morphs):
+    plain, refined = morphs
+    for t in (-0.5, 1.5):
+        assert np.abs(refined(t) - plain(t)).max() < 1e-12
+
+
+def test_anchor_stays_on_its_linear_path(morphs, sphere_pair):
+    source, target, _ = sphere_pair
+    _, refined = morphs
+    t = 0.4
+    assert np.abs(refined(t)[refined.anchor] - ((1 - t) * source[0] + t * target[0])).max() < 1e-12
+
+
+def test_edges_come_closer_to_their_blended_lengths():
+    vertices, faces = shapes.bar(12, 3, 3)
+    target = shapes.bend(vertices, 0.9 * np.pi)
+    plain = ARAPMorph(vertices, target, faces, device="cpu")
+    refined = ARAPMorph(vertices, target, faces, device="cpu", refine="shells")
+    for t in (0.25, 0.5):
+        before = edge_error_stats(edge_length_error(plain(t), vertices, target, faces, t))
+        after = edge_error_stats(edge_length_error(refined(t), vertices, target, faces, t))
+        assert after.mean < 0.5 * before.mean and after.max < before.max
+
+
+def test_energy_never_rises_with_more_iterations(morphs):
+    plain, refined = morphs
+    r = refined._refiner
+    values = []
+    for k in (1, 2, 3):
+        _, targets, (_, x) = reference_frame(plain, refined, 0.6, iterations=k)
+        values.append(reference.energy(x, targets, 0.6, r.bending_weight))
+    assert values[0] >= values[1] >= values[2]
+
+
+def test_frames_are_deterministic_and_thread_safe(morphs):
+    _, refined = morphs
+    times = np.linspace(0.05, 0.95, 8)
+    serial = [refined(t) for t in times]
+    with ThreadPoolExecutor(4) as pool:
+        parallel = list(pool.map(refined, times))
+    for a, b in zip(serial, parallel):
+        assert np.array_equal(a, b)
+    assert np.array_equal(refined(times[3]), serial[3])
+
+
+def test_pickled_morph_refines_alike(morphs):
+    _, refined = morphs
+    copy = pickle.loads(pickle.dumps(refined))
+    assert copy._refiner is not None and copy._refiner.iterations == ITERATIONS
+    assert np.array_equal(copy(0.35), refined(0.35))
+
+
+@pytest.mark.parametrize("options, message", [
+    (dict(refine="bogus"), "refine must be one of"),
+    (dict(refine="shells", refine_iterations=0), "refine_iterations must be an integer >= 1"),
+    (dict(refine="shells", refine_iterations=2.5), "refine_iterations must be an integer >= 1"),
+    (dict(refine="shells", bending_weight=-1.0), "bending_weight must be a finite number >= 0"),
+    (dict(refine="shells", bending_weight="a lot"), "bending_weight must be a number >= 0"),
+    (dict(refine="shells", system="full"), 'needs system="reduced"'),
+    (dict(refine_iterations=3), 'need refine="shells"'),
+])
+def test_bad_options_say_which(options, message):
+    vertices, faces = shapes.icosphere(0)
+    with pytest.raises(ValueError, match=message):
+        ARAPMorph(vertices, vertices * 1.1, faces, device="cpu", **options)
+
+
+def test_mesh_errors_still_come_first():
+    vertices, faces = shapes.icosphere(0)
+    bad = vertices.copy()
+    bad[2] = np.nan
+    with pytest.raises(MeshError, match="vertex 2"):
+        ARAPMorph(bad, vertices, faces, device="cpu", refine="shells")
