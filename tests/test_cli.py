@@ -10,6 +10,7 @@ import trimesh
 from PIL import Image
 
 from warpmorph import shapes
+from warpmorph.cli import demo
 from warpmorph.cli import main as cli
 from warpmorph.io import frames as export
 
@@ -369,11 +370,11 @@ def test_demo(tmp_path, capsys):
     code, stdout, err = _run(capsys, "demo", "--out", out, "--device", "cpu")
     assert code == 0, err
     frames = sorted(os.listdir(out / "frames"))
-    assert frames == [f"frame_{i:04d}.obj" for i in range(cli.DEMO_FILE_FRAMES)]
+    assert frames == [f"frame_{i:04d}.obj" for i in range(demo.DEMO_FILE_FRAMES)]
     v, f = _load(out / "frames" / frames[0])
     assert v.shape == (8431, 3) and f.shape == (16843, 3)
-    assert len(_gif_frames(out / cli.DEMO_GIF_NAME)) == cli.DEMO_GIF_FRAMES
-    assert str(out / cli.DEMO_GIF_NAME) in stdout and "ms" in stdout
+    assert len(_gif_frames(out / demo.DEMO_GIF_NAME)) == demo.DEMO_GIF_FRAMES
+    assert str(out / demo.DEMO_GIF_NAME) in stdout and "ms" in stdout
 
     # again over its own output: fine, and old frames do not linger
     code, _, err = _run(capsys, "demo", "--out", out, "--frames", 2, "--gif-frames", 2, "-q")

@@ -16,6 +16,7 @@ from PIL import Image
 import warpmorph as wm
 from warpmorph import arap as arap_module
 from warpmorph import runtime, shapes
+from warpmorph.cli import build
 from warpmorph.cli import main as cli
 
 OBJ_ATOL = 1e-7
@@ -299,7 +300,7 @@ def test_force_removes_temporary_files_a_killed_run_left(meshes, tmp_path, capsy
 
 def test_compiling_is_announced_and_not_counted(meshes, tmp_path, capsys, monkeypatch):
     real = arap_module.load_kernels
-    monkeypatch.setattr(cli, "COMPILE_NOTE_AFTER_S", 0.2)
+    monkeypatch.setattr(build, "COMPILE_NOTE_AFTER_S", 0.2)
     pause = 0.6
 
     def slow_first_load(device=None):  # what a cold kernel cache looks like from the command

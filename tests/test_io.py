@@ -397,3 +397,20 @@ def test_coincident_labels():
     # numbered by first appearance; -0.0 and 0.0 are one place; a difference of 1e-15 is not
     np.testing.assert_array_equal(coincident_labels(v), [0, 1, 0, 1, 2, 3])
     np.testing.assert_array_equal(coincident_labels(v[::-1]), [0, 1, 2, 3, 2, 3])
+
+
+def test_load_poses_reads_every_file_against_the_first(tmp_path):
+    from warpmorph.io.meshes import load_poses
+
+    v, f = shapes.bar(3, 1, 1)
+    poses = [v, shapes.bend(v, 0.5), shapes.bend(v, 1.0)]
+    paths = [write(tmp_path / f"p{i}.obj", p, f) for i, p in enumerate(poses)]
+    got, faces = load_poses(paths)
+    assert len(got) == 3 and np.array_equal(faces, f)
+    for read, written in zip(got, poses):
+        np.testing.assert_allclose(read, written, atol=1e-6)
+    with pytest.raises(ValueError, match="at least two mesh files"):
+        load_poses(paths[:1])
+    other = write(tmp_path / "other.obj", *shapes.bar(4, 1, 1))
+    with pytest.raises(wm.MeshError, match="other.obj"):
+        load_poses([paths[0], paths[1], other])

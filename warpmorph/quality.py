@@ -250,8 +250,13 @@ def frame_quality(frame, source, target, faces, t):
     :func:`enclosed_volume`; None when the mesh cannot be closed)
     """
     stats = edge_error_stats(edge_length_error(frame, source, target, faces, t))
+    return {"edge_error": stats, "volume": capped_volume(frame, faces)}
+
+
+def capped_volume(points, faces):
+    """:func:`enclosed_volume` with holes capped, or None where the mesh has none (inconsistent orientation,
+    non-manifold edges); float in length unit cubed."""
     try:
-        volume = enclosed_volume(frame, faces, cap_holes=True)
+        return enclosed_volume(points, faces, cap_holes=True)
     except ValueError:
-        volume = None
-    return {"edge_error": stats, "volume": volume}
+        return None

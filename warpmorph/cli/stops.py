@@ -108,3 +108,24 @@ def stdout_to_devnull():
         os.close(devnull)
     except (OSError, ValueError, AttributeError):  # stdout without a descriptor (captured in tests)
         pass
+
+
+#: The stop handlers of the command's current run (main starts a fresh one each run).
+_current = StopSignals()
+
+
+def start_run():
+    """A fresh :class:`StopSignals` for one run of the command; the caller enters it (``with``)."""
+    global _current
+    _current = StopSignals()
+    return _current
+
+
+def check():
+    """Raise the stop the current run received, if a library swallowed it (:meth:`StopSignals.check`)."""
+    _current.check()
+
+
+def received():
+    """The first stop signal of the current run, or None."""
+    return _current.received

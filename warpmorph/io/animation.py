@@ -36,7 +36,8 @@ from .frames import atomic_output
 #: One-file animation formats.
 ANIMATION_FORMATS = ("glb", "usd", "npz")
 
-_SUFFIX_FORMATS = {".glb": "glb", ".usd": "usd", ".usda": "usd", ".usdc": "usd", ".npz": "npz"}
+#: Animation file suffixes and the format each writes.
+SUFFIX_FORMATS = {".glb": "glb", ".usd": "usd", ".usda": "usd", ".usdc": "usd", ".npz": "npz"}
 
 _USD_MISSING = 'writing USD animations needs usd-core: pip install "warpmorph[usd]"'
 
@@ -62,19 +63,19 @@ def animation_format(path, file_format=None):
     """
     if file_format is None:
         suffix = os.path.splitext(os.fspath(path))[1].lower()
-        if suffix not in _SUFFIX_FORMATS:
+        if suffix not in SUFFIX_FORMATS:
             raise ValueError(
                 f"cannot tell the animation format of {os.fspath(path)!r} from its suffix {suffix!r}; "
-                f"use one of {', '.join(_SUFFIX_FORMATS)} or pass file_format ({', '.join(ANIMATION_FORMATS)})"
+                f"use one of {', '.join(SUFFIX_FORMATS)} or pass file_format ({', '.join(ANIMATION_FORMATS)})"
             )
-        fmt = _SUFFIX_FORMATS[suffix]
+        fmt = SUFFIX_FORMATS[suffix]
     else:
         fmt = str(file_format).lower().lstrip(".")
         if fmt not in ANIMATION_FORMATS:
             raise ValueError(f"unknown animation format {file_format!r}; choose one of {', '.join(ANIMATION_FORMATS)}")
     if fmt == "usd":
         suffix = os.path.splitext(os.fspath(path))[1].lower()
-        if _SUFFIX_FORMATS.get(suffix) != "usd":
+        if SUFFIX_FORMATS.get(suffix) != "usd":
             # USD picks the reader of a layer by its file name
             raise ValueError(f"a USD file needs the suffix .usd, .usda or .usdc, got {os.fspath(path)!r}")
         _import_usd()

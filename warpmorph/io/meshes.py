@@ -354,3 +354,34 @@ def load_pair(source_path, target_path, allow_degenerate=False):
     if allow_degenerate:
         return check_points(src, names[0]), check_points(tgt, names[1]), check_faces(src_faces, src.shape[0])
     return check_pair(src, tgt, src_faces, names=names)
+
+
+def load_poses(paths):
+    """Read two or more conforming mesh files: a source and the poses that follow it.
+
+    Each file is read against the first (:func:`load_pair`), so every pose has
+    the first file's faces and vertex order.
+
+    Parameters
+    ----------
+    paths : sequence of str or os.PathLike, at least two
+
+    Returns
+    -------
+    poses : list of (n, 3) float64, one per file
+    faces : (f, 3) int32, from the first file
+
+    Raises
+    ------
+    ValueError for fewer than two paths; MeshError as :func:`load_pair`.
+    """
+    if len(paths) < 2:
+        raise ValueError(f"need at least two mesh files (SRC TGT), got {len(paths)}")
+    poses = []
+    faces = None
+    for other in paths[1:]:
+        src, tgt, faces = load_pair(paths[0], other)
+        if not poses:
+            poses.append(src)
+        poses.append(tgt)
+    return poses, faces
