@@ -27,20 +27,24 @@ def load_poses(paths):
 def build_morph(method, poses, faces, args):
     """The library morph the command line asks for.
 
-    Two poses: :class:`LinearMorph` or :class:`ARAPMorph`. More, or
-    ``--times`` / ``--timing``: :class:`KeyframeMorph` with that method.
+    Two poses: :class:`LinearMorph` or :class:`ARAPMorph` (``"shells"``: with
+    ``refine="shells"``). More, or ``--times`` / ``--timing``:
+    :class:`KeyframeMorph` with that method.
     """
     from ..arap import ARAPMorph
     from ..keyframes import KeyframeMorph
     from ..linear import LinearMorph
 
-    options = arap_options(args) if method == "arap" else {}
+    options = arap_options(args) if method != "linear" else {}
+    if method == "shells":
+        options.update(refine="shells", refine_iterations=getattr(args, "refine_iterations", None),
+                       bending_weight=getattr(args, "bending_weight", None))
     if not is_sequence(args, poses):
         if method == "linear":
             return LinearMorph(poses[0], poses[1], faces)
         return ARAPMorph(poses[0], poses[1], faces, **options)
     return KeyframeMorph(poses, faces, times=key_times(args, len(poses)), timing=args.timing or "linear",
-                         method=method, **options)
+                         method="linear" if method == "linear" else "arap", **options)
 
 
 def build_quietly(method, poses, faces, args):

@@ -65,7 +65,7 @@ def cmd_morph(args):
         check_directory(args.out, args.force)  # before the (possibly long) set-up
     else:
         check_animation_path(args.out, fmt, args.force)
-    compiled = load_kernels(args) if args.method == "arap" else None
+    compiled = load_kernels(args) if args.method != "linear" else None
     t0 = time.perf_counter()
     morph = build_quietly(args.method, poses, faces, args)
     setup = time.perf_counter() - t0

@@ -118,7 +118,13 @@ def build_parser():
                         "ending in .glb, .usd, .usda, .usdc or .npz")
     _add_times(p, "frames", f"default: {DEFAULT_FRAMES}")
     _add_keys(p)
-    p.add_argument("--method", choices=("arap", "linear"), default="arap", help="interpolation (default: arap)")
+    p.add_argument("--method", choices=("arap", "linear", "shells"), default="arap",
+                   help="interpolation (default: arap); shells: each ARAP frame refined towards the blended "
+                        "edge lengths and bending of the poses (slower per frame)")
+    p.add_argument("--refine-iterations", type=int_at_least(1), default=None, metavar="K",
+                   help="with --method shells: Gauss-Newton steps per frame (default: the library's)")
+    p.add_argument("--bending-weight", type=finite_float, default=None, metavar="W",
+                   help="with --method shells: weight of the bending term, >= 0 (default: the library's)")
     p.add_argument("--format", choices=FRAME_FORMATS + ("usd", "npz"), default=None, type=str.lower,
                    help="with --out DIR: the frame file format, obj (default), ply or glb (ply and glb "
                         "store float32). With an animation --out it may repeat what the suffix says: "
