@@ -352,6 +352,8 @@ class ARAPMorph:
             return buffers
         frame_stages.upload_times(buffers, self.device)
         if buffers.graph is None:
+            if self._refiner is not None:
+                self._refiner.prepare(times.shape[0])  # its buffers made before the capture
             with wp.ScopedCapture(device=self.device) as capture:
                 self._stages(buffers, buffers.points)
             buffers.graph = capture.graph
@@ -584,7 +586,8 @@ def load_kernels(device=None):
     Warp compiles a kernel module when it is first launched: seconds on a
     CPU, once, then it loads from the kernel cache (see ``warpmorph.runtime.init_warp``) in
     milliseconds. Call this first to keep that cost out of timings; it morphs
-    a tetrahedron on ``device``, one frame and a batch of two.
+    a tetrahedron on ``device``, one frame and a batch of two, and one frame
+    with ``refine="shells"``.
 
     Parameters
     ----------
@@ -599,4 +602,5 @@ def load_kernels(device=None):
     morph = ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device)
     morph(0.5)
     morph.batch([0.25, 0.75])
+    ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device, refine="shells")(0.5)
     return time.perf_counter() - start

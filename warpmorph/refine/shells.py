@@ -175,6 +175,11 @@ class ShellRefiner:
         self.native = device.is_cpu
         self._local = threading.local()
 
+    def prepare(self, k):
+        """Make this thread's buffers for ``k`` frames now (before a CUDA graph
+        capture: no allocation inside it)."""
+        self._buffers(k)
+
     def _buffers(self, k):
         cache = getattr(self._local, "buffers", None)
         if cache is None:

@@ -1,0 +1,270 @@
+"""The shell-space refinement against linear and ARAP (issue 20): quality and cost.
+
+Per pair and t (0.25, 0.5, 0.75): the per-edge length error
+``|l(t) - L(t)| / L(t)`` (mean / p99 / max, ``warpmorph.quality``) of linear,
+ARAP (default options) and ARAP + ``refine="shells"``; the mean dihedral
+error ``|wrap(theta - Theta(t))|`` (radians, every hinge, unweighted) of ARAP
+and shells; at t = 0.5 the enclosed volume's deviation from the mean of the
+poses' volumes (holes capped). Then the issue's targets per pair, and the
+cost of a frame against an ARAP frame (medians of interleaved runs, one
+process).
+
+Pairs: the ten pairs of face poses 1, 2, 3, 6, 9 from ``../shared/meshes``,
+the horse (poses-1 -> poses-3, gallop-0001 -> gallop-0012), the mirrored
+horse, a bent and a twisted bar (``warpmorph.shapes``). Defaults were tuned
+(``--sweep``) on the TUNING pairs; the face pairs with pose 9 and the
+mirrored horse are held out.
+
+Run: ``python bench/shells_quality.py [--sweep] [--out FILE] [--quick]``
+"""
+
+import argparse
+import itertools
+import os
+import pathlib
+import platform
+import time
+import warnings
+
+import numpy as np
+import warp as wp
+
+import warpmorph as wm
+from warpmorph import shapes
+from warpmorph.io import datasets
+from warpmorph.quality import edge_error_stats, edge_length_error, enclosed_volume
+from warpmorph.refine import shells
+from warpmorph.refine.targets import ShellTargets, dihedral_angles, wrap
+from warpmorph.runtime import median_seconds
+
+ROOT = pathlib.Path(__file__).resolve().parent.parent
+SHARED = pathlib.Path(os.environ.get("WARPMORPH_SHARED_MESHES", ROOT.parent / "shared" / "meshes"))
+TIMES = (0.25, 0.5, 0.75)
+FACE_POSES = (1, 2, 3, 6, 9)
+HELD_OUT = tuple(f"face {a} -> {b}" for a, b in itertools.combinations(FACE_POSES, 2) if 9 in (a, b)) + (
+    "horse poses-1 -> poses-3 mirrored",)
+
+
+def pairs(meshes=SHARED, quick=False):
+    """(name, loader) of every pair; a loader gives (source, target, faces)."""
+    out = []
+    for a, b in itertools.combinations(FACE_POSES, 2):
+        def face(a=a, b=b):
+            src, faces = wm.load_mesh(f"{meshes}/face-poses-{a}.obj")
+            tgt, _ = wm.load_mesh(f"{meshes}/face-poses-{b}.obj")
+            return src, tgt, faces
+        out.append((f"face {a} -> {b}", face))
+
+    def horse(a, b, mirror=False):
+        src, tgt, faces = datasets.horse_pair(a, b)
+        tgt = np.array(tgt, dtype=np.float64)
+        if mirror:
+            tgt[:, 0] *= -1.0
+        return src, tgt, faces
+
+    out.append(("horse poses-1 -> poses-3", lambda: horse("poses-1", "poses-3")))
+    out.append(("horse gallop-0001 -> gallop-0012", lambda: horse("gallop-0001", "gallop-0012")))
+    out.append(("horse poses-1 -> poses-3 mirrored", lambda: horse("poses-1", "poses-3", True)))
+
+    def bar(kind):
+        v, f = shapes.bar_with_faces(10_000)
+        return v, (shapes.bend(v, 0.8 * np.pi) if kind == "bent" else shapes.twist(v, 0.75 * np.pi)), f
+
+    out.append(("bar 10k faces bent 0.8 pi", lambda: bar("bent")))
+    out.append(("bar 10k faces twisted 0.75 pi", lambda: bar("twisted")))
+    if quick:
+        keep = {"face 2 -> 3", "face 2 -> 9", "horse poses-1 -> poses-3", "horse poses-1 -> poses-3 mirrored",
+                "bar 10k faces bent 0.8 pi"}
+        out = [p for p in out if p[0] in keep]
+    return out
+
+
+def build(src, tgt, faces, **options):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", wm.InvertedFacesWarning)
+        return wm.ARAPMorph(src, tgt, faces, **options)
+
+
+def dihedral_error(frame, targets, t):
+    """Mean |wrap(theta - Theta(t))| over every hinge, radians."""
+    _, theta_t = targets.at(t)
+    return float(np.abs(wrap(dihedral_angles(frame, targets.hinge) - theta_t)).mean())
+
+
+def volume_deviation(frame, src, tgt, faces):
+    """|V(frame) - (V0 + V1) / 2| / |(V0 + V1) / 2|, holes capped; None without a volume."""
+    try:
+        v0, v1, v = (enclosed_volume(p, faces, cap_holes=True) for p in (src, tgt, frame))
+    except ValueError:
+        return None
+    return abs(v - 0.5 * (v0 + v1)) / abs(0.5 * (v0 + v1))
+
+
+def frame_numbers(frames, src, tgt, faces, targets, times):
+    return [dict(edge=edge_error_stats(edge_length_error(fr, src, tgt, faces, t)),
+                 dihedral=dihedral_error(fr, targets, t)) for fr, t in zip(frames, times)]
+
+
+def evaluate(src, tgt, faces, times=TIMES, configs=((None, None, None),)):
+    """Numbers of linear, ARAP and one shells morph per (K, cg, w) of ``configs``."""
+    times = np.asarray(times, dtype=np.float64)
+    targets = ShellTargets(src, tgt, faces)
+    linear = [(1 - t) * src + t * tgt for t in times]
+    arap = build(src, tgt, faces)
+    arap_frames = arap.batch(times)
+    half = int(np.argmin(np.abs(times - 0.5)))
+    out = dict(linear=frame_numbers(linear, src, tgt, faces, targets, times),
+               arap=frame_numbers(arap_frames, src, tgt, faces, targets, times),
+               arap_volume=volume_deviation(arap_frames[half], src, tgt, faces), shells={})
+    by_weight = {}
+    for K, cg, w in configs:
+        if w not in by_weight:
+            by_weight[w] = build(src, tgt, faces, refine="shells", bending_weight=w)
+        morph = by_weight[w]
+        morph._refiner.iterations = K or shells.ITERATIONS
+        morph._refiner.cg_iterations = cg or shells.CG_ITERATIONS
+        frames = morph.batch(times)
+        out["shells"][K, cg, w] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
+                                       volume=volume_deviation(frames[half], src, tgt, faces))
+    return out
+
+
+def targets_met(r, key):
+    """The issue's targets for one pair and config: dict name -> (met, worst ratio over t)."""
+    s = r["shells"][key]["frames"]
+    mean = max(a["edge"].mean / b["edge"].mean for a, b in zip(s, r["arap"]))
+    p99 = max(a["edge"].p99 / b["edge"].p99 for a, b in zip(s, r["arap"]))
+    worst_max = max(a["edge"].max / b["edge"].max for a, b in zip(s, r["linear"]))
+    dihedral = max(a["dihedral"] / b["dihedral"] for a, b in zip(s, r["arap"]))
+    out = {"mean <= 0.5x ARAP": (mean <= 0.5, mean), "p99 <= 0.5x ARAP": (p99 <= 0.5, p99),
+           "max <= linear": (worst_max <= 1.0, worst_max), "dihedral <= ARAP": (dihedral <= 1.0, dihedral)}
+    va, vs = r["arap_volume"], r["shells"][key]["volume"]
+    if va is not None and vs is not None:
+        out["volume within ARAP's"] = (vs <= va, vs / va if va > 0 else float("inf"))
+    return out
+
+
+def _cell(s):
+    return f"{s.mean:.4f} / {s.p99:.3f} / {s.max:.2f}"
+
+
+def quality_table(results, key):
+    lines = ["| pair | t | linear | ARAP default | shells | dihedral ARAP / shells (rad) |",
+             "|---|---:|---|---|---|---|"]
+    for name, r in results:
+        for i, t in enumerate(TIMES):
+            s = r["shells"][key]["frames"][i]
+            lines.append(f"| {name}{' (held out)' if name in HELD_OUT else ''} | {t:g} | "
+                         f"{_cell(r['linear'][i]['edge'])} | {_cell(r['arap'][i]['edge'])} | {_cell(s['edge'])} | "
+                         f"{r['arap'][i]['dihedral']:.4f} / {s['dihedral']:.4f} |")
+    return "\n".join(lines)
+
+
+def targets_table(results, key):
+    names = list(targets_met(results[0][1], key))
+    lines = ["| pair | " + " | ".join(names) + " | volume deviation at 0.5, ARAP / shells |",
+             "|---|" + "---|" * (len(names) + 1)]
+    for name, r in results:
+        met = targets_met(r, key)
+        cells = [f"{'met' if met[n][0] else 'MISSED'} ({met[n][1]:.2f})" if n in met else "-" for n in names]
+        va, vs = r["arap_volume"], r["shells"][key]["volume"]
+        vol = "-" if va is None or vs is None else f"{100 * va:.2f} % / {100 * vs:.2f} %"
+        lines.append(f"| {name}{' (held out)' if name in HELD_OUT else ''} | " + " | ".join(cells) + f" | {vol} |")
+    return "\n".join(lines)
+
+
+def sweep_table(results, configs):
+    """Per config, over the tuning pairs (not held out): the mean over pairs of the
+    worst-over-t ratios, and how many pairs meet each target."""
+    lines = ["| K | CG | w | solves | mean / ARAP | p99 / ARAP | max / linear | dihedral / ARAP "
+             "| pairs meeting mean, p99, max, dihedral |", "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    tuning = [(n, r) for n, r in results if n not in HELD_OUT]
+    for key in configs:
+        mets = [targets_met(r, key) for _, r in tuning]
+        names = ["mean <= 0.5x ARAP", "p99 <= 0.5x ARAP", "max <= linear", "dihedral <= ARAP"]
+        ratios = [np.mean([m[n][1] for m in mets]) for n in names]
+        counts = ", ".join(str(sum(m[n][0] for m in mets)) for n in names)
+        K, cg, w = key
+        lines.append(f"| {K} | {cg} | {w:g} | {K * cg} | " + " | ".join(f"{v:.2f}" for v in ratios)
+                     + f" | {counts} of {len(tuning)} |")
+    return "\n".join(lines)
+
+
+def cost_table(cases, repeats=5):
+    """ms per frame at t = 0.37, ARAP and shells, medians of interleaved runs."""
+    lines = ["| mesh | vertices | ARAP frame | shells frame | ratio | shells setup (extra) |",
+             "|---|---:|---:|---:|---:|---:|"]
+    for name, load in cases:
+        src, tgt, faces = load()
+        arap = build(src, tgt, faces)
+        refined = build(src, tgt, faces, refine="shells")
+        out = np.empty_like(src)
+        arap(0.37, out=out)
+        refined(0.37, out=out)
+        a, s = [], []
+        for _ in range(repeats):
+            a.append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
+            s.append(median_seconds(lambda: refined(0.37, out=out), 1, arap.device))
+        a, s = float(np.median(a)), float(np.median(s))
+        lines.append(f"| {name} | {src.shape[0]} | {1e3 * a:.1f} ms | {1e3 * s:.1f} ms | {s / a:.1f}x "
+                     f"| {refined.setup_times['refine_setup']:.2f} s |")
+        print(lines[-1], flush=True)
+    return "\n".join(lines)
+
+
+def cost_cases(meshes=SHARED):
+    def face():
+        src, faces = wm.load_mesh(f"{meshes}/face-poses-2.obj")
+        tgt, _ = wm.load_mesh(f"{meshes}/face-poses-3.obj")
+        return src, tgt, faces
+
+    def bar(n):
+        v, f = shapes.bar_with_faces(n)
+        return v, shapes.bend(v, 0.8 * np.pi), f
+
+    return [("face 2 -> 3", face), ("bar 100k faces, bent", lambda: bar(100_000)),
+            ("bar 200k faces, bent", lambda: bar(200_000))]
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    parser.add_argument("--sweep", action="store_true", help="tune: a grid of K, CG iterations and w")
+    parser.add_argument("--quick", action="store_true", help="five pairs only")
+    parser.add_argument("--no-cost", action="store_true", help="skip the timing")
+    parser.add_argument("--out", help="also write the report (markdown) here")
+    parser.add_argument("--meshes", default=str(SHARED))
+    args = parser.parse_args()
+    default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT)
+    configs = [default]
+    if args.sweep:
+        configs = [(K, cg, w) for w in (0.03, 0.1, 0.3) for K, cg in ((1, 4), (2, 2), (2, 3), (3, 2), (2, 4),
+                                                                        (3, 3), (4, 2), (4, 4))]
+        if default not in configs:
+            configs.append(default)
+    results = []
+    for name, load in pairs(args.meshes, args.quick):
+        start = time.perf_counter()
+        src, tgt, faces = load()
+        results.append((name, evaluate(src, tgt, faces, configs=configs)))
+        print(f"{name}: {time.perf_counter() - start:.1f} s", flush=True)
+    parts = []
+    if args.sweep:
+        parts.append("## Sweep (tuning pairs only)\n\n" + sweep_table(results, configs))
+    parts.append(f"## Quality at the defaults K = {default[0]}, CG = {default[1]}, w = {default[2]:g}\n\n"
+                 "Each cell: mean / p99 / max of the per-edge error.\n\n" + quality_table(results, default))
+    parts.append("## The issue's targets (worst ratio over t = 0.25, 0.5, 0.75 in brackets)\n\n"
+                 + targets_table(results, default))
+    if not args.no_cost:
+        parts.append("## Cost of a frame (CPU)\n\n" + cost_table(cost_cases(args.meshes)))
+    text = "\n\n".join(parts)
+    print(text)
+    if args.out:
+        header = (f"# Shell-space refinement: quality and cost\n\n`python bench/shells_quality.py "
+                  f"{'--sweep ' if args.sweep else ''}--out ...` on {platform.processor() or platform.machine()} "
+                  f"({os.cpu_count()} cores, shared with other jobs: timings are noisy), Warp {wp.config.version}, "
+                  f"CPU device. Held out from tuning: {', '.join(HELD_OUT)}.\n\n")
+        pathlib.Path(args.out).write_text(header + text + "\n")
+
+
+if __name__ == "__main__":
+    main()
