@@ -104,6 +104,17 @@ def test_usd_time_samples(meshes, tmp_path, capsys):
     np.testing.assert_allclose(points, meshes["W"], atol=1e-5)
 
 
+def test_usd_without_usd_core_is_one_line(meshes, tmp_path, capsys, monkeypatch):
+    import sys
+
+    monkeypatch.setitem(sys.modules, "pxr", None)  # what an install without usd-core sees: ImportError
+    path = tmp_path / "anim.usd"
+    code, out, err = _run(capsys, "morph", meshes["src"], meshes["tgt"], "--out", path, "--frames", 2,
+                          "--method", "linear")
+    _assert_error(code, err, "usd-core", 'pip install "warpmorph[usd]"')
+    assert not path.exists() and os.listdir(tmp_path) == []
+
+
 def test_existing_file_needs_force(meshes, tmp_path, capsys):
     path = tmp_path / "anim.npz"
     path.write_bytes(b"an older file")

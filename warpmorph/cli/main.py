@@ -71,7 +71,7 @@ def _run(args):
         if isinstance(exc, StdoutClosed):
             stdout_to_devnull()
             return EXIT_PIPE_CLOSED
-        if isinstance(exc, (MeshError, ValueError, OSError)):
+        if isinstance(exc, (MeshError, ValueError, OSError, ImportError)):  # ImportError: an optional extra missing
             if debug:
                 traceback.print_exc()
             print(f"warpmorph: error: {_one_line(exc)}", file=sys.stderr, flush=True)
