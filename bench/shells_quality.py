@@ -40,12 +40,14 @@ from warpmorph.runtime import median_seconds
 ROOT = pathlib.Path(__file__).resolve().parent.parent
 SHARED = pathlib.Path(os.environ.get("WARPMORPH_SHARED_MESHES", ROOT.parent / "shared" / "meshes"))
 TIMES = (0.25, 0.5, 0.75)
+#: Mean dihedral errors are compared as (shells + this) / (ARAP + this), radians.
+DIHEDRAL_FLOOR = 1e-4
 FACE_POSES = (1, 2, 3, 6, 9)
 HELD_OUT = tuple(f"face {a} -> {b}" for a, b in itertools.combinations(FACE_POSES, 2) if 9 in (a, b)) + (
     "horse poses-1 -> poses-3 mirrored",)
 
 
-def pairs(meshes=SHARED, quick=False):
+def pairs(meshes=SHARED, quick=False, tuning=False):
     """(name, loader) of every pair; a loader gives (source, target, faces)."""
     out = []
     for a, b in itertools.combinations(FACE_POSES, 2):
@@ -76,6 +78,10 @@ def pairs(meshes=SHARED, quick=False):
         keep = {"face 2 -> 3", "face 2 -> 9", "horse poses-1 -> poses-3", "horse poses-1 -> poses-3 mirrored",
                 "bar 10k faces bent 0.8 pi"}
         out = [p for p in out if p[0] in keep]
+    if tuning:
+        keep = {"face 1 -> 2", "face 2 -> 3", "face 3 -> 6", "horse poses-1 -> poses-3",
+                "horse gallop-0001 -> gallop-0012", "bar 10k faces bent 0.8 pi", "bar 10k faces twisted 0.75 pi"}
+        out = [p for p in out if p[0] in keep]
     return out
 
 
@@ -105,8 +111,8 @@ def frame_numbers(frames, src, tgt, faces, targets, times):
                  dihedral=dihedral_error(fr, targets, t)) for fr, t in zip(frames, times)]
 
 
-def evaluate(src, tgt, faces, times=TIMES, configs=((None, None, None),)):
-    """Numbers of linear, ARAP and one shells morph per (K, cg, w) of ``configs``."""
+def evaluate(src, tgt, faces, times=TIMES, configs=()):
+    """Numbers of linear, ARAP and one shells morph per (K, cg, w, edge floor) of ``configs``."""
     times = np.asarray(times, dtype=np.float64)
     targets = ShellTargets(src, tgt, faces)
     linear = [(1 - t) * src + t * tgt for t in times]
@@ -117,14 +123,14 @@ def evaluate(src, tgt, faces, times=TIMES, configs=((None, None, None),)):
                arap=frame_numbers(arap_frames, src, tgt, faces, targets, times),
                arap_volume=volume_deviation(arap_frames[half], src, tgt, faces), shells={})
     by_weight = {}
-    for K, cg, w in configs:
+    for K, cg, w, floor in configs:
         if w not in by_weight:
             by_weight[w] = build(src, tgt, faces, refine="shells", bending_weight=w)
         morph = by_weight[w]
-        morph._refiner.iterations = K or shells.ITERATIONS
-        morph._refiner.cg_iterations = cg or shells.CG_ITERATIONS
+        morph._refiner.iterations, morph._refiner.cg_iterations = K, cg
+        morph._refiner.set_edge_floor(floor)
         frames = morph.batch(times)
-        out["shells"][K, cg, w] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
+        out["shells"][K, cg, w, floor] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
                                        volume=volume_deviation(frames[half], src, tgt, faces))
     return out
 
@@ -135,7 +141,8 @@ def targets_met(r, key):
     mean = max(a["edge"].mean / b["edge"].mean for a, b in zip(s, r["arap"]))
     p99 = max(a["edge"].p99 / b["edge"].p99 for a, b in zip(s, r["arap"]))
     worst_max = max(a["edge"].max / b["edge"].max for a, b in zip(s, r["linear"]))
-    dihedral = max(a["dihedral"] / b["dihedral"] for a, b in zip(s, r["arap"]))
+    # the bars bend without error under ARAP: a ratio of two numbers near 0 says nothing
+    dihedral = max((a["dihedral"] + DIHEDRAL_FLOOR) / (b["dihedral"] + DIHEDRAL_FLOOR) for a, b in zip(s, r["arap"]))
     out = {"mean <= 0.5x ARAP": (mean <= 0.5, mean), "p99 <= 0.5x ARAP": (p99 <= 0.5, p99),
            "max <= linear": (worst_max <= 1.0, worst_max), "dihedral <= ARAP": (dihedral <= 1.0, dihedral)}
     va, vs = r["arap_volume"], r["shells"][key]["volume"]
@@ -176,16 +183,16 @@ def targets_table(results, key):
 def sweep_table(results, configs):
     """Per config, over the tuning pairs (not held out): the mean over pairs of the
     worst-over-t ratios, and how many pairs meet each target."""
-    lines = ["| K | CG | w | solves | mean / ARAP | p99 / ARAP | max / linear | dihedral / ARAP "
-             "| pairs meeting mean, p99, max, dihedral |", "|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    lines = ["| K | CG | w | edge floor | solves | mean / ARAP | p99 / ARAP | max / linear | dihedral / ARAP "
+             "| pairs meeting mean, p99, max, dihedral |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     tuning = [(n, r) for n, r in results if n not in HELD_OUT]
     for key in configs:
         mets = [targets_met(r, key) for _, r in tuning]
         names = ["mean <= 0.5x ARAP", "p99 <= 0.5x ARAP", "max <= linear", "dihedral <= ARAP"]
         ratios = [np.mean([m[n][1] for m in mets]) for n in names]
         counts = ", ".join(str(sum(m[n][0] for m in mets)) for n in names)
-        K, cg, w = key
-        lines.append(f"| {K} | {cg} | {w:g} | {K * cg} | " + " | ".join(f"{v:.2f}" for v in ratios)
+        K, cg, w, floor = key
+        lines.append(f"| {K} | {cg} | {w:g} | {floor:g} | {K * cg} | " + " | ".join(f"{v:.2f}" for v in ratios)
                      + f" | {counts} of {len(tuning)} |")
     return "\n".join(lines)
 
@@ -230,19 +237,20 @@ def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", action="store_true", help="tune: a grid of K, CG iterations and w")
     parser.add_argument("--quick", action="store_true", help="five pairs only")
+    parser.add_argument("--tuning", action="store_true", help="the seven tuning pairs only (with --sweep)")
     parser.add_argument("--no-cost", action="store_true", help="skip the timing")
     parser.add_argument("--out", help="also write the report (markdown) here")
     parser.add_argument("--meshes", default=str(SHARED))
     args = parser.parse_args()
-    default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT)
+    default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT, shells.EDGE_FLOOR)
     configs = [default]
     if args.sweep:
-        configs = [(K, cg, w) for w in (0.03, 0.1, 0.3) for K, cg in ((1, 4), (2, 2), (2, 3), (3, 2), (2, 4),
-                                                                        (3, 3), (4, 2), (4, 4))]
+        configs = [(K, cg, w, floor) for w in (0.03, 0.1) for floor in (0.1, 0.3, 1.0)
+                   for K, cg in ((2, 2), (3, 2), (2, 3), (3, 3), (4, 2), (4, 4))]
         if default not in configs:
             configs.append(default)
     results = []
-    for name, load in pairs(args.meshes, args.quick):
+    for name, load in pairs(args.meshes, args.quick, args.tuning):
         start = time.perf_counter()
         src, tgt, faces = load()
         results.append((name, evaluate(src, tgt, faces, configs=configs)))
@@ -250,7 +258,8 @@ def main():
     parts = []
     if args.sweep:
         parts.append("## Sweep (tuning pairs only)\n\n" + sweep_table(results, configs))
-    parts.append(f"## Quality at the defaults K = {default[0]}, CG = {default[1]}, w = {default[2]:g}\n\n"
+    parts.append(f"## Quality at the defaults K = {default[0]}, CG = {default[1]}, w = {default[2]:g}, "
+                 f"edge floor {default[3]:g}\n\n"
                  "Each cell: mean / p99 / max of the per-edge error.\n\n" + quality_table(results, default))
     parts.append("## The issue's targets (worst ratio over t = 0.25, 0.5, 0.75 in brackets)\n\n"
                  + targets_table(results, default))

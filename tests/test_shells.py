@@ -41,7 +41,7 @@ def reference_frame(plain, refined, t, iterations=ITERATIONS):
     offset, scale = refined._offset, refined._scale
     source = (refined.source - offset) / scale
     target = (refined.target - offset) / scale
-    targets = ShellTargets(source, target, refined.faces, refined.face_weight)
+    targets = ShellTargets(source, target, refined.faces, refined.face_weight, r.edge_floor)
     free = np.flatnonzero(r._vertex_free.numpy() >= 0)
     H = sp.csr_matrix((r._h_values.numpy(), r._h_columns.numpy(), r._h_offsets.numpy()), shape=(free.size,) * 2)
     factor = splu(H.tocsc())

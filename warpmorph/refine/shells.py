@@ -42,6 +42,8 @@ from .targets import ShellTargets
 ITERATIONS = 4
 CG_ITERATIONS = 4
 BENDING_WEIGHT = 0.1
+#: An edge's weight: the least ``ARAPMorph.face_weight`` of its faces, but at least this.
+EDGE_FLOOR = 0.1
 #: The first ``mu``, relative to the ratio of the traces of J^T J and H at the source.
 DAMPING = 0.1
 
@@ -123,13 +125,14 @@ class ShellRefiner:
     """
 
     def __init__(self, source_n, target_n, source, target, scale, offset, faces, face_weight, free_block, free,
-                 solver, iterations, cg_iterations, bending_weight, damping, device):
+                 solver, iterations, cg_iterations, bending_weight, damping, device, edge_floor=None):
         self.iterations, self.cg_iterations = int(iterations), int(cg_iterations)
         self.bending_weight = float(bending_weight)
         self.solver, self.device = solver, device
         self._source, self._target, self._scale, self._offset = source, target, float(scale), offset
         n = source_n.shape[0]
-        self.targets = targets = ShellTargets(source_n, target_n, faces, face_weight)
+        self.edge_floor = EDGE_FLOOR if edge_floor is None else float(edge_floor)
+        self.targets = targets = ShellTargets(source_n, target_n, faces, face_weight, self.edge_floor)
         d = device
         # the CG vectors are kept over the free vertices in vertex order (a mesh's
         # neighbours are near each other there, unlike in the solver's fill-reducing
@@ -174,6 +177,13 @@ class ShellRefiner:
         #: loops; False runs the per-thread kernels of CUDA instead (for tests).
         self.native = device.is_cpu
         self._local = threading.local()
+
+    def set_edge_floor(self, floor):
+        """Recompute the edge weights with another floor (for experiments,
+        ``bench/shells_quality.py --sweep``; not while other threads refine)."""
+        self.edge_floor = float(floor)
+        self.targets.edge_weight = np.maximum(self.targets.edge_face_weight, self.edge_floor)
+        self._edge_sqrt_weight.assign(np.sqrt(self.targets.edge_weight))
 
     def prepare(self, k):
         """Make this thread's buffers for ``k`` frames now (before a CUDA graph

@@ -48,19 +48,23 @@ class ShellTargets:
     ----------
     source, target : (n, 3) float64
     faces : (f, 3) int
-    face_weight : (f,) float64 or None (all 1): an edge's and a hinge's
-        weight is the least of its faces' (ARAPMorph.face_weight gives folded
-        and thin faces less)
+    face_weight : (f,) float64 or None (all 1): a hinge's weight is the
+        least of its two faces' (ARAPMorph.face_weight gives folded and thin
+        faces less: the dihedral angle across a fold is a coin toss)
+    edge_floor : float in [0, 1], an edge's weight is the least of its faces'
+        but at least this (an edge's length stays meaningful on a folded face;
+        with weight near 0 it stretches freely)
 
     Attributes
     ----------
     edges : (e, 2) int64; hinge : (h, 4) int64 (see :func:`hinges`)
     l0, l1 : (e,) float64 edge lengths of source and target
     theta0, theta1 : (h,) float64, radians; ``theta1`` within pi of ``theta0``
-    edge_weight : (e,) float64; hinge_weight : (h,) float64
+    edge_face_weight : (e,) float64, the least face weight of each edge
+    edge_weight : (e,) float64, that with the floor; hinge_weight : (h,) float64
     """
 
-    def __init__(self, source, target, faces, face_weight=None):
+    def __init__(self, source, target, faces, face_weight=None, edge_floor=0.0):
         faces = np.asarray(faces, dtype=np.int64)
         face_weight = np.ones(faces.shape[0]) if face_weight is None else np.asarray(face_weight, np.float64)
         self.edges = unique_edges(faces)
@@ -72,8 +76,9 @@ class ShellTargets:
         key = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1)
         slot = np.searchsorted(self.edges[:, 0] * (faces.max() + 1) + self.edges[:, 1],
                                key[:, 0] * (faces.max() + 1) + key[:, 1])
-        self.edge_weight = np.full(self.edges.shape[0], np.inf)
-        np.minimum.at(self.edge_weight, slot, np.repeat(face_weight, 3))
+        self.edge_face_weight = np.full(self.edges.shape[0], np.inf)
+        np.minimum.at(self.edge_face_weight, slot, np.repeat(face_weight, 3))
+        self.edge_weight = np.maximum(self.edge_face_weight, edge_floor)
         self.hinge_weight = face_weight[hinge_faces].min(axis=1)
 
     def at(self, t):
