@@ -198,22 +198,29 @@ def sweep_table(results, configs):
 
 
 def cost_table(cases, repeats=5):
-    """ms per frame at t = 0.37, ARAP and shells, medians of interleaved runs."""
-    lines = ["| mesh | vertices | ARAP frame | shells frame | ratio | shells setup (extra) |",
-             "|---|---:|---:|---:|---:|---:|"]
+    """ms per frame at t = 0.37 (and per frame of a batch of 16 times in (0, 1)),
+    ARAP and shells, medians of interleaved runs."""
+    lines = ["| mesh | vertices | ARAP frame | shells frame | ratio | batch(16) per frame: ARAP / shells | ratio "
+             "| shells set-up (extra) |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+    times = np.linspace(0.05, 0.95, 16)
     for name, load in cases:
         src, tgt, faces = load()
         arap = build(src, tgt, faces)
         refined = build(src, tgt, faces, refine="shells")
         out = np.empty_like(src)
-        arap(0.37, out=out)
-        refined(0.37, out=out)
-        a, s = [], []
+        many = np.empty((times.size,) + src.shape)
+        for morph in (arap, refined):
+            morph(0.37, out=out)
+            morph.batch(times, out=many)
+        a, s, ab, sb = [], [], [], []
         for _ in range(repeats):
             a.append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
             s.append(median_seconds(lambda: refined(0.37, out=out), 1, arap.device))
-        a, s = float(np.median(a)), float(np.median(s))
+            ab.append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device) / times.size)
+            sb.append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device) / times.size)
+        a, s, ab, sb = (float(np.median(v)) for v in (a, s, ab, sb))
         lines.append(f"| {name} | {src.shape[0]} | {1e3 * a:.1f} ms | {1e3 * s:.1f} ms | {s / a:.1f}x "
+                     f"| {1e3 * ab:.1f} / {1e3 * sb:.1f} ms | {sb / ab:.1f}x "
                      f"| {refined.setup_times['refine_setup']:.2f} s |")
         print(lines[-1], flush=True)
     return "\n".join(lines)

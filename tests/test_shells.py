@@ -3,6 +3,7 @@ against the independent numpy reference (``warpmorph.refine.reference``),
 whose Jacobians are checked against finite differences; exact ends,
 determinism, threads, pickling, bad options."""
 
+import pathlib
 import pickle
 from concurrent.futures import ThreadPoolExecutor
 
@@ -201,3 +202,16 @@ def test_mesh_errors_still_come_first():
     bad[2] = np.nan
     with pytest.raises(MeshError, match="vertex 2"):
         ARAPMorph(bad, vertices, faces, device="cpu", refine="shells")
+
+
+@pytest.mark.slow
+@pytest.mark.parametrize("arch", [80, 90])
+def test_kernels_compile_for_cuda(tmp_path, arch):
+    import warp as wp
+
+    from warpmorph.kernels import shells as kernels
+
+    if not wp.is_cuda_available() and not getattr(wp.context.runtime.core, "wp_cuda_compile_program", None):
+        pytest.skip("this Warp build has no NVRTC")
+    paths = wp.compile_aot_module(kernels, arch=arch, module_dir=str(tmp_path))
+    assert paths and all(pathlib.Path(p).exists() for p in paths)

@@ -1,18 +1,20 @@
 """Shell-space refinement of ARAP frames (``ARAPMorph(refine="shells")``).
 
-Each frame of the ARAP morph is the start of ``iterations`` Levenberg-Marquardt
-steps on
+Each frame of the ARAP morph, for 0 < t < 1, is the start of ``iterations``
+Levenberg-Marquardt steps on
 
     E(x) = sum_edges w_e ((l_e - L_e(t)) / L_e(t))^2 + w_b sum_hinges w_h wrap(theta_h - Theta_h(t))^2
 
 with ``L(t) = (1-t) l0 + t l1`` the blended edge lengths and
 ``Theta(t) = (1-t) theta0 + t theta1`` the blended dihedral angles (theta1 the
 target's angle moved by 2 pi k to within pi of the source's, so no hinge
-winds the long way round). ``w_e`` and ``w_h`` are the least
-``ARAPMorph.face_weight`` of the faces of the edge or hinge: folded and thin
-faces, which the robust path already distrusts, pull less here too (without
-that, on face poses 2 -> 3 the hinges of the 399 folded faces are 80 % of the
-energy and the steps barely move the rest; ``bench/shells_quality.py``).
+winds the long way round). ``w_h`` is the least ``ARAPMorph.face_weight`` of
+the hinge's two faces: folded and thin faces, which the robust path already
+distrusts, bend freely (without that, on face poses 2 -> 3 the hinges of the
+399 folded faces are 80 % of the energy and the steps barely move the
+rest). ``w_e`` is the least weight of the edge's faces but at least
+``EDGE_FLOOR``: at weight 1 the folded regions' edges still dominate, near 0
+they stretch freely (to 3.5x on face poses 2 -> 3); ``bench/shells_quality.py``.
 
 A step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with a
 fixed number of conjugate-gradient iterations preconditioned by the ARAP
@@ -21,11 +23,17 @@ CG iteration, no factorisation per frame). ``H`` acts on each coordinate
 alone; the Gauss-Newton matrix couples them, so ``H`` preconditions each
 coordinate block of it. A step that lowers the energy is taken and halves
 ``mu``; one that does not is dropped and multiplies ``mu`` by 4, per frame,
-on the device (no host round trip, so on CUDA the whole refinement is part
-of the frame's graph).
+on the device (no host round trip, no data-dependent launch count).
+
+On the CPU the residuals and the products run as single-thread native loops
+(``kernels/shells.py``); on CUDA as per-thread kernels and gathers, launched
+inside the frame's CUDA graph (the buffers are made before the capture).
+The CUDA path compiles (``wp.compile_aot_module``, sm_80) and runs on the CPU
+backend in the tests; it has not been run on a GPU.
 
 Anchors and vertices on their linear paths stay where ARAP puts them; t = 0
-and t = 1 return the source and the target exactly.
+and t = 1 return the source and the target exactly; outside [0, 1] (where
+the blended lengths may pass zero) the frame is the ARAP one.
 """
 
 import threading
@@ -364,11 +372,15 @@ def _term_lists(edges, hinge, vertex_row, m):
 
 def _trace_ratio(points, targets, bending_weight, free, free_block):
     """``trace(J^T J) / (3 trace(H))`` over the free vertices at ``points``
-    (t = 0): the scale that makes ``mu`` unitless."""
-    from .reference import jacobian
+    (t = 0, where each edge's gradient has length ``sqrt(w_e) / l0``): the
+    scale that makes ``mu`` unitless."""
+    from .reference import dihedral_gradients
 
-    J = jacobian(points, targets, 0.0, bending_weight)
-    cols = (3 * free[:, None] + np.arange(3)).ravel()
-    jtj = float(J[:, cols].multiply(J[:, cols]).sum())
+    is_free = np.zeros(points.shape[0], dtype=bool)
+    is_free[free] = True
+    edge = (targets.edge_weight / targets.l0**2 * is_free[targets.edges].sum(axis=1)).sum()
+    grad = dihedral_gradients(points, targets.hinge)
+    hinge = (bending_weight * targets.hinge_weight[:, None] * np.einsum("hsc,hsc->hs", grad, grad)
+             * is_free[targets.hinge]).sum()
     h = 3.0 * float(free_block.diagonal().sum())
-    return jtj / h if h > 0 else 1.0
+    return float(edge + hinge) / h if h > 0 else 1.0
