@@ -10,9 +10,11 @@ from concurrent.futures import ThreadPoolExecutor
 import numpy as np
 import pytest
 import scipy.sparse as sp
+import warp as wp
 from scipy.sparse.linalg import splu
 
 from warpmorph import ARAPMorph, MeshError, shapes
+from warpmorph.kernels import shells as kernels
 from warpmorph.quality import edge_error_stats, edge_length_error
 from warpmorph.refine import reference
 from warpmorph.refine.targets import ShellTargets, dihedral_angles, hinges, wrap
@@ -207,11 +209,10 @@ def test_mesh_errors_still_come_first():
 @pytest.mark.slow
 @pytest.mark.parametrize("arch", [80, 90])
 def test_kernels_compile_for_cuda(tmp_path, arch):
-    import warp as wp
-
-    from warpmorph.kernels import shells as kernels
-
-    if not wp.is_cuda_available() and not getattr(wp.context.runtime.core, "wp_cuda_compile_program", None):
-        pytest.skip("this Warp build has no NVRTC")
-    paths = wp.compile_aot_module(kernels, arch=arch, module_dir=str(tmp_path))
+    try:
+        paths = wp.compile_aot_module(kernels, arch=arch, module_dir=str(tmp_path))
+    except RuntimeError as exc:
+        if "nvrtc" in str(exc).lower() and "not" in str(exc).lower():  # a Warp build without NVRTC
+            pytest.skip(str(exc))
+        raise
     assert paths and all(pathlib.Path(p).exists() for p in paths)
