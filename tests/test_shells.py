@@ -12,9 +12,9 @@ import pytest
 import scipy.sparse as sp
 import warp as wp
 from scipy.sparse.linalg import splu
+from warpmorph.kernels import shells as kernels
 
 from warpmorph import ARAPMorph, MeshError, shapes
-from warpmorph.kernels import shells as kernels
 from warpmorph.quality import edge_error_stats, edge_length_error
 from warpmorph.refine import reference
 from warpmorph.refine.targets import ShellTargets, dihedral_angles, hinges, wrap
