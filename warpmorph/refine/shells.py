@@ -47,8 +47,8 @@ from ..kernels import shells as kernels
 from .targets import ShellTargets
 
 #: Measured defaults (bench/results/shells_quality.md).
-ITERATIONS = 4
-CG_ITERATIONS = 4
+ITERATIONS = 3
+CG_ITERATIONS = 3
 BENDING_WEIGHT = 0.1
 #: An edge's weight: the least ``ARAPMorph.face_weight`` of its faces, but at least this.
 EDGE_FLOOR = 0.1
