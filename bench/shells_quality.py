@@ -23,6 +23,7 @@ import itertools
 import os
 import pathlib
 import platform
+import sys
 import time
 import warnings
 
@@ -276,7 +277,7 @@ def main():
     print(text)
     if args.out:
         header = (f"# Shell-space refinement: quality and cost\n\n`python bench/shells_quality.py "
-                  f"{'--sweep ' if args.sweep else ''}--out ...` on {platform.processor() or platform.machine()} "
+                  f"{' '.join(sys.argv[1:])}` on {platform.processor() or platform.machine()} "
                   f"({os.cpu_count()} cores, shared with other jobs: timings are noisy), Warp {wp.config.version}, "
                   f"CPU device. Held out from tuning: {', '.join(HELD_OUT)}.\n\n")
         pathlib.Path(args.out).write_text(header + text + "\n")

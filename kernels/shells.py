@@ -458,48 +458,61 @@ _GAUSS_NEWTON_PRODUCT = r"""
     const double* __restrict__ val = values.data;
     const double* __restrict__ pp = (const double*)p.data;
     double* __restrict__ o = (double*)out.data;
-    const double zero[3] = {0.0, 0.0, 0.0};
     for (long long e = 0; e < 3LL * m * k; ++e) o[e] = 0.0;
-    // p at vertex v in frame f (zero for a fixed vertex)
-    auto pv = [&](int v, int f) { return vr[v] < 0 ? zero : pp + 3 * ((long long)vr[v] * k + f); };
-    // out at vertex v in frame f += c g
-    auto add = [&](int v, int f, double c, const double* g) {
-        if (vr[v] < 0) return;
-        double* dst = o + 3 * ((long long)vr[v] * k + f);
-        dst[0] += c * g[0];
-        dst[1] += c * g[1];
-        dst[2] += c * g[2];
-    };
+    // v = g . p (or the given value), then out += c g, at the term's free vertices (row r >= 0)
     for (long long i = 0; i < n_edges; ++i) {
-        const int a = ev[2 * i], b = ev[2 * i + 1];
+        const int ra = vr[ev[2 * i]], rb = vr[ev[2 * i + 1]];
         for (int f = 0; f < k; ++f) {
             const double* g = eg + 3 * (i * k + f);
             double v;
             if (use_p) {
-                const double* pa = pv(a, f);
-                const double* pb = pv(b, f);
-                v = g[0] * (pb[0] - pa[0]) + g[1] * (pb[1] - pa[1]) + g[2] * (pb[2] - pa[2]);
+                double d0 = 0.0, d1 = 0.0, d2 = 0.0;
+                if (rb >= 0) {
+                    const double* pb = pp + 3 * ((long long)rb * k + f);
+                    d0 = pb[0]; d1 = pb[1]; d2 = pb[2];
+                }
+                if (ra >= 0) {
+                    const double* pa = pp + 3 * ((long long)ra * k + f);
+                    d0 -= pa[0]; d1 -= pa[1]; d2 -= pa[2];
+                }
+                v = g[0] * d0 + g[1] * d1 + g[2] * d2;
             } else {
                 v = val[i * k + f];
             }
-            add(a, f, -sign * v, g);
-            add(b, f, sign * v, g);
+            const double c = sign * v;
+            if (ra >= 0) {
+                double* dst = o + 3 * ((long long)ra * k + f);
+                dst[0] -= c * g[0]; dst[1] -= c * g[1]; dst[2] -= c * g[2];
+            }
+            if (rb >= 0) {
+                double* dst = o + 3 * ((long long)rb * k + f);
+                dst[0] += c * g[0]; dst[1] += c * g[1]; dst[2] += c * g[2];
+            }
         }
     }
     for (long long j = 0; j < n_hinges; ++j) {
+        int r[4];
+        for (int s = 0; s < 4; ++s) r[s] = vr[hv[4 * j + s]];
         for (int f = 0; f < k; ++f) {
             const double* g = hg + 3 * (4 * j * k + f);
             double v = 0.0;
             if (use_p) {
                 for (int s = 0; s < 4; ++s) {
-                    const double* ps = pv(hv[4 * j + s], f);
+                    if (r[s] < 0) continue;
+                    const double* ps = pp + 3 * ((long long)r[s] * k + f);
                     const double* gs = g + 3 * s * k;
                     v += gs[0] * ps[0] + gs[1] * ps[1] + gs[2] * ps[2];
                 }
             } else {
                 v = val[(n_edges + j) * k + f];
             }
-            for (int s = 0; s < 4; ++s) add(hv[4 * j + s], f, sign * v, g + 3 * s * k);
+            const double c = sign * v;
+            for (int s = 0; s < 4; ++s) {
+                if (r[s] < 0) continue;
+                const double* gs = g + 3 * s * k;
+                double* dst = o + 3 * ((long long)r[s] * k + f);
+                dst[0] += c * gs[0]; dst[1] += c * gs[1]; dst[2] += c * gs[2];
+            }
         }
     }
     if (damping.shape[0] > 0) {
