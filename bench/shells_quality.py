@@ -198,11 +198,13 @@ def sweep_table(results, configs):
     return "\n".join(lines)
 
 
-def cost_table(cases, repeats=5):
-    """ms per frame at t = 0.37 (and per frame of a batch of 16 times in (0, 1)),
-    ARAP and shells, medians of interleaved runs."""
-    lines = ["| mesh | vertices | ARAP frame | shells frame | ratio | batch(16) per frame: ARAP / shells | ratio "
-             "| shells set-up (extra) |", "|---|---:|---:|---:|---:|---:|---:|---:|"]
+def cost_table(cases, repeats=5, iterations=(1, 2, 3)):
+    """ms per frame at t = 0.37: ARAP, and shells at each ``refine_iterations``
+    (the default CG count); and per frame of a batch of 16 times in (0, 1) at
+    the defaults. Medians of interleaved runs, one process."""
+    lines = ["| mesh | vertices | ARAP frame | " + " | ".join(f"shells K = {k}" for k in iterations)
+             + " | batch(16) per frame: ARAP / shells | shells set-up (extra) |",
+             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|"]
     times = np.linspace(0.05, 0.95, 16)
     for name, load in cases:
         src, tgt, faces = load()
@@ -213,15 +215,22 @@ def cost_table(cases, repeats=5):
         for morph in (arap, refined):
             morph(0.37, out=out)
             morph.batch(times, out=many)
-        a, s, ab, sb = [], [], [], []
+        single = {k: [] for k in ("arap",) + tuple(iterations)}
+        batch = {"arap": [], "shells": []}
         for _ in range(repeats):
-            a.append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
-            s.append(median_seconds(lambda: refined(0.37, out=out), 1, arap.device))
-            ab.append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device) / times.size)
-            sb.append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device) / times.size)
-        a, s, ab, sb = (float(np.median(v)) for v in (a, s, ab, sb))
-        lines.append(f"| {name} | {src.shape[0]} | {1e3 * a:.1f} ms | {1e3 * s:.1f} ms | {s / a:.1f}x "
-                     f"| {1e3 * ab:.1f} / {1e3 * sb:.1f} ms | {sb / ab:.1f}x "
+            single["arap"].append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
+            for k in iterations:
+                refined._refiner.iterations = k
+                single[k].append(median_seconds(lambda: refined(0.37, out=out), 1, arap.device))
+            refined._refiner.iterations = shells.ITERATIONS
+            batch["arap"].append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device) / times.size)
+            batch["shells"].append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device) / times.size)
+        a = float(np.median(single["arap"]))
+        ab, sb = (float(np.median(batch[k])) for k in ("arap", "shells"))
+        cells = [f"{1e3 * float(np.median(single[k])):.0f} ms ({float(np.median(single[k])) / a:.1f}x)"
+                 for k in iterations]
+        lines.append(f"| {name} | {src.shape[0]} | {1e3 * a:.1f} ms | " + " | ".join(cells)
+                     + f" | {1e3 * ab:.1f} / {1e3 * sb:.0f} ms ({sb / ab:.0f}x) "
                      f"| {refined.setup_times['refine_setup']:.2f} s |")
         print(lines[-1], flush=True)
     return "\n".join(lines)

@@ -35,22 +35,6 @@ def wrap_angle(a: wp.float64) -> wp.float64:
 
 
 @wp.func
-def edge_residual(x: wp.array2d(dtype=wp.vec3d), frame: int, a: int, b: int, rest: wp.float64,
-                  sqrt_weight: wp.float64) -> wp.float64:
-    d = x[frame, b] - x[frame, a]
-    return sqrt_weight * (wp.length(d) - rest) / rest
-
-
-@wp.func
-def dihedral_angle(x0: wp.vec3d, x1: wp.vec3d, x2: wp.vec3d, x3: wp.vec3d) -> wp.float64:
-    """Signed turning angle at the hinge x0 -> x1 (0 where flat), radians."""
-    e = x1 - x0
-    na = wp.cross(e, x2 - x0)
-    nb = wp.cross(x3 - x0, e)
-    return wp.atan2(wp.dot(wp.cross(na, nb), e) / wp.length(e), wp.dot(na, nb))
-
-
-@wp.func
 def refined(t: wp.float64) -> wp.float64:
     """1 for a time the refinement works on (0 < t < 1), else 0: at the ends the
     poses are exact, outside [0, 1] the blended lengths may pass zero, and
@@ -80,6 +64,7 @@ def edge_terms_kernel(
     l1: wp.array(dtype=wp.float64),  # (e,)
     sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
     edge_term: wp.array2d(dtype=wp.int32),  # (e, 2) place of d r_e / d x_a, d x_b in term_grad_out, -1: fixed
+    keep: wp.array(dtype=wp.int32),  # (k,) 1: the frame's terms are there already, left alone
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (e, k)
     grad_out: wp.array2d(dtype=wp.vec3d),  # (e, k) d r_e / d x_b
@@ -87,6 +72,8 @@ def edge_terms_kernel(
 ):
     """Launched over (e, k)."""
     i, frame = wp.tid()
+    if keep[frame] == 1:
+        return
     t = times[frame]
     rest = rest_length(t, l0[i], l1[i])
     s = sqrt_weight[i]
@@ -116,6 +103,7 @@ def hinge_terms_kernel(
     theta1: wp.array(dtype=wp.float64),  # (h,) within pi of theta0
     sqrt_weight: wp.array(dtype=wp.float64),  # (h,) sqrt(bending weight * hinge weight)
     hinge_term: wp.array(dtype=wp.int32),  # (4 h,) place of d r_h / d x_s in term_grad_out, -1: fixed
+    keep: wp.array(dtype=wp.int32),  # (k,) 1: the frame's terms are there already, left alone
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (h, k)
     grad_out: wp.array2d(dtype=wp.vec3d),  # (4 h, k) d r_h / d x_s at row 4 h + s
@@ -124,6 +112,8 @@ def hinge_terms_kernel(
     """Launched over (h, k). A hinge with a collapsed face or edge gets a
     zero gradient (its residual is still reported)."""
     i, frame = wp.tid()
+    if keep[frame] == 1:
+        return
     v = hinge[i]
     x0 = x[frame, v[0]]
     x1 = x[frame, v[1]]
@@ -159,41 +149,6 @@ def hinge_terms_kernel(
         place = hinge_term[4 * i + slot]
         if place >= 0:
             term_grad_out[place, frame] = grad_out[4 * i + slot, frame]
-
-
-@wp.kernel(enable_backward=False)
-def trial_residuals_kernel(
-    # inputs
-    times: wp.array(dtype=wp.float64),  # (k,)
-    x: wp.array2d(dtype=wp.vec3d),  # (k, n)
-    edges: wp.array(dtype=wp.vec2i),  # (e,)
-    l0: wp.array(dtype=wp.float64),  # (e,)
-    l1: wp.array(dtype=wp.float64),  # (e,)
-    edge_sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
-    hinge: wp.array(dtype=wp.vec4i),  # (h,)
-    theta0: wp.array(dtype=wp.float64),  # (h,)
-    theta1: wp.array(dtype=wp.float64),  # (h,)
-    hinge_sqrt_weight: wp.array(dtype=wp.float64),  # (h,)
-    # outputs
-    residual_out: wp.array2d(dtype=wp.float64),  # (e + h, k) edges first
-):
-    """The residuals alone (no Jacobian), for the energy of a trial step.
-    Launched over (e + h, k)."""
-    i, frame = wp.tid()
-    t = times[frame]
-    n_edges = edges.shape[0]
-    if refined(t) == wp.float64(0.0):
-        residual_out[i, frame] = wp.float64(0.0)
-    elif i < n_edges:
-        residual_out[i, frame] = edge_residual(x, frame, edges[i][0], edges[i][1], rest_length(t, l0[i], l1[i]),
-                                               edge_sqrt_weight[i])
-    else:
-        j = i - n_edges
-        v = hinge[j]
-        theta = wp.float64(0.0)
-        if wp.length(x[frame, v[1]] - x[frame, v[0]]) > wp.float64(0.0):
-            theta = dihedral_angle(x[frame, v[0]], x[frame, v[1]], x[frame, v[2]], x[frame, v[3]])
-        residual_out[i, frame] = hinge_sqrt_weight[j] * wrap_angle(theta - rest_angle(t, theta0[j], theta1[j]))
 
 
 @wp.func
@@ -388,27 +343,35 @@ def accept_points_kernel(
 @wp.kernel(enable_backward=False)
 def update_damping_kernel(
     # inputs
-    energy: wp.array(dtype=wp.float64),  # (k,)
     trial_energy: wp.array(dtype=wp.float64),  # (k,)
     # outputs
+    energy_out: wp.array(dtype=wp.float64),  # (k,) at x: the trial's where the step is taken
     damping_out: wp.array(dtype=wp.float64),  # (k,) halved after a step taken, 4x after one dropped
+    keep_out: wp.array(dtype=wp.int32),  # (k,) 1 where the step is taken: the trial's terms are x's
 ):
-    """Launched over k."""
+    """After accept_points_kernel. Launched over k."""
     frame = wp.tid()
-    if trial_energy[frame] < energy[frame]:
+    if trial_energy[frame] < energy_out[frame]:
         damping_out[frame] = wp.float64(0.5) * damping_out[frame]
+        energy_out[frame] = trial_energy[frame]
+        keep_out[frame] = 1
     else:
         damping_out[frame] = wp.float64(4.0) * damping_out[frame]
+        keep_out[frame] = 0
 
 
 @wp.kernel(enable_backward=False)
-def fill_kernel(
+def start_kernel(
     # inputs
-    value: wp.float64,
+    damping: wp.float64,
     # outputs
-    out: wp.array(dtype=wp.float64),  # (k,)
+    damping_out: wp.array(dtype=wp.float64),  # (k,)
+    keep_out: wp.array(dtype=wp.int32),  # (k,)
 ):
-    out[wp.tid()] = value
+    """The first mu of every frame, and no terms yet. Launched over k."""
+    frame = wp.tid()
+    damping_out[frame] = damping
+    keep_out[frame] = 0
 
 
 @wp.kernel(enable_backward=False)
@@ -659,6 +622,7 @@ _TERMS = _HINGE_ANGLE + r"""
     double* __restrict__ tg = (double*)term_grad_out.data;
     const bool with_terms = term_grad_out.shape[0] > 0;
     for (int f = 0; f < k; ++f) {
+        if (keep.data[f] == 1) continue;
         const double t = tt[f], u = 1.0 - t, on = refined(t);
         const double* xf = xx + 3LL * n * f;
         for (long long i = 0; i < n_edges; ++i) {
@@ -742,6 +706,7 @@ def _terms(
     theta1: wp.array(dtype=wp.float64),
     hinge_sqrt_weight: wp.array(dtype=wp.float64),
     hinge_term: wp.array(dtype=wp.int32),
+    keep: wp.array(dtype=wp.int32),
     residual_out: wp.array2d(dtype=wp.float64),
     edge_grad_out: wp.array2d(dtype=wp.vec3d),
     hinge_grad_out: wp.array2d(dtype=wp.vec3d),
@@ -764,6 +729,7 @@ def cpu_terms_kernel(
     theta1: wp.array(dtype=wp.float64),  # (h,)
     hinge_sqrt_weight: wp.array(dtype=wp.float64),  # (h,)
     hinge_term: wp.array(dtype=wp.int32),  # (4 h,)
+    keep: wp.array(dtype=wp.int32),  # (k,)
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (e + h, k)
     edge_grad_out: wp.array2d(dtype=wp.vec3d),  # (e, k)
@@ -772,80 +738,4 @@ def cpu_terms_kernel(
 ):
     """edge_terms_kernel and hinge_terms_kernel as one loop (dim 1, CPU)."""
     _terms(times, x, edges, l0, l1, edge_sqrt_weight, edge_term, hinge, theta0, theta1, hinge_sqrt_weight, hinge_term,
-           residual_out, edge_grad_out, hinge_grad_out, term_grad_out)
-
-
-_TRIAL = _HINGE_ANGLE + r"""
-    const int n_edges = edges.shape[0];
-    const int n_hinges = hinge.shape[0];
-    const int k = times.shape[0];
-    const int n = x.shape[1];
-    const double* __restrict__ xx = (const double*)x.data;
-    const int* __restrict__ ev = (const int*)edges.data;
-    const int* __restrict__ hv = (const int*)hinge.data;
-    double* __restrict__ res = residual_out.data;
-    for (int f = 0; f < k; ++f) {
-        const double t = times.data[f], u = 1.0 - t, on = refined(t);
-        const double* xf = xx + 3LL * n * f;
-        for (long long i = 0; i < n_edges; ++i) {
-            const double rest = u * l0.data[i] + t * l1.data[i];
-            double d[3];
-            sub(xf + 3 * ev[2 * i + 1], xf + 3 * ev[2 * i], d);
-            res[i * k + f] = on > 0.0 ? edge_sqrt_weight.data[i] * (sqrt(dot(d, d)) - rest) / rest : 0.0;
-        }
-        for (long long j = 0; j < n_hinges; ++j) {
-            const double* x0 = xf + 3 * hv[4 * j];
-            double e[3], a[3], b[3], na[3], nb[3], c[3];
-            sub(xf + 3 * hv[4 * j + 1], x0, e);
-            sub(xf + 3 * hv[4 * j + 2], x0, a);
-            sub(xf + 3 * hv[4 * j + 3], x0, b);
-            cross(e, a, na);
-            cross(b, e, nb);
-            const double length = sqrt(dot(e, e));
-            double theta = 0.0;
-            if (length > 0.0) {
-                cross(na, nb, c);
-                theta = atan2(dot(c, e) / length, dot(na, nb));
-            }
-            res[(n_edges + j) * k + f] = on * hinge_sqrt_weight.data[j] * wrap(
-                theta - (u * theta0.data[j] + t * theta1.data[j]));
-        }
-    }
-"""
-
-
-@wp.func_native(_TRIAL)
-def _trial_residuals(
-    times: wp.array(dtype=wp.float64),
-    x: wp.array2d(dtype=wp.vec3d),
-    edges: wp.array(dtype=wp.vec2i),
-    l0: wp.array(dtype=wp.float64),
-    l1: wp.array(dtype=wp.float64),
-    edge_sqrt_weight: wp.array(dtype=wp.float64),
-    hinge: wp.array(dtype=wp.vec4i),
-    theta0: wp.array(dtype=wp.float64),
-    theta1: wp.array(dtype=wp.float64),
-    hinge_sqrt_weight: wp.array(dtype=wp.float64),
-    residual_out: wp.array2d(dtype=wp.float64),
-): ...
-
-
-@wp.kernel(enable_backward=False)
-def cpu_trial_residuals_kernel(
-    # inputs: as trial_residuals_kernel, every array contiguous
-    times: wp.array(dtype=wp.float64),  # (k,)
-    x: wp.array2d(dtype=wp.vec3d),  # (k, n)
-    edges: wp.array(dtype=wp.vec2i),  # (e,)
-    l0: wp.array(dtype=wp.float64),  # (e,)
-    l1: wp.array(dtype=wp.float64),  # (e,)
-    edge_sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
-    hinge: wp.array(dtype=wp.vec4i),  # (h,)
-    theta0: wp.array(dtype=wp.float64),  # (h,)
-    theta1: wp.array(dtype=wp.float64),  # (h,)
-    hinge_sqrt_weight: wp.array(dtype=wp.float64),  # (h,)
-    # outputs
-    residual_out: wp.array2d(dtype=wp.float64),  # (e + h, k)
-):
-    """trial_residuals_kernel as one loop (dim 1, CPU)."""
-    _trial_residuals(times, x, edges, l0, l1, edge_sqrt_weight, hinge, theta0, theta1, hinge_sqrt_weight,
-                     residual_out)
+           keep, residual_out, edge_grad_out, hinge_grad_out, term_grad_out)

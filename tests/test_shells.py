@@ -37,7 +37,7 @@ def morphs(sphere_pair):
     return plain, refined
 
 
-def reference_frame(plain, refined, t, iterations=ITERATIONS):
+def reference_frame(plain, refined, t, iterations=ITERATIONS, taken=None):
     """The numpy reference's refinement of ``plain``'s frame at ``t``, in the
     caller's coordinates, with the morph's H, free vertices and damping."""
     r = refined._refiner
@@ -50,7 +50,7 @@ def reference_frame(plain, refined, t, iterations=ITERATIONS):
     factor = splu(H.tocsc())
     start = (plain(t) - offset) / scale
     x = reference.refine(start, targets, t, free, H, factor.solve, iterations, r.cg_iterations, r.damping,
-                         r.bending_weight)
+                         r.bending_weight, taken)
     return x * scale + offset, targets, (start, x)
 
 
@@ -112,6 +112,21 @@ def test_kernels_match_numpy_reference(sphere_pair, native):
         # and the refinement did something: lower energy than the ARAP frame
         assert reference.energy(x, targets, t, refined._refiner.bending_weight) < 0.5 * reference.energy(
             start, targets, t, refined._refiner.bending_weight)
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["native-loops", "per-thread-kernels"])
+def test_dropped_steps_match_reference(sphere_pair, native):
+    # a far too small first mu: the first steps overshoot and are dropped, then mu grows
+    source, target, faces = sphere_pair
+    plain = ARAPMorph(source, target, faces, device="cpu")
+    refined = ARAPMorph(source, target, faces, device="cpu", refine="shells", refine_iterations=6)
+    refined._refiner.native = native
+    refined._refiner.damping *= 1e-9
+    refined._refiner.cg_iterations = 8
+    taken = []
+    expected = reference_frame(plain, refined, 0.5, iterations=6, taken=taken)[0]
+    assert False in taken and True in taken, taken
+    assert np.abs(refined(0.5) - expected).max() < 1e-9 * np.abs(expected).max()
 
 
 def test_batch_matches_reference_and_single_frames(morphs):

@@ -73,7 +73,7 @@ def jacobian(points, targets, t, bending_weight):
                                                                  np.concatenate([cols, hcols]))), shape=(e + h, 3 * n))
 
 
-def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damping, bending_weight):
+def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damping, bending_weight, taken=None):
     """``iterations`` Levenberg-Marquardt steps from ``points`` ((n, 3), not
     changed), for 0 < t < 1 (other times: ``points`` as they are).
 
@@ -94,6 +94,8 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
     iterations, cg_iterations : int
     damping : float, the first ``mu``
     bending_weight : float
+    taken : list or None; if given, True or False is appended for each step
+        (taken or dropped)
 
     Returns
     -------
@@ -112,6 +114,8 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
         trial = x.copy()
         trial[free] += step
         trial_energy = energy(trial, targets, t, bending_weight)
+        if taken is not None:
+            taken.append(bool(trial_energy < current))
         if trial_energy < current:
             x, current, mu = trial, trial_energy, 0.5 * mu
         else:

@@ -95,6 +95,7 @@ class ShellBuffers:
     term_grad : (terms, k) vec3d, the same gradients in the order the rows sum them
     b, residual, z, p, q, step : (m, k) vec3d, the CG vectors in solver order
     partial : (k, blocks) float64; rz, rz_new, pq, energy, trial_energy, damping : (k,) float64
+    keep : (k,) int32, 1 where ``values`` and the gradients are those of ``x`` already; recompute : (k,) zeros
     """
 
     def __init__(self, k, n, n_edges, n_hinges, n_terms, m, device):
@@ -112,6 +113,8 @@ class ShellBuffers:
         blocks = max(1, -(-max(m, n_edges + n_hinges) // int(kernels.BLOCK)))
         self.partial = real(k, blocks)
         self.rz, self.rz_new, self.pq, self.energy, self.trial_energy, self.damping = (real(k) for _ in range(6))
+        self.keep = wp.zeros(k, dtype=wp.int32, device=device)
+        self.recompute = wp.zeros(k, dtype=wp.int32, device=device)  # stays 0: every frame
 
 
 class ShellRefiner:
@@ -229,46 +232,43 @@ class ShellRefiner:
         wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, k),
                   inputs=[times, solution, self._vertex_row, self._normalised_source, self._normalised_target,
                           wp.float64(1.0), wp.vec3d()], outputs=[b.x], device=d)
-        wp.launch(kernels.fill_kernel, dim=k, inputs=[wp.float64(self.damping)], outputs=[b.damping], device=d)
-        for _ in range(self.iterations):
-            self._terms_at(times, b)
-            self._energy(b.values, b.energy, b)
+        wp.launch(kernels.start_kernel, dim=k, inputs=[wp.float64(self.damping)], outputs=[b.damping, b.keep],
+                  device=d)
+        self._terms_at(times, b, b.x, b.keep)
+        self._energy(b.values, b.energy, b)
+        for it in range(self.iterations):
+            if it > 0:  # frames whose last step was dropped: x's terms again (the trial's overwrote them)
+                self._terms_at(times, b, b.x, b.keep)
             self._gradient(b)
             self._pcg(b, solution)
             wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_free],
                       outputs=[b.trial], device=d)
-            self._trial_energy(times, b)
+            # the trial's terms (x's are used up by now): its energy, and x's terms if the step is taken
+            self._terms_at(times, b, b.trial, b.recompute)
+            self._energy(b.values, b.trial_energy, b)
             wp.launch(kernels.accept_points_kernel, dim=(k, n), inputs=[b.energy, b.trial_energy, b.trial],
                       outputs=[b.x], device=d)
-            wp.launch(kernels.update_damping_kernel, dim=k, inputs=[b.energy, b.trial_energy], outputs=[b.damping],
-                      device=d)
+            wp.launch(kernels.update_damping_kernel, dim=k, inputs=[b.trial_energy],
+                      outputs=[b.energy, b.damping, b.keep], device=d)
         del m
         wp.launch(kernels.write_frames_kernel, dim=(k, n),
                   inputs=[times, b.x, self._source, self._target, wp.float64(self._scale), wp.vec3d(*self._offset)],
                   outputs=[points_out], device=d)
 
-    def _terms_at(self, times, b):
-        """Residuals and gradients of every edge and hinge at ``b.x``."""
+    def _terms_at(self, times, b, x, keep):
+        """Residuals and gradients of every edge and hinge at ``x`` ((k, n) vec3d),
+        but for the frames where ``keep`` ((k,) int32) is 1."""
         k, d = times.shape[0], self.device
         edge_inputs = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._edge_term]
         hinge_inputs = [self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight, self._hinge_term]
         if self.native:
-            wp.launch(kernels.cpu_terms_kernel, dim=1, inputs=[times, b.x] + edge_inputs + hinge_inputs,
+            wp.launch(kernels.cpu_terms_kernel, dim=1, inputs=[times, x] + edge_inputs + hinge_inputs + [keep],
                       outputs=[b.values, b.edge_grad, b.hinge_grad, b.term_grad], device=d)
             return
-        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k), inputs=[times, b.x] + edge_inputs,
+        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k), inputs=[times, x] + edge_inputs + [keep],
                   outputs=[b.values[: self.n_edges], b.edge_grad, b.term_grad], device=d)
-        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k), inputs=[times, b.x] + hinge_inputs,
+        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k), inputs=[times, x] + hinge_inputs + [keep],
                   outputs=[b.values[self.n_edges:], b.hinge_grad, b.term_grad], device=d)
-
-    def _trial_energy(self, times, b):
-        """The energy at ``b.trial`` into ``b.trial_energy`` (``b.values`` as scratch)."""
-        d = self.device
-        wp.launch(kernels.cpu_trial_residuals_kernel if self.native else kernels.trial_residuals_kernel,
-                  dim=1 if self.native else (self.n_edges + self.n_hinges, times.shape[0]),
-                  inputs=[times, b.trial, self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge,
-                          self._theta0, self._theta1, self._hinge_sqrt_weight], outputs=[b.values], device=d)
-        self._energy(b.values, b.trial_energy, b)
 
     def _energy(self, values, out, b):
         k = out.shape[0]
