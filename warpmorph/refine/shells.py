@@ -93,7 +93,8 @@ class ShellBuffers:
     values : (e + h, k) float64, residuals, then J p
     edge_grad : (e, k) vec3d; hinge_grad : (4 h, k) vec3d
     term_grad : (terms, k) vec3d, the same gradients in the order the rows sum them
-    b, residual, z, p, q, step : (m, k) vec3d, the CG vectors in solver order
+    residual, z, p, q, step : (m, k) vec3d, the CG vectors over the free vertices in vertex order
+    solve : (m, k) vec3d, the preconditioner's right-hand sides in the solver's order
     partial : (k, blocks) float64; rz, rz_new, pq, energy, trial_energy, damping : (k,) float64
     keep : (k,) int32, 1 where ``values`` and the gradients are those of ``x`` already; recompute : (k,) zeros
     """
@@ -110,6 +111,7 @@ class ShellBuffers:
         self.edge_grad, self.hinge_grad = vec(n_edges, k), vec(4 * n_hinges, k)
         self.term_grad = vec(n_terms, k)
         self.residual, self.z, self.p, self.q, self.step = (vec(m, k) for _ in range(5))
+        self.solve = vec(m, k)  # in the solver's order
         blocks = max(1, -(-max(m, n_edges + n_hinges) // int(kernels.BLOCK)))
         self.partial = real(k, blocks)
         self.rz, self.rz_new, self.pq, self.energy, self.trial_energy, self.damping = (real(k) for _ in range(6))
@@ -219,12 +221,21 @@ class ShellRefiner:
         Parameters
         ----------
         times : (k,) float64 Warp array on the device
-        solution : (m, k) vec3d, the ARAP solve's result in solver order (normalised);
-            used as scratch afterwards
+        solution : (m, k) vec3d, the ARAP solve's result in solver order (normalised)
         points_out : (k, n) vec3d on the device, the frames in the caller's coordinates
 
         No host synchronisation: on CUDA it may be captured in a graph.
         """
+        k = times.shape[0]
+        if self.native and k > 1:
+            # one frame at a time: a frame's arrays stay in the cache (a batch of 16 at once ran 1.3x slower
+            # per frame on the face scan, 29k vertices, bench/shells_quality.py)
+            for f in range(k):
+                self._refine(times[f:f + 1], solution[:, f:f + 1], points_out[f:f + 1])
+            return
+        self._refine(times, solution, points_out)
+
+    def _refine(self, times, solution, points_out):
         k = times.shape[0]
         b = self._buffers(k)
         d = self.device
@@ -240,7 +251,7 @@ class ShellRefiner:
             if it > 0:  # frames whose last step was dropped: x's terms again (the trial's overwrote them)
                 self._terms_at(times, b, b.x, b.keep)
             self._gradient(b)
-            self._pcg(b, solution)
+            self._pcg(b)
             wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_free],
                       outputs=[b.trial], device=d)
             # the trial's terms (x's are used up by now): its energy, and x's terms if the step is taken
@@ -323,12 +334,12 @@ class ShellRefiner:
         self.solver.solve(solve_buffer)
         wp.launch(kernel, dim=dim, inputs=[solve_buffer, self._row_of_free], outputs=[out], device=self.device)
 
-    def _pcg(self, b, solve_buffer):
+    def _pcg(self, b):
         """``cg_iterations`` of CG on ``(J^T J + mu H) step = b.residual``
         preconditioned by ``H``, from step = 0."""
         d, k = self.device, b.step.shape[1]
         b.step.zero_()
-        self._precondition(b.residual, b.z, solve_buffer)
+        self._precondition(b.residual, b.z, b.solve)
         wp.copy(b.p, b.z)
         self._dot(b.residual, b.z, b.rz, b)
         for it in range(self.cg_iterations):
@@ -338,7 +349,7 @@ class ShellRefiner:
                       outputs=[b.step, b.residual, b.z], device=d)
             if it + 1 == self.cg_iterations:
                 break
-            self._precondition(b.z, b.z, solve_buffer)
+            self._precondition(b.z, b.z, b.solve)
             self._dot(b.residual, b.z, b.rz_new, b)
             wp.launch(kernels.cg_direction_kernel, dim=(self.n_rows, k), inputs=[b.rz_new, b.rz, b.z],
                       outputs=[b.p], device=d)
