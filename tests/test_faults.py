@@ -180,6 +180,247 @@ def frames_on_the_merged_tetrahedron(frames):
     np.testing.assert_allclose(np.asarray(last.vertices)[last.faces], _target(TETRA)[TETRA_FACES], atol=1e-6)
 
 
+# -- issue 19: output precision, seams, bounded memory, one line ------------------------------------
+
+
+def obj_round_trip(size, offset=0.0, fmt="obj"):
+    """A morph frame of the tetrahedron at ``size`` units (plus ``offset``), written as a
+    frame file and read back: (the library's frame, the frame read back)."""
+    def action(ctx):
+        src, tgt, faces = TETRA * size + offset, _target(TETRA) * size + offset, TETRA_FACES
+        frame = wm.LinearMorph(src, tgt, faces)(0.37)
+        path = ctx.tmp / f"frame.{fmt}"
+        export.write_mesh(path, frame, faces)
+        return frame, wm.load_mesh(path)[0]
+    return action
+
+
+def read_back_bitwise(result):
+    frame, read = result
+    np.testing.assert_array_equal(read, frame)
+
+
+def glb_frame_is_float32(result):
+    frame, read = result
+    np.testing.assert_array_equal(read, frame.astype(np.float32).astype(np.float64))
+
+
+#: The tetrahedron with vertex 0 split into two copies at one place: faces 0 and 1 use
+#: vertex 0, faces 2 and 3 its copy, vertex 4 (a seam).
+SEAM = np.vstack([TETRA, TETRA[:1]])
+SEAM_FACES = np.array([[0, 2, 1], [0, 1, 3], [4, 3, 2], [1, 2, 3]])
+
+
+def seam_report_of(vertices, faces):
+    from warpmorph.io.seams import find_seams
+    return find_seams(vertices, faces)
+
+
+def seam_found(count, pieces):
+    def check(seams):
+        assert seams.count == count
+        assert seams.pieces == pieces
+    return check
+
+
+def welded_seam_morph(ctx):
+    """Welded morph of the split tetrahedron, frames back in the file's vertex order,
+    against the closed tetrahedron's morph."""
+    from warpmorph.io.seams import weld_pair
+    welded = weld_pair(SEAM, np.vstack([_target(TETRA), _target(TETRA)[:1]]), SEAM_FACES)
+    frame = arap(welded.source, welded.target, welded.faces)(0.5)[welded.index]
+    closed = arap(TETRA, _target(TETRA), TETRA_FACES)(0.5)
+    return frame, closed
+
+
+def welded_frame_matches_closed(result):
+    frame, closed = result
+    assert frame.shape == (5, 3)
+    np.testing.assert_allclose(frame, closed[[0, 1, 2, 3, 0]], rtol=0, atol=1e-12)
+
+
+def flat_shaded_glb(ctx):
+    """A glb with three corners of its own per face (a flat-shaded export), loaded with weld=True."""
+    soup = TETRA[TETRA_FACES].reshape(-1, 3)
+    a = mesh_file(ctx, "a.glb", soup, np.arange(12).reshape(-1, 3))
+    b = mesh_file(ctx, "b.glb", _target(TETRA)[TETRA_FACES].reshape(-1, 3), np.arange(12).reshape(-1, 3))
+    return wm.load_pair(a, b, weld=True)
+
+
+def welded_to_the_tetrahedron(result):
+    src, tgt, faces = result
+    assert src.shape == (4, 3) and faces.shape == (4, 3)
+    np.testing.assert_allclose(tgt[faces], _target(TETRA)[TETRA_FACES], rtol=0, atol=1e-6)  # glb is float32
+
+
+def seam_opening_between_poses(ctx):
+    from warpmorph.io.seams import weld_pair
+    target = np.vstack([_target(TETRA), _target(TETRA)[:1] + 0.1])  # the copy moves away in the target
+    return weld_pair(SEAM, target, SEAM_FACES)
+
+
+class _NoFrames:
+    """A morph that must not be asked for frames: the writer refuses before computing any."""
+    n_vertices = 8431
+
+    def batch(self, ts):
+        raise AssertionError("a frame was computed before the size check")
+
+
+def glb_too_big(ctx):
+    from warpmorph.io.animation import write_animation
+    faces = np.array([[0, 1, 2]])
+    return write_animation(ctx.tmp / "x.glb", _NoFrames(), faces, np.linspace(0, 1, 100_000))
+
+
+def peak_memory_of_a_stream(ctx):
+    """tracemalloc's peak while 100 and 1,600 frames of a morph stream into glb and npz."""
+    import tracemalloc
+
+    from warpmorph.io.animation import write_animation
+    vertices, faces = wm.shapes.icosphere(2)
+    morph = wm.LinearMorph(vertices, 1.5 * vertices + 0.1, faces)
+    peaks = {}
+    for fmt in ("glb", "npz"):
+        for k in (100, 1600):
+            tracemalloc.start()
+            write_animation(ctx.tmp / f"x{k}.{fmt}", morph, faces, np.linspace(0, 1, k))
+            peaks[fmt, k] = tracemalloc.get_traced_memory()[1]
+            tracemalloc.stop()
+    return peaks
+
+
+def bounded_by_the_frame_count(peaks):
+    for fmt in ("glb", "npz"):
+        # 16 times the frames (1600 x 162 vertices x 24 bytes = 6 MB as float64) may not grow the peak much
+        assert peaks[fmt, 1600] < 1.5 * peaks[fmt, 100] + 2e5, (fmt, peaks)
+
+
+def glb_with_fps(fps):
+    def action(ctx):
+        from warpmorph.io.animation import write_animation
+        return write_animation(ctx.tmp / "x.glb", np.stack([OCTA, OCTA_TARGET]), OCTA_FACES, [0.0, 1.0], fps=fps)
+    return action
+
+
+def glb_normals(ctx):
+    """Base and target normals of a glb of three frames, read back with an independent reader."""
+    import importlib.util
+    spec = importlib.util.spec_from_file_location("_anim", os.path.join(os.path.dirname(__file__),
+                                                                         "test_animation.py"))
+    anim = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(anim)
+    from warpmorph.io.animation import write_animation
+    frames = np.stack([OCTA, 0.5 * (OCTA + OCTA_TARGET), OCTA_TARGET])
+    write_animation(ctx.tmp / "n.glb", frames, OCTA_FACES, [0, 0.5, 1])
+    document, binary = anim.glb_chunks((ctx.tmp / "n.glb").read_bytes())
+    primitive = document["meshes"][0]["primitives"][0]
+    base = anim.accessor_array(document, binary, primitive["attributes"]["NORMAL"])
+    shown = [base + anim.accessor_array(document, binary, t["NORMAL"]) for t in primitive["targets"]]
+    return frames, shown
+
+
+def area_weighted_normals(points, faces):
+    """Unit vertex normals: the sum of the (area-weighted) face normals at each vertex."""
+    face_normals = np.cross(points[faces[:, 1]] - points[faces[:, 0]], points[faces[:, 2]] - points[faces[:, 0]])
+    normals = np.zeros_like(points)
+    for k in range(3):
+        np.add.at(normals, faces[:, k], face_normals)
+    return normals / np.linalg.norm(normals, axis=1, keepdims=True)
+
+
+def normals_of_every_frame(result):
+    frames, shown = result
+    for frame, normals in zip(frames, shown):
+        np.testing.assert_allclose(normals, area_weighted_normals(frame, OCTA_FACES), rtol=0, atol=1e-6)
+
+
+def many_targets(ctx):
+    import warnings
+
+    from warpmorph.io.animation import ManyTargetsWarning, write_animation
+    frames = np.repeat(TETRA[None], 300, axis=0) + np.linspace(0, 1, 300)[:, None, None]
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        write_animation(ctx.tmp / "m.glb", frames, TETRA_FACES, np.linspace(0, 1, 300))
+    return [w for w in caught if issubclass(w.category, ManyTargetsWarning)]
+
+
+def warned_once_above_256(caught):
+    assert len(caught) == 1
+    assert re.search(r"300 morph targets.*256", str(caught[0].message))
+
+
+def usdz_package(ctx):
+    pytest.importorskip("pxr", reason="usd-core is not installed")
+    import zipfile
+
+    from pxr import Usd, UsdGeom
+
+    from warpmorph.io.animation import write_animation
+    frames = np.stack([OCTA, OCTA_TARGET])
+    path = write_animation(ctx.tmp / "m.usdz", frames, OCTA_FACES, [0.0, 1.0])
+    names = zipfile.ZipFile(path).namelist()
+    stage = Usd.Stage.Open(path)
+    points = UsdGeom.Mesh(stage.GetPrimAtPath("/Morph/Mesh")).GetPointsAttr()
+    return names, np.array(points.Get(1), dtype=np.float64), frames
+
+
+def a_usdz_package_with_the_frames(result):
+    names, last, frames = result
+    assert names and names[0].endswith((".usdc", ".usda"))
+    np.testing.assert_allclose(last, frames[1], rtol=0, atol=1e-6)
+
+
+def far_apart_pieces(ctx):
+    """The octahedron beside a triangle 1e8 away: the octahedron's frames against its morph alone."""
+    far = np.array([[1e8, 0, 0], [1e8 + 1, 0, 0], [1e8, 1, 0]])
+    src, tgt = np.vstack([OCTA, far]), np.vstack([OCTA_TARGET, far + [0.0, 0.0, 0.5]])
+    faces = np.vstack([OCTA_FACES, [[6, 7, 8]]])
+    both = arap(src, tgt, faces).batch([0.0, 0.5, 1.0])[:, :6]
+    alone = morph("arap").batch([0.0, 0.5, 1.0])
+    return both, alone
+
+
+def pieces_keep_round_off(result):
+    both, alone = result
+    np.testing.assert_allclose(both[0], OCTA, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(both[2], OCTA_TARGET, rtol=0, atol=1e-13)
+    np.testing.assert_allclose(both[1], alone[1], rtol=0, atol=1e-12)
+
+
+def signal_right_after_mkstemp(ctx):
+    """SIGTERM arrives inside mkstemp, after the file is made and before its name is returned."""
+    import signal
+    import tempfile
+
+    class Stop(BaseException):
+        pass
+
+    def stop(signum, frame):
+        raise Stop
+
+    real = tempfile.mkstemp
+
+    def mkstemp(*args, **kwargs):
+        made = real(*args, **kwargs)
+        os.kill(os.getpid(), signal.SIGTERM)  # the Python handler runs at the next bytecode
+        return made
+
+    ctx.monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+    previous = signal.signal(signal.SIGTERM, stop)
+    try:
+        export.write_mesh(ctx.tmp / "f.obj", TETRA, TETRA_FACES)
+    except Stop:
+        pass
+    finally:
+        signal.signal(signal.SIGTERM, previous)
+    return sorted(os.listdir(ctx.tmp))
+
+
+_OFF_TETRA = "OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n"
+
+
 # -- expectations ----------------------------------------------------------------------------
 
 
@@ -465,6 +706,52 @@ CASES = [
     case("deepcopy-keyframes-linear", *same_frames_after(copy.deepcopy, "keyframes-linear"), marks=_LINEAR_KEYFRAMES),
     case("pickle-keyframes", *same_frames_after(_PICKLE, "keyframes")),
     case("deepcopy-keyframes", *same_frames_after(copy.deepcopy, "keyframes")),
+    # issue 19: every digit of a frame kept in OBJ and PLY; glb float32, as it says
+    case("obj-keeps-every-digit-at-1e-9", obj_round_trip(1e-9), returns(read_back_bitwise)),
+    case("obj-keeps-every-digit-at-1e-6-far-off", obj_round_trip(1e-6, offset=123.456), returns(read_back_bitwise)),
+    case("obj-keeps-every-digit-at-1e300", obj_round_trip(1e300), returns(read_back_bitwise)),
+    case("ply-keeps-every-digit-at-1e-9", obj_round_trip(1e-9, fmt="ply"), returns(read_back_bitwise)),
+    case("glb-frame-file-is-float32", obj_round_trip(3.7, fmt="glb"), returns(glb_frame_is_float32)),
+    # seams: vertices at one place that the faces keep apart are found, and welded with one map
+    case("seam-found", lambda c: seam_report_of(SEAM, SEAM_FACES), returns(seam_found(1, 1))),
+    case("seam-none-in-a-closed-mesh", lambda c: seam_report_of(TETRA, TETRA_FACES), returns(seam_found(0, 1))),
+    case("seam-flat-shaded-soup", lambda c: seam_report_of(TETRA[TETRA_FACES].reshape(-1, 3),
+                                                           np.arange(12).reshape(-1, 3)),
+         returns(seam_found(8, 4))),
+    case("seam-welded-frames-in-file-order", welded_seam_morph, returns(welded_frame_matches_closed)),
+    case("seam-weld-flat-shaded-glb", flat_shaded_glb, returns(welded_to_the_tetrahedron)),
+    case("seam-weld-refused-when-poses-differ", seam_opening_between_poses,
+         raises(wm.MeshError, r"vertices 0 and 4", "one place in the source", "apart in the target")),
+    # animation files: sizes checked before any frame is computed; memory bounded however many frames
+    case("glb-over-4-gib-refused-up-front", glb_too_big,
+         raises(ValueError, "100000 frames", "8431 vertices", r"4 GiB", "glb")),
+    case("animation-memory-independent-of-frames", peak_memory_of_a_stream, returns(bounded_by_the_frame_count)),
+    case("glb-fps-too-high-for-float32-times", glb_with_fps(1e300),
+         raises(ValueError, "fps", "float32", absent=("Traceback",))),
+    case("glb-fps-too-low-for-float32-times", glb_with_fps(1e-300), raises(ValueError, "fps", "float32")),
+    case("glb-normals-base-and-targets", glb_normals, returns(normals_of_every_frame)),
+    case("glb-more-than-256-targets-warns", many_targets, returns(warned_once_above_256)),
+    case("usdz-is-a-package", usdz_package, returns(a_usdz_package_with_the_frames)),
+    # far-apart pieces keep round-off accuracy
+    case("far-apart-pieces-keep-round-off", far_apart_pieces, returns(pieces_keep_round_off)),
+    # smaller ones
+    case("no-temporary-file-after-a-signal-in-mkstemp", signal_right_after_mkstemp, returns(equals([]))),
+    case("off-truncated", lambda c: wm.load_mesh(text_file(c, "cut.off", _OFF_TETRA[:-16])),
+         raises(wm.MeshError, r"cut\.off", "4 faces", "truncated")),
+    case("off-header-claims-1e12-faces",
+         lambda c: wm.load_mesh(text_file(c, "big.off", _OFF_TETRA.replace("4 4 0", "4 1000000000000 0"))),
+         raises(wm.MeshError, r"big\.off", "1000000000000 faces")),
+    case("off-whole", lambda c: wm.load_mesh(text_file(c, "t.off", _OFF_TETRA)),
+         returns(mesh_equals(TETRA, TETRA_FACES))),
+    case("obj-comment-after-a-face",
+         lambda c: wm.load_mesh(text_file(c, "c.obj", _OBJ_TETRA.replace("f 2 3 4", "f 2 3 4 # last face"))),
+         returns(mesh_equals(TETRA, TETRA_FACES))),
+    case("obj-index-2-to-the-63",
+         lambda c: wm.load_mesh(text_file(c, "huge.obj", _OBJ_TETRA + f"f 1 2 {2**63}\n")),
+         raises(wm.MeshError, r"huge\.obj, line 9", str(2**63))),
+    case("t-message-shows-the-t-given", lambda c: morph("linear")(1000000.5),
+         raises(ValueError, r"t = 1000000\.5 ", RANGE)),
+    case("pickle-reference", *same_frames_after(_PICKLE, "reference")),
 ]
 
 
