@@ -391,7 +391,7 @@ def test_degenerate_faces_can_be_allowed(tmp_path):
 
 
 def test_coincident_labels():
-    from warpmorph.io.meshes import coincident_labels
+    from warpmorph.io.seams import coincident_labels
 
     v = np.array([[1.0, 2, 3], [0.0, -0.0, 1], [1.0, 2, 3], [-0.0, 0.0, 1], [1.0, 2, 3 + 1e-15], [5.0, 5, 5]])
     # numbered by first appearance; -0.0 and 0.0 are one place; a difference of 1e-15 is not

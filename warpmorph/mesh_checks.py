@@ -167,8 +167,9 @@ def check_anchor(anchor, n_vertices):
 
 
 def _out_of_range(value):
+    value = float(value)
     return ValueError(
-        f"t = {value:g} is outside the accepted range [-{MAX_ABS_TIME:g}, {MAX_ABS_TIME:g}] "
+        f"t = {value!r} is outside the accepted range [-{MAX_ABS_TIME:g}, {MAX_ABS_TIME:g}] "
         "(|t| <= warpmorph.mesh_checks.MAX_ABS_TIME)"
     )
 

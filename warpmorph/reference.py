@@ -76,6 +76,7 @@ class ReferenceARAP:
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n, f = self.source.shape[0], self.faces.shape[0]
         anchor = check_anchor(anchor, n)
+        self._arguments = dict(anchor=anchor, system=system, area_weighted=area_weighted, robust=robust)
         clock = [time.perf_counter()]
         self.setup_times = {}
 
@@ -146,6 +147,10 @@ class ReferenceARAP:
         lap("factorize")
         self.size = size
 
+    def __reduce__(self):
+        # SuperLU factors cannot be pickled: a copy repeats the setup from the inputs
+        return _rebuild, (self.source, self.target, self.faces, self._arguments)
+
     def transforms(self, t):
         """``A_j(t) = R_j(t) ((1-t) I + t S_j)``, (f, 3, 3).
 
@@ -197,3 +202,7 @@ class ReferenceARAP:
     def n_vertices(self):
         """Number of vertices, n."""
         return self.source.shape[0]
+
+
+def _rebuild(source, target, faces, arguments):
+    return ReferenceARAP(source, target, faces, **arguments)

@@ -3,17 +3,22 @@
 Every file is first written under a temporary name in the destination
 directory (``.<name>.<random>.tmp``), flushed to disk, then renamed over the
 final name, so an interrupted run never leaves a half-written frame: a frame
-file is either complete or absent. Meshes go through trimesh with
-``process=False``, so the vertex order and faces are exactly those given.
+file is either complete or absent. The vertex order and faces are exactly
+those given.
 
-Precision: OBJ keeps 8 decimals; PLY (binary) and GLB store float32
-coordinates, as those formats usually do.
+Precision: every digit of a float64 frame is kept in OBJ (each coordinate
+written as its shortest round-trip decimal, Python's ``repr``: reading the
+file back gives the same float64 bit for bit, at any scale) and in PLY
+(binary little-endian, ``property double``). GLB stores float32 (glTF has no
+float64 vertex type): about 7 significant digits of each coordinate.
 """
 
 import contextlib
 import os
 import re
+import signal
 import tempfile
+import threading
 
 import numpy as np
 import trimesh
@@ -49,19 +54,36 @@ def encode_mesh(vertices, faces, file_format, comment=None):
     bytes
     """
     fmt = check_format(file_format)
-    mesh = trimesh.Trimesh(
-        vertices=np.asarray(vertices, dtype=np.float64), faces=np.asarray(faces, dtype=np.int64), process=False
-    )
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
     if fmt == "obj":
-        kwargs = {"include_normals": False, "include_color": False, "include_texture": False}
-        if comment is not None:
-            kwargs["header"] = comment.replace("\n", " ")
-        data = trimesh.exchange.obj.export_obj(mesh, **kwargs)
-    elif fmt == "ply":
-        data = trimesh.exchange.ply.export_ply(mesh, encoding="binary", include_attributes=False)
-    else:
-        data = trimesh.exchange.gltf.export_glb(trimesh.Scene(mesh), include_normals=False)
-    return data.encode("utf-8") if isinstance(data, str) else bytes(data)
+        return _encode_obj(vertices, faces, comment)
+    if fmt == "ply":
+        return _encode_ply(vertices, faces, comment)
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+    return bytes(trimesh.exchange.gltf.export_glb(trimesh.Scene(mesh), include_normals=False))
+
+
+def _encode_obj(vertices, faces, comment):
+    """OBJ text: ``v`` lines with each coordinate's shortest round-trip decimal (``repr``), 1-based ``f`` lines."""
+    lines = [] if comment is None else ["# " + " ".join(str(comment).split())]
+    lines += ["v %r %r %r" % tuple(row) for row in vertices.tolist()]
+    lines += ["f %d %d %d" % tuple(row) for row in (faces + 1).tolist()]
+    lines.append("")
+    return "\n".join(lines).encode("ascii")
+
+
+def _encode_ply(vertices, faces, comment):
+    """Binary little-endian PLY, float64 (``double``) coordinates and int32 triangle lists."""
+    header = ["ply", "format binary_little_endian 1.0"]
+    if comment is not None:
+        header.append("comment " + " ".join(str(comment).split()))
+    header += [f"element vertex {len(vertices)}", "property double x", "property double y", "property double z",
+               f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header", ""]
+    rows = np.empty(len(faces), dtype=[("count", "u1"), ("corners", "<i4", 3)])
+    rows["count"] = 3
+    rows["corners"] = faces
+    return "\n".join(header).encode("ascii") + vertices.astype("<f8").tobytes() + rows.tobytes()
 
 
 def _umask():
@@ -116,25 +138,47 @@ def atomic_output(path, suffix=".tmp"):
     """
     path = os.fspath(path)
     directory, name = os.path.split(os.path.abspath(path))
+    held = _hold_stop_signals()  # a stop that lands in mkstemp waits until the file's name is known
+    tmp = None
     try:
         fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=suffix, dir=directory)
-    except OSError as exc:
-        raise _naming(exc, path) from exc
-    os.close(fd)
-    try:
+        os.close(fd)
+        _release_stop_signals(held)  # a stop held back is delivered here, inside the try
+        held = None
         yield tmp
         os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
         with open(tmp, "r+b") as fh:  # r+: Windows fsyncs only descriptors open for writing
             os.fsync(fh.fileno())
         os.replace(tmp, path)
     except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
+        _release_stop_signals(held)
+        if tmp is not None:
+            try:
+                os.unlink(tmp)
+            except FileNotFoundError:
+                pass
         if isinstance(exc, OSError):
             raise _naming(exc, path) from exc
         raise
+
+
+_HELD_SIGNALS = {getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)}
+
+
+def _hold_stop_signals():
+    """Block SIGINT, SIGTERM and SIGHUP (POSIX, main thread); returns the mask to
+    restore, or None where nothing was blocked. A signal that arrives meanwhile
+    is delivered when :func:`_release_stop_signals` unblocks it, so its handler
+    never runs between the making of a temporary file and the ``try`` that
+    removes it."""
+    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
+        return None
+    return signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS)
+
+
+def _release_stop_signals(previous):
+    if previous is not None:
+        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
 
 
 def _naming(exc, path):

@@ -9,6 +9,7 @@ import trimesh
 
 from ..errors import MeshError
 from ..mesh_checks import check_faces, check_pair, check_points
+from .seams import coincident_labels, first_disagreement, merge_coincident, weld_pair
 
 #: File extensions trimesh can read (OBJ, PLY, OFF, STL, GLB and more).
 READABLE = tuple(sorted(trimesh.available_formats()))
@@ -73,6 +74,9 @@ def read_mesh_file(path):
         # trimesh splits OBJ files by material and re-indexes textured ones;
         # a morph needs the file's own vertex list, so OBJ is read here.
         return read_obj(path)
+    if path.lower().endswith(".off"):
+        # trimesh reads a truncated OFF (or one whose header claims more faces) without a word
+        return read_off(path)
     if path.lower().endswith(".stl"):
         _check_stl(path)
     options = {"fix_texture": False} if path.lower().endswith(".ply") else {}
@@ -153,7 +157,7 @@ def read_obj(path):
     try:
         with open(path, encoding="utf-8-sig", errors="replace") as fh:
             for number, line in enumerate(fh, start=1):
-                parts = line.split()
+                parts = line.split("#", 1)[0].split()  # a comment may end any line
                 if not parts:
                     continue
                 if parts[0] == "v":
@@ -168,6 +172,10 @@ def read_obj(path):
                         raise _bad_corner(path, number, parts) from None
                     if len(corners) < 3:
                         raise MeshError(f"{path}, line {number}: a face needs at least three corners")
+                    if max(abs(c) for c in corners) > _MAX_INDEX:
+                        big = max(corners, key=abs)
+                        raise MeshError(f"{path}, line {number}: vertex index {big} is beyond any vertex "
+                                        f"count (at most {_MAX_INDEX})")
                     if min(corners) <= 0:
                         corners = [_absolute_index(path, number, c, len(vertices)) for c in corners]
                     face_starts.append(len(faces))
@@ -188,6 +196,80 @@ def read_obj(path):
             f"{len(vertices)} vertices of the file"
         )
     return np.array(vertices, dtype=np.float64), faces
+
+
+#: Largest vertex index a mesh file may hold (an int64 array keeps it).
+_MAX_INDEX = 2**62
+
+
+def read_off(path):
+    """Vertices and triangles of an ASCII OFF file (also COFF, NOFF, CNOFF: the
+    numbers after x y z on a vertex line, and colours after a face, are
+    ignored), in file order; polygons split into a fan from their first corner,
+    ``#`` comments skipped.
+
+    Returns
+    -------
+    vertices : (n, 3) float64
+    faces : (f, 3) int64
+
+    Raises
+    ------
+    MeshError naming the file and line: a header whose counts the file does not
+    hold (truncated), a malformed vertex or face, an index out of range.
+    """
+    try:
+        with open(path, encoding="utf-8-sig", errors="replace") as fh:
+            lines = [(number, parts) for number, parts in
+                     ((number, line.split("#", 1)[0].split()) for number, line in enumerate(fh, start=1)) if parts]
+    except UnicodeError as exc:
+        raise MeshError(f"{path}: cannot read as text ({exc})") from None
+    if not lines or not lines[0][1][0].upper().endswith("OFF"):
+        raise MeshError(f"{path}: not an OFF file (no OFF header)")
+    header = lines[0][1][1:]
+    if header[:1] == ["BINARY"] or (header and not header[0].lstrip("-").isdigit()):
+        raise MeshError(f"{path}: only ASCII OFF files are read (header {' '.join(lines[0][1])!r})")
+    body = lines[1:]
+    if len(header) < 2:
+        if not body:
+            raise MeshError(f"{path}: truncated OFF file: no vertex and face counts")
+        header, body = body[0][1], body[1:]
+    try:
+        n_vertices, n_faces = int(header[0]), int(header[1])
+    except (ValueError, IndexError):
+        raise MeshError(f"{path}: the OFF header needs the vertex and face counts, got {' '.join(header)!r}") from None
+    if n_vertices < 0 or n_faces < 0:
+        raise MeshError(f"{path}: negative counts in the OFF header ({n_vertices} vertices, {n_faces} faces)")
+    if n_vertices + n_faces > len(body):
+        held_vertices = min(n_vertices, len(body))
+        raise MeshError(
+            f"{path}: truncated OFF file: its header announces {n_vertices} vertices and {n_faces} faces, "
+            f"but only {held_vertices} vertices and {len(body) - held_vertices} faces follow"
+        )
+    vertices = np.empty((n_vertices, 3))
+    for k, (number, parts) in enumerate(body[:n_vertices]):
+        try:
+            vertices[k] = [float(x) for x in parts[:3]]
+        except ValueError:
+            raise _bad_vertex(path, number, ["v"] + parts) from None
+        if len(parts) < 3:
+            raise _bad_vertex(path, number, ["v"] + parts)
+    faces = []
+    for number, parts in body[n_vertices:n_vertices + n_faces]:
+        try:
+            count = int(parts[0])
+            corners = [int(x) for x in parts[1:1 + count]]
+        except ValueError:
+            raise MeshError(f"{path}, line {number}: a face is a corner count and that many vertex indices") from None
+        if count < 3 or len(corners) < count:
+            raise MeshError(f"{path}, line {number}: a face needs a count of at least 3 and that many indices")
+        bad = [c for c in corners if not 0 <= c < n_vertices]
+        if bad:
+            raise MeshError(f"{path}, line {number}: vertex index {bad[0]} is out of range [0, {n_vertices})")
+        faces.extend((corners[0], corners[i], corners[i + 1]) for i in range(1, count - 1))
+    if not n_vertices or not faces:
+        raise MeshError(f"{path}: holds no triangle mesh")
+    return vertices, np.array(faces, dtype=np.int64)
 
 
 def _bad_vertex(path, number, parts):
@@ -225,50 +307,6 @@ def _absolute_index(path, number, index, n_read):
     return n_read + index + 1
 
 
-def coincident_labels(vertices):
-    """Which vertices share a position: the merged vertex of each vertex.
-
-    Vertices at exactly the same position (bit for bit, ``-0.0`` and ``0.0``
-    alike) get the same label; labels count 0, 1, 2, ... in order of first
-    appearance, so two vertex lists with the same coincidences get the same
-    labels.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64, finite
-
-    Returns
-    -------
-    (n,) int64
-    """
-    key = np.ascontiguousarray(np.asarray(vertices, dtype=np.float64) + 0.0)  # + 0.0: -0.0 becomes 0.0
-    # one 24-byte word per vertex: equal bytes are equal positions (NaN aside), and sorting
-    # bytes is about 3 times faster than np.unique(axis=0)
-    rows = key.view(np.dtype((np.void, key.dtype.itemsize * 3))).ravel()
-    _, first, inverse = np.unique(rows, return_index=True, return_inverse=True)
-    rank = np.empty(first.size, dtype=np.int64)
-    rank[np.argsort(first, kind="stable")] = np.arange(first.size)
-    return rank[inverse.ravel()]
-
-
-def merge_coincident(vertices, faces, labels):
-    """The mesh with every group of vertices sharing a label merged into one.
-
-    Parameters
-    ----------
-    vertices : (n, 3) float64
-    faces : (f, 3) int
-    labels : (n,) int, from :func:`coincident_labels` (0, 1, ... by first appearance)
-
-    Returns
-    -------
-    vertices : (m, 3) float64, the first vertex of each group
-    faces : (f, 3) int64, renumbered
-    """
-    _, first = np.unique(labels, return_index=True)
-    return np.asarray(vertices)[first], labels[np.asarray(faces)].astype(np.int64)
-
-
 def _corner_of(faces, vertex):
     j, k = np.argwhere(faces == vertex)[0]
     return f"triangle {j} corner {k}"
@@ -277,15 +315,10 @@ def _corner_of(faces, vertex):
 def _merge_soups(source_path, target_path, src, tgt, faces):
     """Merge two conforming triangle soups with one map, or say why they cannot be."""
     source_labels, target_labels = coincident_labels(src), coincident_labels(tgt)
-    differ = np.flatnonzero(source_labels != target_labels)
-    if differ.size:
-        i = differ[0]
-        # labels agree before i, so in one pose i joins an earlier vertex j and in the other it does not
-        for here, there, labels, other in ((source_path, target_path, source_labels, target_labels),
-                                           (target_path, source_path, target_labels, source_labels)):
-            j = np.flatnonzero(labels == labels[i])[0]
-            if j != i and other[j] != other[i]:
-                break
+    disagreement = first_disagreement(source_labels, target_labels)
+    if disagreement is not None:
+        i, j, source_joins = disagreement
+        here, there = (source_path, target_path) if source_joins else (target_path, source_path)
         raise MeshError(
             f"{source_path} and {target_path} are STL triangle soups, whose corners at the same place are "
             f"merged into one vertex; but {_corner_of(faces, j)} and {_corner_of(faces, i)} are at one "
@@ -297,7 +330,7 @@ def _merge_soups(source_path, target_path, src, tgt, faces):
     return src, tgt, merged_faces
 
 
-def load_pair(source_path, target_path, allow_degenerate=False):
+def load_pair(source_path, target_path, allow_degenerate=False, weld=False):
     """Read two conforming meshes (same faces, same vertex order).
 
     Two STL files (triangle soups) must hold their triangles in the same order
@@ -310,6 +343,11 @@ def load_pair(source_path, target_path, allow_degenerate=False):
     allow_degenerate : bool, return meshes with zero-area or collinear faces
         too (``warpmorph info`` reports them); by default they are refused,
         since no morph can use them
+    weld : bool, merge the vertices at one place that the faces keep apart
+        (seams, triangle soups, flat-shaded exports; see
+        :func:`warpmorph.io.seams.weld_pair`), with one map for both poses, as
+        STL files always are; ``weld_pair`` keeps the map back to the file's
+        vertex order
 
     Returns
     -------
@@ -351,6 +389,9 @@ def load_pair(source_path, target_path, allow_degenerate=False):
         src = check_points(src, names[0])
         tgt = check_points(tgt, names[1])
         src, tgt, src_faces = _merge_soups(source_path, target_path, src, tgt, src_faces)
+    elif weld:
+        welded = weld_pair(check_points(src, names[0]), check_points(tgt, names[1]), src_faces, names=names)
+        src, tgt, src_faces = welded.source, welded.target, welded.faces
     if allow_degenerate:
         return check_points(src, names[0]), check_points(tgt, names[1]), check_faces(src_faces, src.shape[0])
     return check_pair(src, tgt, src_faces, names=names)
