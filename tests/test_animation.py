@@ -254,12 +254,25 @@ def test_glb_stores_partly_still_frames_sparse_and_exactly(tmp_path):
     assert all("bufferView" not in acc for acc in targets)
     for i in range(5):
         close_in_float32(positions_at(document, binary, F32(i / 24)), frames[i])
-    # every target of the dense file moves all n vertices (12 bytes each); the
+    # every POSITION target of the dense file moves all n vertices (12 bytes each); the
     # sparse file stores 2-byte indices (padded to 4) and 12-byte values of the
     # m moving vertices for three targets, nothing for the still frame 3
-    _, dense_binary = glb_chunks((tmp_path / "dense.glb").read_bytes())
     m = moving.size
-    assert len(dense_binary) - len(binary) == 4 * 12 * n - 3 * (2 * m + (-2 * m % 4) + 12 * m)
+    dense_document, _ = glb_chunks((tmp_path / "dense.glb").read_bytes())
+    assert position_target_bytes(dense_document) == 5 * 12 * n
+    assert position_target_bytes(document) == 3 * (2 * m + (-2 * m % 4) + 12 * m)
+
+
+def position_target_bytes(document):
+    """Bytes of the buffer views that the POSITION accessors of the targets use (padded to 4)."""
+    views = []
+    for target in document["meshes"][0]["primitives"][0]["targets"]:
+        acc = document["accessors"][target["POSITION"]]
+        views += [acc["bufferView"]] if "bufferView" in acc else []
+        if "sparse" in acc:
+            views += [acc["sparse"]["indices"]["bufferView"], acc["sparse"]["values"]["bufferView"]]
+    lengths = [document["bufferViews"][v]["byteLength"] for v in views]
+    return sum(length + (-length % 4) for length in lengths)
 
 
 def test_glb_uses_32_bit_indices_past_65535_vertices(tmp_path):
@@ -426,7 +439,7 @@ def bad_call(tmp_path, **changes):
     ({"path": "anim.obj"}, ValueError, r"\.glb.*\.usd.*\.npz"),
     ({"path": "anim"}, ValueError, "suffix"),
     ({"file_format": "fbx"}, ValueError, "glb, usd, npz"),
-    ({"path": "anim.bin", "file_format": "usd"}, ValueError, r"\.usd, \.usda or \.usdc"),
+    ({"path": "anim.bin", "file_format": "usd"}, ValueError, r"\.usd, \.usda, \.usdc or \.usdz"),
 ])
 def test_bad_input_is_a_clear_error_and_writes_nothing(tmp_path, changes, error, message):
     with pytest.raises(error, match=message):

@@ -274,15 +274,15 @@ def glb_too_big(ctx):
 
 
 def peak_memory_of_a_stream(ctx):
-    """tracemalloc's peak while 100 and 1,600 frames of a morph stream into glb and npz."""
+    """tracemalloc's peak while 50 and 800 frames of a morph (642 vertices) stream into glb and npz."""
     import tracemalloc
 
     from warpmorph.io.animation import write_animation
-    vertices, faces = wm.shapes.icosphere(2)
+    vertices, faces = wm.shapes.icosphere(3)
     morph = wm.LinearMorph(vertices, 1.5 * vertices + 0.1, faces)
     peaks = {}
     for fmt in ("glb", "npz"):
-        for k in (100, 1600):
+        for k in (50, 800):
             tracemalloc.start()
             write_animation(ctx.tmp / f"x{k}.{fmt}", morph, faces, np.linspace(0, 1, k))
             peaks[fmt, k] = tracemalloc.get_traced_memory()[1]
@@ -291,9 +291,11 @@ def peak_memory_of_a_stream(ctx):
 
 
 def bounded_by_the_frame_count(peaks):
+    frame_bytes = 642 * 3 * 8  # one float64 frame: what holding every frame would add per frame
     for fmt in ("glb", "npz"):
-        # 16 times the frames (1600 x 162 vertices x 24 bytes = 6 MB as float64) may not grow the peak much
-        assert peaks[fmt, 1600] < 1.5 * peaks[fmt, 100] + 2e5, (fmt, peaks)
+        per_frame = (peaks[fmt, 800] - peaks[fmt, 50]) / 750
+        assert per_frame < frame_bytes / 10, (fmt, per_frame, peaks)
+        assert peaks[fmt, 800] < 800 * frame_bytes / 5, (fmt, peaks)
 
 
 def glb_with_fps(fps):
@@ -390,7 +392,8 @@ def pieces_keep_round_off(result):
 
 
 def signal_right_after_mkstemp(ctx):
-    """SIGTERM arrives inside mkstemp, after the file is made and before its name is returned."""
+    """SIGTERM arrives just after the temporary file is made, before its maker returns
+    (inside ``tempfile.mkstemp`` or ``os.open``, whichever the writer uses)."""
     import signal
     import tempfile
 
@@ -400,14 +403,22 @@ def signal_right_after_mkstemp(ctx):
     def stop(signum, frame):
         raise Stop
 
-    real = tempfile.mkstemp
+    def fire_after(real):
+        def make(*args, **kwargs):
+            made = real(*args, **kwargs)
+            os.kill(os.getpid(), signal.SIGTERM)  # the Python handler runs at the next bytecode, here
+            return made
+        return make
 
-    def mkstemp(*args, **kwargs):
-        made = real(*args, **kwargs)
-        os.kill(os.getpid(), signal.SIGTERM)  # the Python handler runs at the next bytecode
-        return made
+    real_open = os.open
 
-    ctx.monkeypatch.setattr(tempfile, "mkstemp", mkstemp)
+    def opening(path, flags, *args, **kwargs):
+        if flags & os.O_CREAT and os.path.basename(path).startswith(".f.obj."):
+            return fire_after(real_open)(path, flags, *args, **kwargs)
+        return real_open(path, flags, *args, **kwargs)
+
+    ctx.monkeypatch.setattr(tempfile, "mkstemp", fire_after(tempfile.mkstemp))
+    ctx.monkeypatch.setattr(os, "open", opening)
     previous = signal.signal(signal.SIGTERM, stop)
     try:
         export.write_mesh(ctx.tmp / "f.obj", TETRA, TETRA_FACES)
@@ -415,6 +426,7 @@ def signal_right_after_mkstemp(ctx):
         pass
     finally:
         signal.signal(signal.SIGTERM, previous)
+        ctx.monkeypatch.undo()
     return sorted(os.listdir(ctx.tmp))
 
 

@@ -1,45 +1,70 @@
 """One-file animations: every frame of a morph in one glTF binary, USD stage or npz archive.
 
-- **glb** (binary glTF 2.0, built with pygltflib): the first frame is the base
-  mesh (``POSITION`` float32 and ``indices``), frame ``i`` is morph target
-  ``i`` (``POSITION`` deltas from the base, float32), and one animation drives
-  the morph weights: at time ``i / fps`` target ``i`` has weight 1 and every
-  other weight is 0. The sampler is ``LINEAR``, so frame ``i`` plays exactly
-  at ``i / fps`` and a player running at a higher rate blends the two
+- **glb** (binary glTF 2.0): the first frame is the base mesh (``POSITION``
+  and ``NORMAL`` float32, ``indices``), frame ``i`` is morph target ``i``
+  (``POSITION`` and ``NORMAL`` deltas from the base, float32; a target is
+  stored sparse where that is smaller), and one animation drives the morph
+  weights: at time ``i / fps`` target ``i`` has weight 1 and every other
+  weight is 0. The sampler is ``LINEAR``, so frame ``i`` plays exactly at
+  ``i / fps`` and a player running at a higher rate blends the two
   neighbouring frames linearly in between (never more than two weights are
   non-zero at once). ``mesh.weights`` is all zero: a viewer that ignores the
-  animation shows frame 0.
+  animation shows frame 0. Normals are area-weighted vertex normals of each
+  frame, so viewers shade it smooth. Coordinates are float32 (glTF has no
+  float64 vertex type): about 7 significant digits. A glb file holds at most
+  4 GiB; more than 256 targets raise :class:`ManyTargetsWarning`.
 - **usd** (needs ``pip install "warpmorph[usd]"``, i.e. usd-core): one
   ``UsdGeom.Mesh`` at ``/Morph/Mesh`` with time-sampled ``points`` (float32)
   and ``extent`` at time codes ``0 .. k-1``, the stage's
   ``timeCodesPerSecond`` and ``framesPerSecond`` set to ``fps``, start and end
-  time codes, up axis Y.
+  time codes, up axis Y. ``.usdz``: the same stage (as usdc) in a USDZ package.
 - **npz**: arrays ``frames`` (k, n, 3) float64, ``times`` (k,) float64 (the
   morph times ``t``), ``faces`` (f, 3) int32 and ``fps`` (a float64 scalar).
 
+Frames stream: given a morph, the frames are computed and written a chunk
+at a time, so memory does not grow with the number of frames (glb and npz:
+a few chunks of frames and about a kilobyte of glTF JSON a frame; usd-core
+keeps every frame's float32 points until the stage is saved, 12 bytes a
+vertex a frame, bounded by :data:`MAX_USD_BYTES`). Every size is checked
+before any frame is computed.
+
 Every file is written under a temporary name in its folder and renamed when
 complete (:func:`warpmorph.io.frames.atomic_output`), so a failed or interrupted
-write leaves no file and no temporary file behind. The glb and npz writers
-stream frame by frame; they hold no second copy of the frames.
+write leaves no file and no temporary file behind.
 """
 
+import json
 import os
+import shutil
 import struct
+import warnings
 import zipfile
 
 import numpy as np
-import pygltflib as gl
 
 from ..mesh_checks import check_faces, check_times
-from .frames import atomic_output
+from .frames import atomic_output, scratch_file
 
 #: One-file animation formats.
 ANIMATION_FORMATS = ("glb", "usd", "npz")
 
 #: Animation file suffixes and the format each writes.
-SUFFIX_FORMATS = {".glb": "glb", ".usd": "usd", ".usda": "usd", ".usdc": "usd", ".npz": "npz"}
+SUFFIX_FORMATS = {".glb": "glb", ".usd": "usd", ".usda": "usd", ".usdc": "usd", ".usdz": "usd", ".npz": "npz"}
 
 _USD_MISSING = 'writing USD animations needs usd-core: pip install "warpmorph[usd]"'
+
+#: The largest glb file: its header stores the length in 32 bits.
+MAX_GLB_BYTES = 2**32 - 1
+#: usd-core holds every frame's float32 points in memory until it saves the stage.
+MAX_USD_BYTES = 2 * 2**30
+#: Viewers (three.js, Babylon.js, ...) warn about or drop morph targets beyond this many.
+MANY_TARGETS = 256
+#: Frames computed and encoded at a time when frames come from a morph.
+CHUNK_FRAMES = 16
+
+
+class ManyTargetsWarning(UserWarning):
+    """A glb with more than :data:`MANY_TARGETS` morph targets: many viewers warn or drop some."""
 
 
 def animation_format(path, file_format=None):
@@ -49,7 +74,7 @@ def animation_format(path, file_format=None):
     ----------
     path : str or os.PathLike, the output file
     file_format : "glb", "usd", "npz" or None (from the suffix of ``path``:
-        ``.glb``; ``.usd``, ``.usda``, ``.usdc``; ``.npz``)
+        ``.glb``; ``.usd``, ``.usda``, ``.usdc``, ``.usdz``; ``.npz``)
 
     Returns
     -------
@@ -58,8 +83,8 @@ def animation_format(path, file_format=None):
     Raises
     ------
     ValueError for an unknown format or suffix (and for "usd" with a suffix
-    other than .usd, .usda, .usdc); ImportError for "usd" when usd-core is
-    not installed.
+    other than .usd, .usda, .usdc, .usdz); ImportError for "usd" when usd-core
+    is not installed.
     """
     if file_format is None:
         suffix = os.path.splitext(os.fspath(path))[1].lower()
@@ -77,7 +102,7 @@ def animation_format(path, file_format=None):
         suffix = os.path.splitext(os.fspath(path))[1].lower()
         if SUFFIX_FORMATS.get(suffix) != "usd":
             # USD picks the reader of a layer by its file name
-            raise ValueError(f"a USD file needs the suffix .usd, .usda or .usdc, got {os.fspath(path)!r}")
+            raise ValueError(f"a USD file needs the suffix .usd, .usda, .usdc or .usdz, got {os.fspath(path)!r}")
         _import_usd()
     return fmt
 
@@ -88,10 +113,13 @@ def write_animation(path, frames, faces, times, fps=24.0, file_format=None, on_f
     Parameters
     ----------
     path : str or os.PathLike, the output file (its folder must exist)
-    frames : (k, n, 3) array_like of float, vertex positions of each frame, k >= 1
+    frames : (k, n, 3) array_like of float, vertex positions of each frame,
+        k >= 1; or a morph (anything with ``batch(ts)`` and ``n_vertices``,
+        :class:`warpmorph.Morph`): its frames at ``times`` are computed
+        :data:`CHUNK_FRAMES` at a time while the file is written
     faces : (f, 3) array_like of int, shared by every frame
     times : (k,) array_like of float, the morph time ``t`` of each frame
-        (stored in npz files, used for nothing else)
+        (stored in npz files; the times a morph is asked for)
     fps : float > 0, frames per second: frame ``i`` plays at ``i / fps`` seconds
     file_format : "glb", "usd", "npz" or None (from the suffix, see :func:`animation_format`)
     on_frame : callable(i) or None, called after frame ``i`` is encoded (for a progress bar)
@@ -105,28 +133,64 @@ def write_animation(path, frames, faces, times, fps=24.0, file_format=None, on_f
     ValueError (``MeshError`` for faces) naming what is wrong: no frames,
     ragged or misshapen frames, NaN or infinite coordinates (which frame,
     which vertex), coordinates beyond float32 (glb, usd), faces out of range,
-    a ``times`` of the wrong length, ``fps`` not a positive finite number, an
+    a ``times`` of the wrong length, ``fps`` not a positive finite number (or
+    key times ``i / fps`` that float32 cannot tell apart, glb), a file larger
+    than the format or the disk can hold (before any frame is computed), an
     unknown format. ImportError for "usd" without usd-core.
     """
     fmt = animation_format(path, file_format)
-    frames = _check_frames(frames, float32=fmt in ("glb", "usd"))
-    k, n = frames.shape[:2]
-    faces = check_faces(faces, n)
     times = check_times(times)
-    if times.shape[0] != k:
-        raise ValueError(f"need one time per frame: {k} frames, {times.shape[0]} times")
+    source = _FrameSource(frames, times, float32=fmt in ("glb", "usd"))
+    faces = check_faces(faces, source.n)
     fps = _check_fps(fps)
-    writer = {"glb": _write_glb, "usd": _write_usd, "npz": _write_npz}[fmt]
     path = os.fspath(path)
-    writer(path, frames, faces, times, fps, on_frame if on_frame is not None else (lambda i: None))
+    check_animation_size(path, fmt, source.k, source.n, faces.shape[0], fps)
+    writer = {"glb": _write_glb, "usd": _write_usd, "npz": _write_npz}[fmt]
+    writer(path, source, faces, times, fps, on_frame if on_frame is not None else (lambda i: None))
     return path
 
 
 # -- checks ------------------------------------------------------------------
 
 
-def _check_frames(frames, float32):
-    """Frames as a (k, n, 3) float64 array (no copy when it already is one)."""
+class _FrameSource:
+    """The frames of an animation, handed out chunk by chunk and checked on the way.
+
+    Attributes
+    ----------
+    k, n : int, frames and vertices
+    """
+
+    def __init__(self, frames, times, float32):
+        self.float32 = float32
+        self.times = times
+        if hasattr(frames, "batch") and hasattr(frames, "n_vertices") and not isinstance(frames, np.ndarray):
+            self.morph, self.array = frames, None
+            self.k, self.n = times.shape[0], int(frames.n_vertices)
+            if self.k == 0:
+                raise ValueError("times is empty: an animation needs at least one frame")
+        else:
+            self.morph, self.array = None, _check_frames_shape(frames)
+            self.k, self.n = self.array.shape[:2]
+            if times.shape[0] != self.k:
+                raise ValueError(f"need one time per frame: {self.k} frames, {times.shape[0]} times")
+
+    def chunks(self, size=CHUNK_FRAMES):
+        """(start, (m, n, 3) float64 frames) for consecutive chunks, each checked."""
+        for start in range(0, self.k, size):
+            if self.morph is not None:
+                chunk = np.ascontiguousarray(self.morph.batch(self.times[start:start + size]), dtype=np.float64)
+                if chunk.shape != (min(size, self.k - start), self.n, 3):
+                    raise ValueError(f"the morph gave frames of shape {chunk.shape}, need "
+                                     f"({min(size, self.k - start)}, {self.n}, 3)")
+            else:
+                chunk = np.ascontiguousarray(self.array[start:start + size], dtype=np.float64)
+            _check_values(chunk, start, self.float32)
+            yield start, chunk
+
+
+def _check_frames_shape(frames):
+    """Frames as an array of shape (k, n, 3), real numbers (not yet converted or scanned)."""
     try:
         arr = np.asarray(frames)
     except ValueError as exc:  # ragged nested lists
@@ -139,16 +203,18 @@ def _check_frames(frames, float32):
         raise ValueError("frames is empty: an animation needs at least one frame")
     if arr.shape[1] == 0:
         raise ValueError("frames have no vertices")
-    arr = np.ascontiguousarray(arr, dtype=np.float64)
+    return arr
+
+
+def _check_values(chunk, start, float32):
     limit = float(np.finfo(np.float32).max)
-    for i, frame in enumerate(arr):
+    for i, frame in enumerate(chunk, start=start):
         if not np.isfinite(frame).all():  # the whole-array test first: per-row reductions are slow
             bad = np.flatnonzero(~np.isfinite(frame).all(axis=1))
             raise ValueError(f"frame {i}: NaN or infinite coordinates at vertex {bad[0]} ({bad.size} vertices)")
         if float32 and np.abs(frame).max() > limit:
             big = np.flatnonzero((np.abs(frame) > limit).any(axis=1))
             raise ValueError(f"frame {i}: vertex {big[0]} lies beyond the float32 range this format stores")
-    return arr
 
 
 def _check_fps(fps):
@@ -163,11 +229,78 @@ def _check_fps(fps):
     return value
 
 
+def _key_times(k, fps):
+    """Key times ``i / fps`` in float32, strictly increasing and finite (ValueError otherwise)."""
+    with np.errstate(over="ignore"):
+        key_times = (np.arange(k) / fps).astype(np.float32)
+    if not np.isfinite(key_times).all():
+        raise ValueError(f"fps {fps:g} is too low for {k} frames: frame {k - 1} would play at "
+                         f"{(k - 1) / fps:g} s, beyond the float32 times a glb stores")
+    steps = np.flatnonzero(np.diff(key_times) <= 0)
+    if steps.size:
+        i = int(steps[0]) + 1
+        raise ValueError(f"fps {fps:g} is too high for the float32 times a glb stores: frame {i} at {i / fps:g} s "
+                         f"rounds to the time of frame {i - 1}")
+    return key_times
+
+
+def glb_upper_bytes(k, n, f):
+    """An upper bound on the size of a glb of k frames, n vertices and f faces, in bytes
+    (every target stored whole; the JSON at its longest)."""
+    binary = 24 * n + 12 * f + 4 * k + 8 * k + 24 * n * k + 16 * (2 * k + 8)
+    return 28 + _json_upper_bytes(k, n) + binary
+
+
+def check_animation_size(path, fmt, k, n, f, fps=24.0):
+    """Refuse, before anything is computed, an animation no file or disk can hold.
+
+    Raises
+    ------
+    ValueError naming the limit: the 4 GiB of a glb file (``MAX_GLB_BYTES``),
+    the memory usd-core keeps (``MAX_USD_BYTES``), the free space on the disk,
+    or (glb) key times that float32 cannot tell apart.
+    """
+    if fmt == "glb":
+        _key_times(k, fps)
+        size = glb_upper_bytes(k, n, f)
+        if size > MAX_GLB_BYTES:
+            most = max(1, (MAX_GLB_BYTES - glb_upper_bytes(0, n, f)) // (24 * n + 2048))
+            raise ValueError(
+                f"{k} frames of {n} vertices make a glb of up to {size / 2**30:.1f} GiB (float32 positions and "
+                f"normals, 24 bytes a vertex a frame), more than the 4 GiB a glb file can hold: write at most "
+                f"about {most} frames, or an npz or usd file"
+            )
+    elif fmt == "usd":
+        size = 12 * n * k
+        if size > MAX_USD_BYTES:
+            raise ValueError(
+                f"{k} frames of {n} vertices are {size / 2**30:.1f} GiB of float32 points, which usd-core keeps in "
+                f"memory until the stage is saved; more than the {MAX_USD_BYTES / 2**30:.0f} GiB "
+                "(warpmorph.io.animation.MAX_USD_BYTES) it may take: write fewer frames, or an npz file"
+            )
+    else:
+        size = 24 * n * k + 12 * f + 8 * k + 1024
+    directory = os.path.dirname(os.path.abspath(os.fspath(path)))
+    try:
+        free = shutil.disk_usage(directory).free
+    except OSError:
+        return  # a missing folder is reported when the file is opened
+    if size > free:
+        raise ValueError(f"{k} frames of {n} vertices make a {fmt} file of up to {size / 1e9:.2f} GB, and the disk "
+                         f"of {directory} has {free / 1e9:.2f} GB free")
+
+
 # -- glb -----------------------------------------------------------------------
 
 _GLB_MAGIC = 0x46546C67  # "glTF"
 _CHUNK_JSON = 0x4E4F534A  # "JSON"
 _CHUNK_BIN = 0x004E4942  # "BIN\0"
+_FLOAT, _UNSIGNED_BYTE, _UNSIGNED_SHORT, _UNSIGNED_INT = 5126, 5121, 5123, 5125
+_ARRAY_BUFFER, _ELEMENT_ARRAY_BUFFER = 34962, 34963
+#: Placeholders at their longest, for the bound on the JSON's length: a float's
+#: repr takes at most 24 characters, a byte offset below 2**32 at most 10 digits.
+_LONGEST_FLOAT = -1.2345678901234567e-300
+_LONGEST_OFFSET = 4294967295
 
 
 def _pad4(size):
@@ -178,197 +311,231 @@ def _index_type(count):
     """The smallest unsigned glTF component type for indices below ``count``:
     (componentType, numpy dtype)."""
     if count <= 256:
-        return gl.UNSIGNED_BYTE, np.uint8
+        return _UNSIGNED_BYTE, np.uint8
     if count <= 65536:
-        return gl.UNSIGNED_SHORT, np.uint16
-    return gl.UNSIGNED_INT, np.uint32
+        return _UNSIGNED_SHORT, np.uint16
+    return _UNSIGNED_INT, np.uint32
 
 
-class _BinaryLayout:
-    """The binary chunk as a list of buffer views, each 4-byte aligned, whose
-    bytes are produced only when the file is written."""
-
-    def __init__(self):
-        self.views = []  # pygltflib BufferView
-        self.producers = []  # callable() -> bytes-like of the view's length
-        self.size = 0
-
-    def add(self, byte_length, producer, target=None):
-        self.size += _pad4(self.size)
-        self.views.append(gl.BufferView(buffer=0, byteOffset=self.size, byteLength=int(byte_length), target=target))
-        self.producers.append(producer)
-        self.size += int(byte_length)
-        return len(self.views) - 1
-
-    def write(self, fh, after_view=None):
-        written = 0
-        for i, (view, produce) in enumerate(zip(self.views, self.producers)):
-            fh.write(b"\0" * (view.byteOffset - written))
-            data = memoryview(produce()).cast("B")
-            if data.nbytes != view.byteLength:
-                raise AssertionError(f"buffer view {i}: {data.nbytes} bytes for a declared {view.byteLength}")
-            fh.write(data)
-            written = view.byteOffset + view.byteLength
-            if after_view is not None:
-                after_view(i)
-        fh.write(b"\0" * _pad4(written))
-
-
-def _sparse_or_dense(layout, count, value_size, changed, values, dense, target=None):
-    """Accessor storage for ``count`` elements that are zero except at the
-    sorted indices ``changed``: the smaller of sparse and dense.
+def vertex_normals(points, faces):
+    """Unit vertex normals: the sum of the area-weighted normals of the faces at each vertex.
 
     Parameters
     ----------
-    layout : _BinaryLayout that receives the buffer views
-    count : int, number of elements
-    value_size : int, bytes per element
-    changed : callable() -> (m,) int array, indices of the non-zero elements
-        (called now to size the views, and again when the file is written)
-    values : callable() -> (m, ...) array, their values
-    dense : callable() -> (count, ...) array, every element
-    target : bufferView target for dense storage (sparse views take none)
+    points : (n, 3) float64
+    faces : (f, 3) int
 
     Returns
     -------
-    dict of Accessor keyword arguments: {} (all zero), a bufferView or a sparse
+    (n, 3) float64; (0, 0, 1) where the sum is zero (no face, or faces that cancel)
     """
-    m = changed().size
-    if m == 0:  # an accessor without a bufferView is all zeros (glTF 2.0, 3.6.2.3)
-        return {}
-    index_type, index_dtype = _index_type(count)
+    a = points[faces[:, 0]]
+    face_normals = np.cross(points[faces[:, 1]] - a, points[faces[:, 2]] - a)  # twice the area, outward
+    corners = faces.ravel()
+    normals = np.stack([np.bincount(corners, weights=np.repeat(face_normals[:, c], 3), minlength=len(points))
+                        for c in range(3)], axis=1)
+    length = np.linalg.norm(normals, axis=1)
+    flat = ~(length > 0)
+    normals[flat] = (0.0, 0.0, 1.0)
+    length[flat] = 1.0
+    return normals / length[:, None]
+
+
+class _Binary:
+    """The BIN chunk, written as it is made: buffer views, each 4-byte aligned, kept
+    as their JSON text (a few dozen bytes each, not a dict)."""
+
+    def __init__(self, fh):
+        self.fh, self.size, self.views = fh, 0, []
+
+    def add(self, data, target=None):
+        """Append ``data`` (array or bytes) as a new buffer view; returns its index."""
+        pad = _pad4(self.size)
+        self.fh.write(b"\0" * pad)
+        self.size += pad
+        data = memoryview(np.ascontiguousarray(data)).cast("B")
+        view = {"buffer": 0, "byteOffset": self.size, "byteLength": data.nbytes}
+        if target is not None:
+            view["target"] = target
+        self.fh.write(data)
+        self.size += data.nbytes
+        self.views.append(_encode_json(view))
+        return len(self.views) - 1
+
+
+def _bounds(values):
+    columns = np.ascontiguousarray(values.T)  # (3, n): reductions along rows are ten times faster
+    return {"min": [float(v) for v in columns.min(axis=1)], "max": [float(v) for v in columns.max(axis=1)]}
+
+
+def _delta_accessor(binary, delta, with_bounds):
+    """A morph target accessor for the float32 ``delta`` (n, 3): no data where it is all
+    zero, sparse where that is smaller, else dense."""
+    n = delta.shape[0]
+    accessor = {"componentType": _FLOAT, "count": n, "type": "VEC3"}
+    changed = np.flatnonzero((delta[:, 0] != 0) | (delta[:, 1] != 0) | (delta[:, 2] != 0))
+    m = changed.size
+    index_type, index_dtype = _index_type(n)
     index_size = np.dtype(index_dtype).itemsize
-    sparse_size = m * index_size + _pad4(m * index_size) + m * value_size
-    if sparse_size >= count * value_size:
-        return {"bufferView": layout.add(count * value_size, dense, target)}
-    indices_view = layout.add(m * index_size, lambda: changed().astype(index_dtype))
-    values_view = layout.add(m * value_size, values)
+    if m == 0:
+        pass  # an accessor without a bufferView is all zeros (glTF 2.0, 3.6.2.3)
+    elif m * index_size + _pad4(m * index_size) + 12 * m < 12 * n:
+        accessor["sparse"] = {
+            "count": m,
+            "indices": {"bufferView": binary.add(changed.astype(index_dtype)), "componentType": index_type},
+            "values": {"bufferView": binary.add(delta[changed])},
+        }
+    else:
+        accessor["bufferView"] = binary.add(delta, _ARRAY_BUFFER)
+    if with_bounds:
+        accessor.update(_bounds(delta))
+    return accessor
+
+
+#: Where the long lists go in the JSON text: written piece by piece, never held whole.
+_LISTS = ("accessors", "bufferViews", "targets", "targetNames")
+
+
+def _document_frame(k, binary_size):
+    """The glTF JSON of a morph animation of k frames, with placeholders for the
+    lists in ``_LISTS``; accessors 0..4 are the base position, normal, indices,
+    key times and weights, then two per target (position, normal)."""
     return {
-        "sparse": gl.Sparse(
-            count=m,
-            indices=gl.AccessorSparseIndices(bufferView=indices_view, componentType=index_type),
-            values=gl.AccessorSparseValues(bufferView=values_view),
-        )
+        "asset": {"generator": "warpmorph", "version": "2.0"},
+        "scene": 0,
+        "scenes": [{"nodes": [0]}],
+        "nodes": [{"mesh": 0, "name": "morph"}],
+        "meshes": [{
+            "name": "morph",
+            "primitives": [{"attributes": {"POSITION": 0, "NORMAL": 1}, "indices": 2, "mode": 4,
+                            "targets": ["@targets"]}],
+            "weights": [0.0] * k,
+            "extras": {"targetNames": ["@targetNames"]},  # Blender shape keys, three.js morph names
+        }],
+        "animations": [{
+            "name": "morph",
+            "samplers": [{"input": 3, "output": 4, "interpolation": "LINEAR"}],
+            "channels": [{"sampler": 0, "target": {"node": 0, "path": "weights"}}],
+        }],
+        "accessors": ["@accessors"],
+        "bufferViews": ["@bufferViews"],
+        "buffers": [{"byteLength": binary_size}],
     }
 
 
-def _write_glb(path, frames, faces, times, fps, on_frame):
-    k, n = frames.shape[:2]
-    base = frames[0].astype(np.float32)
+def _encode_json(value):
+    return json.dumps(value, separators=(",", ":")).encode("utf-8")
 
-    last_delta = {}
 
-    def delta(i):
-        # the viewer adds this float32 delta to the float32 base: the sum is
-        # frame i to float32 precision
-        if i not in last_delta:
-            last_delta.clear()
-            last_delta[i] = frames[i].astype(np.float32) - base
-        return last_delta[i]
+def _target_text(i):
+    return b'{"POSITION":%d,"NORMAL":%d}' % (5 + 2 * i, 6 + 2 * i)
 
-    def changed_vertices(i):
-        d = delta(i)
-        return np.flatnonzero((d[:, 0] != 0) | (d[:, 1] != 0) | (d[:, 2] != 0))
 
-    layout = _BinaryLayout()
-    accessors = []
+def _name_text(i):
+    return b'"frame_%04d"' % i
 
-    def accessor(**kwargs):
-        if "bufferView" not in kwargs:
-            kwargs["byteOffset"] = None  # pygltflib writes 0 by default, invalid without a bufferView
-        accessors.append(gl.Accessor(**kwargs))
-        return len(accessors) - 1
 
-    def bounds(values):
-        columns = np.ascontiguousarray(values.T)  # (3, n): reductions along rows are ten times faster
-        return {"min": [float(v) for v in columns.min(axis=1)], "max": [float(v) for v in columns.max(axis=1)]}
+def _json_pieces(k, binary_size, lists):
+    """The JSON text in pieces: ``lists`` maps each name of ``_LISTS`` to an
+    iterable of the encoded elements."""
+    text = _encode_json(_document_frame(k, binary_size))
+    for name in sorted(_LISTS, key=lambda name: text.index(b'"@%s"' % name.encode())):
+        before, text = text.split(b'"@%s"' % name.encode(), 1)
+        yield before
+        for j, element in enumerate(lists[name]):
+            yield (b"," if j else b"") + element
+    yield text
 
-    position = accessor(
-        bufferView=layout.add(base.nbytes, lambda: base, gl.ARRAY_BUFFER),
-        componentType=gl.FLOAT, count=n, type=gl.VEC3, **bounds(base),
-    )
-    # the type's largest value is reserved (primitive restart); no 8-bit
-    # indices, which WebGPU and some players cannot draw
-    index_type, index_dtype = _index_type(max(n + 1, 257))
-    flat_faces = faces.astype(index_dtype).ravel()
-    indices = accessor(
-        bufferView=layout.add(flat_faces.nbytes, lambda: flat_faces, gl.ELEMENT_ARRAY_BUFFER),
-        componentType=index_type, count=flat_faces.size, type=gl.SCALAR,
-    )
-    key_times = (np.arange(k) / fps).astype(np.float32)
-    sampler_input = accessor(
-        bufferView=layout.add(key_times.nbytes, lambda: key_times),
-        componentType=gl.FLOAT, count=k, type=gl.SCALAR,
-        min=[float(key_times[0])], max=[float(key_times[-1])],
-    )
-    # weights at key i: one-hot on target i, k x k values, stored sparse when smaller
-    one_hot = np.arange(k) * (k + 1)
-    sampler_output = accessor(
-        componentType=gl.FLOAT, count=k * k, type=gl.SCALAR,
-        **_sparse_or_dense(layout, k * k, 4, lambda: one_hot, lambda: np.ones(k, np.float32),
-                           lambda: np.eye(k, dtype=np.float32)),
-    )
-    targets = []
-    last_view_of_frame = {}  # buffer view -> the frame whose data it completes
-    for i in range(k):
-        d = delta(i)
-        views_before = len(layout.views)
-        storage = _sparse_or_dense(
-            layout, n, 12,
-            lambda i=i: changed_vertices(i),
-            lambda i=i: delta(i)[changed_vertices(i)],
-            lambda i=i: delta(i),
-            gl.ARRAY_BUFFER,
-        )
-        if len(layout.views) > views_before:
-            last_view_of_frame[len(layout.views) - 1] = i
-        targets.append(gl.Attributes(POSITION=accessor(componentType=gl.FLOAT, count=n, type=gl.VEC3,
-                                                       **storage, **bounds(d))))
-    names = [f"frame_{i:04d}" for i in range(k)]
-    binary_size = layout.size + _pad4(layout.size)
-    document = gl.GLTF2(
-        asset=gl.Asset(generator="warpmorph", version="2.0"),
-        scene=0,
-        scenes=[gl.Scene(nodes=[0])],
-        nodes=[gl.Node(mesh=0, name="morph")],
-        meshes=[gl.Mesh(
-            name="morph",
-            primitives=[gl.Primitive(attributes=gl.Attributes(POSITION=position), indices=indices,
-                                     mode=gl.TRIANGLES, targets=targets)],
-            weights=[0.0] * k,
-            extras={"targetNames": names},  # shape key names in Blender, morph names in three.js
-        )],
-        animations=[gl.Animation(
-            name="morph",
-            samplers=[gl.AnimationSampler(input=sampler_input, output=sampler_output, interpolation=gl.ANIM_LINEAR)],
-            channels=[gl.AnimationChannel(sampler=0, target=gl.AnimationChannelTarget(node=0, path=gl.WEIGHTS))],
-        )],
-        accessors=accessors,
-        bufferViews=layout.views,
-        buffers=[gl.Buffer(byteLength=binary_size)],
-    )
-    text = document.gltf_to_json(separators=(",", ":"), indent=None).encode("utf-8")
-    text += b" " * _pad4(len(text))  # JSON chunks are padded with spaces
-    total = 12 + 8 + len(text) + 8 + binary_size
 
-    reported = 0  # frames 0 .. reported-1 passed to on_frame, in order
+def _json_upper_bytes(k, n):
+    """The longest the JSON of k frames of n vertices can be: every number at its
+    longest, every target sparse (two views of its own, longer than one dense view)."""
+    bounds = {"min": [_LONGEST_FLOAT] * 3, "max": [_LONGEST_FLOAT] * 3}
+    view = _encode_json({"buffer": 0, "byteOffset": _LONGEST_OFFSET, "byteLength": _LONGEST_OFFSET,
+                         "target": _ELEMENT_ARRAY_BUFFER})
+    last_view = 8 + 4 * k
+    sparse = {"count": _LONGEST_OFFSET, "indices": {"bufferView": last_view, "componentType": _UNSIGNED_INT},
+              "values": {"bufferView": last_view}}
+    accessor = _encode_json({"bufferView": last_view, "componentType": _FLOAT, "count": _LONGEST_OFFSET,
+                             "type": "VEC3", "sparse": sparse, **bounds})
+    fixed = len(_encode_json(_document_frame(k, _LONGEST_OFFSET))) + 5 * (len(accessor) + 1) + 5 * (len(view) + 1)
+    per_frame = 2 * (len(accessor) + 1) + 4 * (len(view) + 1) + len(_target_text(k)) + len(_name_text(k)) + 2
+    return fixed + k * per_frame + 64
 
-    def after_view(view):
-        nonlocal reported
-        frame = last_view_of_frame.get(view)
-        if frame is not None:
-            for i in range(reported, frame + 1):
+
+def _write_glb(path, source, faces, times, fps, on_frame):
+    k, n = source.k, source.n
+    if k > MANY_TARGETS:
+        warnings.warn(ManyTargetsWarning(
+            f"{k} morph targets: many glTF viewers (three.js, Babylon.js, ...) warn about or drop morph targets "
+            f"beyond {MANY_TARGETS}; fewer frames play everywhere"), stacklevel=3)
+    key_times = _key_times(k, fps)
+    reserved = _json_upper_bytes(k, n)
+    reserved += _pad4(reserved)
+    accessors = []  # JSON text of each accessor
+    with atomic_output(path) as tmp, open(tmp, "w+b") as fh:
+        fh.seek(12 + 8 + reserved + 8)  # header and JSON chunk written last, once the sizes are known
+        binary = _Binary(fh)
+        chunks = source.chunks()
+        _, first = next(chunks)
+        base = first[0].astype(np.float32)
+        base_normals = vertex_normals(first[0], faces).astype(np.float32)
+        head = [{"bufferView": binary.add(base, _ARRAY_BUFFER), "componentType": _FLOAT, "count": n,
+                 "type": "VEC3", **_bounds(base)},
+                {"bufferView": binary.add(base_normals, _ARRAY_BUFFER), "componentType": _FLOAT, "count": n,
+                 "type": "VEC3"}]
+        # the type's largest value is reserved (primitive restart); no 8-bit indices, which WebGPU and some
+        # players cannot draw
+        index_type, index_dtype = _index_type(max(n + 1, 257))
+        flat_faces = faces.astype(index_dtype).ravel()
+        head.append({"bufferView": binary.add(flat_faces, _ELEMENT_ARRAY_BUFFER), "componentType": index_type,
+                     "count": flat_faces.size, "type": "SCALAR"})
+        head.append({"bufferView": binary.add(key_times), "componentType": _FLOAT, "count": k, "type": "SCALAR",
+                     "min": [float(key_times[0])], "max": [float(key_times[-1])]})
+        # weights at key i: one-hot on target i, k x k values, stored sparse (k indices and k ones)
+        weight_type, weight_dtype = _index_type(k * k)
+        weights = {"componentType": _FLOAT, "count": k * k, "type": "SCALAR"}
+        if k * k * 4 <= k * (np.dtype(weight_dtype).itemsize + 4) + 4:
+            weights["bufferView"] = binary.add(np.eye(k, dtype=np.float32))
+        else:
+            weights["sparse"] = {
+                "count": k,
+                "indices": {"bufferView": binary.add((np.arange(k) * (k + 1)).astype(weight_dtype)),
+                            "componentType": weight_type},
+                "values": {"bufferView": binary.add(np.ones(k, np.float32))},
+            }
+        head.append(weights)
+        accessors += [_encode_json(a) for a in head]
+        for start, chunk in _with_first(first, chunks):
+            for i, frame in enumerate(chunk, start=start):
+                # the viewer adds the float32 delta to the float32 base: the sum is frame i to float32 precision
+                accessors.append(_encode_json(_delta_accessor(binary, frame.astype(np.float32) - base, True)))
+                normals = vertex_normals(frame, faces).astype(np.float32)
+                accessors.append(_encode_json(_delta_accessor(binary, normals - base_normals, False)))
                 on_frame(i)
-            reported = frame + 1
-
-    with atomic_output(path) as tmp, open(tmp, "wb") as fh:
+        fh.write(b"\0" * _pad4(binary.size))
+        binary_size = binary.size + _pad4(binary.size)
+        fh.seek(20)
+        lists = {"accessors": accessors, "bufferViews": binary.views, "targets": map(_target_text, range(k)),
+                 "targetNames": map(_name_text, range(k))}
+        written = 0
+        for piece in _json_pieces(k, binary_size, lists):
+            fh.write(piece)
+            written += len(piece)
+        if written > reserved:
+            raise AssertionError(f"glTF JSON of {written} bytes over its bound of {reserved}")  # not reached
+        fh.write(b" " * (reserved - written))  # JSON chunks are padded with spaces
+        total = 12 + 8 + reserved + 8 + binary_size
+        fh.seek(0)
         fh.write(struct.pack("<III", _GLB_MAGIC, 2, total))
-        fh.write(struct.pack("<II", len(text), _CHUNK_JSON))
-        fh.write(text)
+        fh.write(struct.pack("<II", reserved, _CHUNK_JSON))
+        fh.seek(20 + reserved)
         fh.write(struct.pack("<II", binary_size, _CHUNK_BIN))
-        layout.write(fh, after_view)
-        for i in range(reported, k):  # trailing frames equal to frame 0 have no data of their own
-            on_frame(i)
+
+
+def _with_first(first, chunks):
+    yield 0, first
+    yield from chunks
 
 
 # -- usd -----------------------------------------------------------------------
@@ -382,9 +549,9 @@ def _import_usd():
     return Usd, UsdGeom, Vt
 
 
-def _write_usd(path, frames, faces, times, fps, on_frame):
+def _write_usd(path, source, faces, times, fps, on_frame):
     Usd, UsdGeom, Vt = _import_usd()
-    k = frames.shape[0]
+    k = source.k
     stage = Usd.Stage.CreateInMemory()
     UsdGeom.SetStageUpAxis(stage, UsdGeom.Tokens.y)
     stage.SetTimeCodesPerSecond(fps)
@@ -399,29 +566,43 @@ def _write_usd(path, frames, faces, times, fps, on_frame):
     mesh.CreateFaceVertexIndicesAttr(Vt.IntArray.FromNumpy(faces.astype(np.int32).ravel()))
     points = mesh.CreatePointsAttr()
     extent = mesh.CreateExtentAttr()
-    for i in range(k):
-        frame = Vt.Vec3fArray.FromNumpy(frames[i].astype(np.float32))
-        points.Set(frame, i)
-        extent.Set(UsdGeom.PointBased.ComputeExtent(frame), i)
-        on_frame(i)
-    with atomic_output(path, suffix=os.path.splitext(path)[1]) as tmp:  # USD writes by the suffix
-        if not stage.GetRootLayer().Export(tmp):
+    for start, chunk in source.chunks():
+        for i, frame in enumerate(chunk, start=start):
+            frame = Vt.Vec3fArray.FromNumpy(frame.astype(np.float32))
+            points.Set(frame, i)
+            extent.Set(UsdGeom.PointBased.ComputeExtent(frame), i)
+            on_frame(i)
+    suffix = os.path.splitext(path)[1].lower()
+    if suffix != ".usdz":
+        with atomic_output(path, suffix=suffix) as tmp:  # USD writes by the suffix
+            if not stage.GetRootLayer().Export(tmp):
+                raise OSError(f"usd-core could not write {path}")
+        return
+    from pxr import Sdf, UsdUtils
+
+    # a package: the stage as usdc, zipped (with the alignment USDZ asks for) by usd-core
+    with atomic_output(path, suffix=".usdz") as tmp, scratch_file(path, suffix=".usdc") as layer:
+        if not stage.GetRootLayer().Export(layer):
             raise OSError(f"usd-core could not write {path}")
+        os.unlink(tmp)  # usd-core writes the package afresh
+        if not UsdUtils.CreateNewUsdzPackage(Sdf.AssetPath(layer), tmp):
+            raise OSError(f"usd-core could not write the package {path}")
 
 
 # -- npz -----------------------------------------------------------------------
 
 
-def _write_npz(path, frames, faces, times, fps, on_frame):
+def _write_npz(path, source, faces, times, fps, on_frame):
     """A plain (uncompressed) ``np.savez`` archive, written frame by frame."""
     with atomic_output(path) as tmp, zipfile.ZipFile(tmp, "w", zipfile.ZIP_STORED, allowZip64=True) as archive:
         for name, array in (("times", times), ("faces", faces), ("fps", np.float64(fps))):
             with archive.open(name + ".npy", "w") as fh:
                 np.lib.format.write_array(fh, np.asarray(array), allow_pickle=False)
-        header = {"descr": np.lib.format.dtype_to_descr(frames.dtype), "fortran_order": False,
-                  "shape": frames.shape}
+        header = {"descr": np.lib.format.dtype_to_descr(np.dtype(np.float64)), "fortran_order": False,
+                  "shape": (source.k, source.n, 3)}
         with archive.open("frames.npy", "w", force_zip64=True) as fh:
             np.lib.format.write_array_header_2_0(fh, header)
-            for i, frame in enumerate(frames):
-                fh.write(memoryview(frame).cast("B"))
-                on_frame(i)
+            for start, chunk in source.chunks():
+                for i, frame in enumerate(chunk, start=start):
+                    fh.write(memoryview(frame).cast("B"))
+                    on_frame(i)

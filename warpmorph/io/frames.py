@@ -14,11 +14,10 @@ float64 vertex type): about 7 significant digits of each coordinate.
 """
 
 import contextlib
+import errno
 import os
 import re
-import signal
-import tempfile
-import threading
+import secrets
 
 import numpy as np
 import trimesh
@@ -137,48 +136,50 @@ def atomic_output(path, suffix=".tmp"):
     that could not be written, not the temporary one.
     """
     path = os.fspath(path)
-    directory, name = os.path.split(os.path.abspath(path))
-    held = _hold_stop_signals()  # a stop that lands in mkstemp waits until the file's name is known
-    tmp = None
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=suffix, dir=directory)
-        os.close(fd)
-        _release_stop_signals(held)  # a stop held back is delivered here, inside the try
-        held = None
-        yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
-        with open(tmp, "r+b") as fh:  # r+: Windows fsyncs only descriptors open for writing
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        _release_stop_signals(held)
-        if tmp is not None:
+        with scratch_file(path, suffix) as tmp:
+            yield tmp
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
+            with open(tmp, "r+b") as fh:  # r+: Windows fsyncs only descriptors open for writing
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
+    except OSError as exc:
+        raise _naming(exc, path) from exc
+
+
+@contextlib.contextmanager
+def scratch_file(path, suffix=".tmp"):
+    """A temporary file next to ``path`` (``.<name>.<random><suffix>``), removed
+    when the block ends, however it ends (a file renamed away inside the block
+    is simply gone).
+
+    The name is chosen before the file is made, so a stop signal that lands
+    while it is being made (where ``tempfile.mkstemp`` would have made the file
+    but not yet said its name) still finds it and removes it.
+
+    Yields
+    ------
+    str, the temporary path (an empty file, mode 0600)
+    """
+    directory, name = os.path.split(os.path.abspath(os.fspath(path)))
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+    made = None  # the path this block may have made, from just before it is made
+    try:
+        for _ in range(100):
+            candidate = os.path.join(directory, f".{name}.{secrets.token_hex(6)}{suffix}")
+            made = candidate
             try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-        if isinstance(exc, OSError):
-            raise _naming(exc, path) from exc
-        raise
-
-
-_HELD_SIGNALS = {getattr(signal, name) for name in ("SIGINT", "SIGTERM", "SIGHUP") if hasattr(signal, name)}
-
-
-def _hold_stop_signals():
-    """Block SIGINT, SIGTERM and SIGHUP (POSIX, main thread); returns the mask to
-    restore, or None where nothing was blocked. A signal that arrives meanwhile
-    is delivered when :func:`_release_stop_signals` unblocks it, so its handler
-    never runs between the making of a temporary file and the ``try`` that
-    removes it."""
-    if not hasattr(signal, "pthread_sigmask") or threading.current_thread() is not threading.main_thread():
-        return None
-    return signal.pthread_sigmask(signal.SIG_BLOCK, _HELD_SIGNALS)
-
-
-def _release_stop_signals(previous):
-    if previous is not None:
-        signal.pthread_sigmask(signal.SIG_SETMASK, previous)
+                os.close(os.open(candidate, flags, 0o600))
+                break
+            except FileExistsError:  # another file has that name: not ours to remove
+                made = None
+        else:
+            raise FileExistsError(errno.EEXIST, "no free temporary name", os.path.join(directory, f".{name}.*"))
+        yield made
+    finally:
+        if made is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(made)
 
 
 def _naming(exc, path):
