@@ -259,7 +259,7 @@ def test_glb_stores_partly_still_frames_sparse_and_exactly(tmp_path):
     # m moving vertices for three targets, nothing for the still frame 3
     m = moving.size
     dense_document, _ = glb_chunks((tmp_path / "dense.glb").read_bytes())
-    assert position_target_bytes(dense_document) == 5 * 12 * n
+    assert position_target_bytes(dense_document) == 4 * 12 * n  # frame 0 is the base: no data
     assert position_target_bytes(document) == 3 * (2 * m + (-2 * m % 4) + 12 * m)
 
 
