@@ -26,6 +26,7 @@ from .mesh_checks import (
 from .runtime import median_seconds, resolve_device
 from .setup import robust, rotation_branches
 from .setup.face_data import add_coefficient_rows, affine_fits, polar_decompositions
+from .setup.normalise import normalisation
 from .setup.system import AnchoredSystem, assemble_matrix, unknown_indices
 from .setup.topology import component_anchors, face_components
 from .solve.factor import NotPositiveDefinite
@@ -34,7 +35,8 @@ from .solve.solvers import SOLVERS, make_solver
 SYSTEMS = ("reduced", "full")
 
 #: The frames at t = 0 and t = 1 must land on the source and target within
-#: this fraction of the bounding-box diagonal, checked in the constructor.
+#: this fraction of the bounding-box diagonal of each connected piece, checked
+#: in the constructor.
 END_TOLERANCE = 1e-8
 
 
@@ -129,9 +131,10 @@ class ARAPMorph:
         d = self.device
         # the method is invariant to translation and uniform scale: work in the
         # bounding box's frame, so coordinates of any finite size factorise alike
-        self._offset, self._scale = _normalisation(self.source, self.target)
-        source_n = (self.source - self._offset) / self._scale
-        target_n = (self.target - self._offset) / self._scale
+        # (per piece where pieces lie far apart: setup/normalise.py)
+        self._normal = normalisation(self.source, self.target, self.faces)
+        self._offset, self._scale = self._normal.kernel_offset, self._normal.kernel_scale
+        source_n, target_n = self._normal.apply(self.source), self._normal.apply(self.target)
 
         self.setup_times = {}
         with self._timed("fits"):
@@ -206,8 +209,8 @@ class ARAPMorph:
         self._face_rank = np.empty_like(order)
         self._face_rank[order] = np.arange(order.size)
         self._plan = build_gather_plan(anchored, unknowns[order], self.solver.position, n, d)
-        self._source_dev = wp.array(self.source, dtype=wp.vec3d, device=d)
-        self._target_dev = wp.array(self.target, dtype=wp.vec3d, device=d)
+        self._source_dev = wp.array(self._normal.kernel_points(self.source), dtype=wp.vec3d, device=d)
+        self._target_dev = wp.array(self._normal.kernel_points(self.target), dtype=wp.vec3d, device=d)
         self._rows = rows
         self._n_free = anchored.n_free
         self._local = threading.local()
@@ -267,16 +270,13 @@ class ARAPMorph:
         """The frames at t = 0 and 1 must be the source and the target: a solve
         that misses them is ill-conditioned, and every frame would be wrong."""
         ends = self.batch([0.0, 1.0])
-        # in the normalised frame: squares of caller coordinates may overflow or underflow
-        diagonal = _bounding_diagonal((self.source - self._offset) / self._scale,
-                                      (self.target - self._offset) / self._scale)
         for frame, pose, name in ((ends[0], self.source, "source"), (ends[1], self.target, "target")):
-            miss = np.linalg.norm((frame - pose) / self._scale, axis=1)
+            miss = self._normal.end_misses(frame, pose)  # relative to each piece's own diagonal
             worst = np.argsort(miss)[::-1][:5]
-            if not (miss[worst[0]] <= END_TOLERANCE * diagonal):
+            if not (miss[worst[0]] <= END_TOLERANCE):
                 raise MeshError(
                     f"the morph does not reproduce the {name} (vertex {int(worst[0])} lands "
-                    f"{miss[worst[0]] / diagonal:.2g} of the bounding-box diagonal away; also vertices "
+                    f"{miss[worst[0]]:.2g} of its piece's bounding-box diagonal away; also vertices "
                     f"{worst[1:].tolist()}): the least-squares system is too ill-conditioned, usually "
                     "because of nearly flat faces; area_weighted=True may help"
                 )
@@ -347,6 +347,7 @@ class ARAPMorph:
                 wp.synchronize_device(self.device)
         else:
             self._compute(times, points)
+        self._normal.restore(out)
 
     def __call__(self, t, out=None):
         """The frame at time ``t`` (finite; outside [0, 1] extrapolates).
@@ -417,6 +418,8 @@ class ARAPMorph:
                 wp.copy(out, self._compute(np.array([t])).points, count=n)
         else:
             self._compute(np.array([t]), wp.array(ptr=out.ptr, dtype=wp.vec3d, shape=(1, n), device=self.device))
+        if self._normal.per_piece:  # pieces far apart: back to the caller's coordinates through the host
+            out.assign(self._normal.restore(out.numpy().reshape(1, n, 3))[0])
         return out
 
     def time_stages(self, t=0.37, repeats=7):
@@ -492,23 +495,6 @@ def _device_lock(device):
 
 def _rebuild(source, target, faces, arguments):
     return ARAPMorph(source, target, faces, **arguments)
-
-
-def _bounding_diagonal(*point_sets):
-    stacked = np.concatenate(point_sets)
-    return float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0)))
-
-
-def _normalisation(source, target):
-    """Offset (3,) and scale of the bounding box of both poses: the box's
-    centre and its diagonal (1 where the box is a point)."""
-    stacked = np.concatenate([source, target])
-    low, high = stacked.min(axis=0), stacked.max(axis=0)
-    offset = 0.5 * (low + high)
-    scale = float(np.max(high - low))
-    if not (scale > 0.0) or not np.isfinite(scale):
-        scale = 1.0
-    return offset, scale
 
 
 def _faces_in_row_order(unknowns, free_index, position):
