@@ -341,12 +341,24 @@ def vertex_normals(points, faces):
     return normals / length[:, None]
 
 
+class _JSONList:
+    """The elements of a JSON list as one comma-separated text (no Python object per
+    element: a few hundred bytes a frame)."""
+
+    def __init__(self):
+        self.text, self.count = bytearray(), 0
+
+    def append(self, element):
+        self.text += (b"," if self.count else b"") + _encode_json(element)
+        self.count += 1
+
+
 class _Binary:
     """The BIN chunk, written as it is made: buffer views, each 4-byte aligned, kept
-    as their JSON text (a few dozen bytes each, not a dict)."""
+    as JSON text."""
 
     def __init__(self, fh):
-        self.fh, self.size, self.views = fh, 0, []
+        self.fh, self.size, self.views = fh, 0, _JSONList()
 
     def add(self, data, target=None):
         """Append ``data`` (array or bytes) as a new buffer view; returns its index."""
@@ -359,8 +371,8 @@ class _Binary:
             view["target"] = target
         self.fh.write(data)
         self.size += data.nbytes
-        self.views.append(_encode_json(view))
-        return len(self.views) - 1
+        self.views.append(view)
+        return self.views.count - 1
 
 
 def _bounds(values):
@@ -436,12 +448,15 @@ def _name_text(i):
 
 
 def _json_pieces(k, binary_size, lists):
-    """The JSON text in pieces: ``lists`` maps each name of ``_LISTS`` to an
-    iterable of the encoded elements."""
+    """The JSON text in pieces: ``lists`` maps each name of ``_LISTS`` to a
+    :class:`_JSONList` or an iterable of encoded elements."""
     text = _encode_json(_document_frame(k, binary_size))
     for name in sorted(_LISTS, key=lambda name: text.index(b'"@%s"' % name.encode())):
         before, text = text.split(b'"@%s"' % name.encode(), 1)
         yield before
+        if isinstance(lists[name], _JSONList):
+            yield lists[name].text
+            continue
         for j, element in enumerate(lists[name]):
             yield (b"," if j else b"") + element
     yield text
@@ -472,7 +487,7 @@ def _write_glb(path, source, faces, times, fps, on_frame):
     key_times = _key_times(k, fps)
     reserved = _json_upper_bytes(k, n)
     reserved += _pad4(reserved)
-    accessors = []  # JSON text of each accessor
+    accessors = _JSONList()
     with atomic_output(path) as tmp, open(tmp, "w+b") as fh:
         fh.seek(12 + 8 + reserved + 8)  # header and JSON chunk written last, once the sizes are known
         binary = _Binary(fh)
@@ -505,13 +520,14 @@ def _write_glb(path, source, faces, times, fps, on_frame):
                 "values": {"bufferView": binary.add(np.ones(k, np.float32))},
             }
         head.append(weights)
-        accessors += [_encode_json(a) for a in head]
+        for accessor in head:
+            accessors.append(accessor)
         for start, chunk in _with_first(first, chunks):
             for i, frame in enumerate(chunk, start=start):
                 # the viewer adds the float32 delta to the float32 base: the sum is frame i to float32 precision
-                accessors.append(_encode_json(_delta_accessor(binary, frame.astype(np.float32) - base, True)))
+                accessors.append(_delta_accessor(binary, frame.astype(np.float32) - base, True))
                 normals = vertex_normals(frame, faces).astype(np.float32)
-                accessors.append(_encode_json(_delta_accessor(binary, normals - base_normals, False)))
+                accessors.append(_delta_accessor(binary, normals - base_normals, False))
                 on_frame(i)
         fh.write(b"\0" * _pad4(binary.size))
         binary_size = binary.size + _pad4(binary.size)
