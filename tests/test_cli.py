@@ -271,6 +271,7 @@ def _gif_frames(path):
 
 def test_render_gif(pair, tmp_path, capsys):
     path = tmp_path / "pics" / "morph.gif"
+    path.parent.mkdir()  # the command makes no folders for a file (issue 19), as the library
     code, out, err = _run(capsys, "render", pair["src"], pair["tgt"], "--out", path, "--frames", 4,
                           "--size", 64, "--device", "cpu")
     assert code == 0, err

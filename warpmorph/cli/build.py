@@ -24,6 +24,60 @@ def load_poses(paths):
     return poses, faces
 
 
+class Meshes:
+    """The poses a command morphs, and how its frames go back to the files.
+
+    Attributes
+    ----------
+    poses : list of (m, 3) float64, welded with ``--weld``
+    faces : (f, 3) int, of ``poses``
+    file_faces : (f, 3) int, the first file's faces (its own vertex numbers)
+    welded : WeldedPoses or None (no --weld, or nothing to weld)
+    seams : Seams of the first file
+    """
+
+    def __init__(self, poses, faces, file_faces, welded, seams):
+        self.poses, self.faces, self.file_faces, self.welded, self.seams = poses, faces, file_faces, welded, seams
+
+    @property
+    def n_file_vertices(self):
+        return self.seams.labels.size
+
+    def in_file_order(self, morph):
+        """``morph`` with frames in the first file's vertex order."""
+        return morph if self.welded is None else self.welded.in_file_order(morph)
+
+
+def load_meshes(args):
+    """The mesh files of the command line, welded with ``--weld`` (one map for every pose)."""
+    from ..io.seams import find_seams, weld_poses
+
+    poses, faces = load_poses(args.meshes)
+    seams = find_seams(poses[0], faces)
+    if getattr(args, "weld", False) and seams.count:
+        welded = weld_poses(poses, faces, names=args.meshes)
+        return Meshes(welded.poses, welded.faces, faces, welded, seams)
+    return Meshes(poses, faces, faces, None, seams)
+
+
+def warn_of_seams(meshes, morph, t, args):
+    """One warning line when the first file has seams that ``--weld`` would close:
+    how many vertices, and how wide the widest crack is at ``t`` (a share of the diagonal)."""
+    import numpy as np
+
+    seams = meshes.seams
+    if meshes.welded is not None or seams.count == 0 or getattr(args, "quiet", False):
+        return
+    frame = morph(t)
+    width, i, j = seams.crack(frame)
+    diagonal = float(np.linalg.norm(frame.max(axis=0) - frame.min(axis=0))) or 1.0
+    pieces = (f"{seams.pieces} pieces, {seams.welded_pieces} once welded" if seams.pieces != seams.welded_pieces
+              else f"{seams.pieces} piece{'s' * (seams.pieces != 1)}")
+    warn(f"{args.meshes[0]}: {seams.count} vertices sit at the place of another vertex but no face joins them "
+         f"(seams or a triangle soup; {pieces}): the morph opens cracks there, up to {100 * width / diagonal:.3g} % "
+         f"of the diagonal at t = {t:g} (vertices {i} and {j}); --weld merges them")
+
+
 def build_morph(method, poses, faces, args):
     """The library morph the command line asks for.
 

@@ -41,8 +41,14 @@ def cmd_demo(args):
     from ..io.datasets import horse_pair
     from ..io.frames import prepare_directory
     from ..linear import LinearMorph
+    from .render import MAX_PICTURE_PIXELS
 
     out = args.out
+    pixels = args.gif_frames * 2 * 2.5 * DEMO_GIF_HEIGHT**2  # two panels up to 2.5 times as wide as high
+    if pixels > MAX_PICTURE_PIXELS:
+        raise ValueError(f"--gif-frames {args.gif_frames} is up to {pixels / 1e6:.0f} million pixels, more than the "
+                         f"{MAX_PICTURE_PIXELS // 10**6} million render draws: use at most "
+                         f"{int(MAX_PICTURE_PIXELS // (5 * DEMO_GIF_HEIGHT**2))} GIF frames")
     if not args.force and not demo_directory_ok(out):
         raise FileExistsError(
             f"{out} holds files that are not an earlier demo's output; pass --force or choose another --out"

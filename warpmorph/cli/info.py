@@ -31,7 +31,10 @@ def cmd_info(args):
     from ..setup.topology import face_components
 
     path_a, path_b = args.meshes
-    src, tgt, faces = load_pair(path_a, path_b, allow_degenerate=True)  # degenerate faces are reported here
+    from ..io.seams import find_seams
+
+    # degenerate faces are reported here
+    src, tgt, faces = load_pair(path_a, path_b, allow_degenerate=True, weld=args.weld)
     t = args.t
     print_line(f"source:      {path_a}")
     print_line(f"target:      {path_b}")
@@ -40,6 +43,12 @@ def cmd_info(args):
     print_line(f"faces:       {faces.shape[0]}")
     _, n_components = face_components(faces, src.shape[0])
     print_line(f"components:  {n_components}")
+    seams = find_seams(src, faces)
+    if seams.count:
+        print_line(f"seams:       {seams.count} vertices at the place of another vertex that no face joins "
+                   f"({seams.welded_pieces} component{'s' * (seams.welded_pieces != 1)} once welded: --weld)")
+    else:
+        print_line("seams:       none" + (" (welded)" if args.weld else ""))
     end_volumes = [capped_volume(p, faces) for p in (src, tgt)]
     has_volume = end_volumes[0] is not None
     if is_closed(faces):

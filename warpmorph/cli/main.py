@@ -14,6 +14,8 @@ stderr, no partial output file left; 141 (128 + SIGPIPE), silently, when
 stdout is closed early (``warpmorph info ... | head -3``).
 """
 
+import argparse
+import os
 import signal
 import sys
 import traceback
@@ -54,7 +56,8 @@ def _run(args):
         code = int(args.func(args) or 0)
         stops.check()
         try:
-            sys.stdout.flush()
+            if sys.stdout is not None:  # None: started with stdout closed (>&-)
+                sys.stdout.flush()
         except BrokenPipeError:
             raise StdoutClosed from None
         return code
@@ -71,7 +74,7 @@ def _run(args):
         if isinstance(exc, StdoutClosed):
             stdout_to_devnull()
             return EXIT_PIPE_CLOSED
-        if isinstance(exc, (MeshError, ValueError, OSError)):
+        if isinstance(exc, (MeshError, ValueError, OSError, ImportError)):  # ImportError: an optional package
             if debug:
                 traceback.print_exc()
             print(f"warpmorph: error: {_one_line(exc)}", file=sys.stderr, flush=True)
@@ -86,14 +89,41 @@ def main(argv=None):
     ----------
     argv : list of str or None, the arguments after the program name (None: ``sys.argv[1:]``)
     """
+    _fill_closed_standard_streams()
     parser = build_parser()
     argv = join_negative_values(sys.argv[1:] if argv is None else [str(a) for a in argv])
     try:
-        args = parser.parse_args(argv)
+        args, extra = parser.parse_known_args(argv)
+        command = _subparser(parser, args.command)
+        if extra:  # said by the command's parser, so the message points at its --help
+            command.error(f"unrecognized arguments: {' '.join(extra)}")
+        if args.command == "info" and len(args.meshes) != 2:
+            command.error(f"info takes two mesh files, SRC TGT; got {len(args.meshes)}")
     except SystemExit as exc:  # --help, --version, usage errors
         return exc.code if isinstance(exc.code, int) else (0 if exc.code is None else EXIT_ERROR)
     with stops.start_run():
         return _run(args)
+
+
+def _subparser(parser, command):
+    """The parser of sub-command ``command``."""
+    for action in parser._actions:
+        if isinstance(action, argparse._SubParsersAction):
+            return action.choices[command]
+    raise AssertionError("no sub-commands")  # not reached
+
+
+def _fill_closed_standard_streams():
+    """Put /dev/null on a closed stdin, stdout or stderr (``>&-``), so that no file
+    the command opens later gets descriptor 0, 1 or 2 and receives stray output."""
+    for fd in (0, 1, 2):
+        try:
+            os.fstat(fd)
+        except OSError:
+            null = os.open(os.devnull, os.O_RDWR)
+            if null != fd:
+                os.dup2(null, fd)
+                os.close(null)
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -3,9 +3,9 @@
 import os
 import time
 
-from .build import build_quietly, compile_note, load_kernels, load_poses
+from .build import build_quietly, compile_note, load_kernels, load_meshes, warn_of_seams
 from .options import check_method_options, key_range, times
-from .output import say, span, write_animation_file, write_morph_frames
+from .output import check_parent_folder, say, span, write_animation_file, write_morph_frames
 
 #: ``--format`` values that write one file per frame (warpmorph.io.frames.FORMATS).
 FRAME_FORMATS = ("obj", "ply", "glb")
@@ -46,6 +46,7 @@ def check_animation_path(path, fmt, force):
     from ..io.animation import animation_format
 
     animation_format(path, fmt)  # e.g. usd-core missing: say so before the work
+    check_parent_folder(path)
     if os.path.isdir(path):
         raise FileExistsError(f"{path} is a directory; an animation --out is a file (or give --format obj|ply|glb "
                               f"for one file per frame)")
@@ -59,24 +60,29 @@ def cmd_morph(args):
 
     kind, fmt = output_kind(args)
     check_method_options(args)
+    from ..io.animation import check_animation_size
+
     ts = times(args, DEFAULT_FRAMES, key_range(args))
-    poses, faces = load_poses(args.meshes)
+    meshes = load_meshes(args)
+    fps = args.fps or DEFAULT_FPS
     if kind == "frames":
         check_directory(args.out, args.force)  # before the (possibly long) set-up
     else:
         check_animation_path(args.out, fmt, args.force)
+        check_animation_size(args.out, fmt, len(ts), meshes.n_file_vertices, len(meshes.file_faces), fps)
     compiled = load_kernels(args) if args.method == "arap" else None
     t0 = time.perf_counter()
-    morph = build_quietly(args.method, poses, faces, args)
+    morph = build_quietly(args.method, meshes.poses, meshes.faces, args)
     setup = time.perf_counter() - t0
+    warn_of_seams(meshes, morph, 0.5 * sum(key_range(args)), args)
+    morph = meshes.in_file_order(morph)
     if kind == "frames":
         prepare_directory(args.out, args.force)
-        paths, compute, write = write_morph_frames(morph, ts, faces, args.out, fmt, args)
+        paths, compute, write = write_morph_frames(morph, ts, meshes.file_faces, args.out, fmt, args)
         k = len(paths)
         say(args, f"wrote {k} frame{'s' * (k != 1)}: {span(paths)}")
     else:
-        fps = args.fps or DEFAULT_FPS
-        k, compute, write = write_animation_file(morph, ts, poses[0].shape[0], faces, args.out, fps, fmt, args)
+        k, compute, write = write_animation_file(morph, ts, meshes.file_faces, args.out, fps, fmt, args)
         say(args, f"wrote {args.out}: {k} frame{'s' * (k != 1)}, {fmt}, {fps:g} fps, "
                   f"{os.path.getsize(args.out) / 1024:.0f} KiB")
     say(args, f"{args.method}: setup {setup:.2f} s, {1e3 * compute / k:.1f} ms per frame to compute, "

@@ -40,6 +40,15 @@ class _NoBar:
         pass
 
 
+def check_parent_folder(path):
+    """FileNotFoundError unless the folder of the file ``path`` exists (it is not made, as in the library)."""
+    import errno
+
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise FileNotFoundError(errno.ENOENT, "no such folder for --out (make it first)", parent)
+
+
 def span(paths):
     """``DIR/frame_0000.obj ... frame_0007.obj``: the first and last of a list of files."""
     names = [os.path.basename(p) for p in paths]
@@ -71,29 +80,39 @@ def write_morph_frames(morph, times, faces, out, file_format, args, desc="writin
     return paths, compute, write
 
 
-def write_animation_file(morph, times, n_vertices, faces, path, fps, fmt, args, chunk=CHUNK):
-    """Every frame, then one animation file; returns (frames, compute seconds, write seconds)."""
-    import numpy as np
+class _Timed:
+    """A morph whose ``batch`` calls are timed and followed by a check for a stop."""
 
-    from ..io.animation import write_animation
+    def __init__(self, morph):
+        self.morph, self.n_vertices, self.seconds = morph, morph.n_vertices, 0.0
 
-    parent = os.path.dirname(os.path.abspath(path))
-    os.makedirs(parent, exist_ok=True)
+    def batch(self, ts):
+        t0 = time.perf_counter()
+        frames = self.morph.batch(ts)
+        self.seconds += time.perf_counter() - t0
+        stops.check()
+        return frames
+
+
+def write_animation_file(morph, times, faces, path, fps, fmt, args):
+    """One animation file, its frames computed and written a chunk at a time (memory does not grow
+    with the frames); returns (frames, compute seconds, write seconds)."""
+    import warnings
+
+    from ..io.animation import ManyTargetsWarning, write_animation
+
+    timed = _Timed(morph)
     t0 = time.perf_counter()
-    frames = np.empty((len(times), n_vertices, 3))
-    bar = progress(len(times), args, "computing")
-    try:
-        for start in range(0, len(times), chunk):
-            frames[start:start + chunk] = morph.batch(times[start:start + chunk])
-            bar.update(len(times[start:start + chunk]))
-            stops.check()
-    finally:
-        bar.close()
-    t1 = time.perf_counter()
     bar = progress(len(times), args, f"writing {fmt}")
     try:
-        write_animation(path, frames, faces, times, fps=fps, file_format=fmt, on_frame=lambda _i: bar.update(1))
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", ManyTargetsWarning)
+            write_animation(path, timed, faces, times, fps=fps, file_format=fmt, on_frame=lambda _i: bar.update(1))
     finally:
         bar.close()
+    for w in caught:
+        if issubclass(w.category, ManyTargetsWarning) and not getattr(args, "quiet", False):
+            warn(f"{w.message}: --frames 256 or fewer for a glb that plays everywhere")
     stops.check()
-    return len(times), t1 - t0, time.perf_counter() - t1
+    total = time.perf_counter() - t0
+    return len(times), timed.seconds, total - timed.seconds

@@ -16,6 +16,10 @@ EXIT_ERROR = 2
 class _Parser(argparse.ArgumentParser):
     """argparse that reports a usage error as one line and exits 2."""
 
+    def __init__(self, *args, **kwargs):
+        kwargs.setdefault("allow_abbrev", False)  # --frame is not --frames
+        super().__init__(*args, **kwargs)
+
     def error(self, message):
         self.exit(EXIT_ERROR, f"warpmorph: error: {message} (see '{self.prog} --help')\n")
 
@@ -86,6 +90,12 @@ def build_parser():
 
     arap = _arap_parent()
 
+    weld = _Parser(add_help=False)
+    weld.add_argument("--weld", action="store_true",
+                      help="merge the vertices at one place that no face joins (seams, triangle soups, flat-shaded "
+                           "exports: they would crack open) into one, with one map for every pose; frame files "
+                           "keep the file's own vertex order")
+
     parser = _Parser(
         prog="warpmorph",
         description="Morph between conforming triangle meshes (same faces, same vertex order): "
@@ -103,7 +113,7 @@ def build_parser():
                    "from 0 to 1 unless --times)")
 
     p = sub.add_parser(
-        "morph", parents=[common, device, quiet, arap],
+        "morph", parents=[common, device, quiet, arap, weld],
         help="write the frames of a morph: one mesh file per frame, or one animation file",
         description="Write the frames of a morph from SRC to TGT, with the faces and vertex order of SRC. "
                     "--out DIR: one mesh file per frame, DIR/frame_0000.EXT ... DIR/frame_{N-1}.EXT "
@@ -135,7 +145,7 @@ def build_parser():
     p.set_defaults(func=cmd_morph)
 
     p = sub.add_parser(
-        "render", parents=[common, device, quiet, camera, arap],
+        "render", parents=[common, device, quiet, camera, arap, weld],
         help="draw linear and ARAP side by side: an animated GIF or a PNG strip",
         description="Draw the morph headless, under one camera fitted to every frame. FILE.gif: an "
                     "animation, linear left and ARAP right. FILE.png: a strip, linear on top and ARAP "
@@ -174,13 +184,13 @@ def build_parser():
     p.set_defaults(func=cmd_demo)
 
     p = sub.add_parser(
-        "info", parents=[common, device, arap],
+        "info", parents=[common, device, arap, weld],
         help="check two meshes and print their quality numbers",
         description="Check that SRC and TGT conform and print vertices, faces, components, degenerate "
                     "and inverted faces, the largest per-face rotation, and the edge-length error "
                     "(against linearly blended rest lengths) and enclosed volume of linear and ARAP at t.",
     )
-    p.add_argument("meshes", nargs=2, metavar="MESH", help="the source and target mesh files")
+    p.add_argument("meshes", nargs="+", metavar="MESH", help="the source and target mesh files")
     p.add_argument("--t", type=unit_float, default=0.5, metavar="T",
                    help="time to measure at, in [0, 1] (default: 0.5)")
     p.set_defaults(func=cmd_info, method="both")

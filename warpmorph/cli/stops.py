@@ -46,7 +46,11 @@ class StopSignals:
     swallow the exception (trimesh's optional imports catch BaseException):
     :meth:`check` raises it again. A signal that was ignored when the block
     started (``nohup``, a background job) stays ignored. Outside the main
-    thread nothing is installed. The previous handlers come back at the end.
+    thread nothing is installed. The previous handlers come back at the end,
+    unless a stop arrived: then the command is ending, and the stop signals
+    stay ignored, so that a burst of them (2 to 5 within milliseconds) gives
+    one line and 128 + the first signal, never a traceback. Only the first
+    signal raises; those after it, while the clean-up runs, are ignored.
 
     Attributes
     ----------
@@ -67,13 +71,16 @@ class StopSignals:
 
     def __exit__(self, *exc_info):
         for signum, handler in self._previous.items():
-            signal.signal(signum, handler)
+            # after a stop the command is ending: signals that follow it (a burst of Ctrl-C, kill
+            # sent twice) are ignored to the end, rather than meeting Python's default handler
+            signal.signal(signum, signal.SIG_IGN if self.received is not None else handler)
         self._previous.clear()
         return False
 
     def _handle(self, signum, frame):
-        if self.received is None:
-            self.received = signum
+        if self.received is not None:
+            return  # the first stop is already on its way out: later ones must not interrupt its clean-up
+        self.received = signum
         if signum == signal.SIGINT:
             raise KeyboardInterrupt
         raise Stopped(signum)
@@ -93,8 +100,11 @@ def stop_message(signum):
 
 def print_line(*parts, file=None):
     """print, flushed; a closed stdout becomes :class:`StdoutClosed`."""
+    stream = file or sys.stdout
+    if stream is None:  # the command started with stdout closed (>&-)
+        raise StdoutClosed
     try:
-        print(*parts, file=file or sys.stdout, flush=True)
+        print(*parts, file=stream, flush=True)
     except BrokenPipeError:
         raise StdoutClosed from None
 

@@ -22,7 +22,10 @@ def int_at_least(minimum, maximum=None):
     return parse
 
 
-frame_count = int_at_least(1)
+#: The most frames one run may ask for (--frames, --gif-frames): checked before any time is made.
+MAX_FRAMES = 10_000_000
+
+frame_count = int_at_least(1, MAX_FRAMES)
 
 
 def _finite(text, not_a_number, not_finite):
@@ -69,7 +72,7 @@ def parse_times(text):
 #: theirs, not an option (and a negative count gets the count's own message).
 _NUMBER_OPTIONS = ("--t", "--times", "--azimuth", "--elevation", "--anchor", "--frames", "--gif-frames", "--size",
                    "--fps")
-_LOOKS_NEGATIVE = re.compile(r"^-(\d|\.\d)")
+_LOOKS_NEGATIVE = re.compile(r"^-(\d|\.\d|inf|nan)", re.IGNORECASE)
 
 
 def join_negative_values(argv):

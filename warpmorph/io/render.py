@@ -357,6 +357,20 @@ def side_by_side_frames(frames, faces, times, height=320, up="y", azimuth=30.0, 
     return images
 
 
+#: A GIF frame lasts a whole number of centiseconds, 1 to 65535 (16 bits).
+GIF_FPS_RANGE = (100.0 / 65535, 100.0)
+
+
+def check_gif_fps(fps):
+    """``fps`` as float if a GIF can play it: each frame 0.01 s to 655.35 s (ValueError otherwise)."""
+    value = float(fps)
+    low, high = GIF_FPS_RANGE
+    if not (low <= value <= high):
+        raise ValueError(f"a GIF frame lasts 0.01 s to 655.35 s, so fps must be between {low:.4g} and {high:g}; "
+                         f"got {value:g}")
+    return value
+
+
 def encode_gif(images, fps=12):
     """GIF bytes of an animation that loops forever, one shared palette.
 
@@ -371,8 +385,7 @@ def encode_gif(images, fps=12):
     """
     if not images:
         raise ValueError("no frames to write")
-    if not fps > 0:
-        raise ValueError(f"fps must be > 0, got {fps}")
+    check_gif_fps(fps)
     # one palette from the first, middle and last frames, so colours do not flicker
     picks = [images[0], images[len(images) // 2], images[-1]]
     w, h = images[0].size

@@ -150,6 +150,77 @@ def find_seams(vertices, faces):
 
 
 @dataclasses.dataclass(frozen=True)
+class WeldedPoses:
+    """Conforming poses with their seams welded (see :func:`weld_poses`).
+
+    Attributes
+    ----------
+    poses : list of (m, 3) float64, the welded vertices of each pose
+    faces : (f, 3) int64, renumbered, in the file's face order
+    index : (n,) int64, the welded vertex of each file vertex
+    """
+
+    poses: list
+    faces: np.ndarray
+    index: np.ndarray
+
+    def in_file_order(self, morph):
+        """``morph`` (of the welded poses) with its frames in the file's vertex order."""
+        return FileOrder(morph, self.index)
+
+
+class FileOrder:
+    """The frames of a morph of welded poses, in the file's vertex order: ``frame[index]``.
+
+    Parameters
+    ----------
+    morph : a morph (``__call__``, ``batch``) of the welded poses
+    index : (n,) int, the welded vertex of each file vertex
+    """
+
+    def __init__(self, morph, index):
+        self.morph, self.index = morph, np.asarray(index)
+        self.n_vertices = int(self.index.size)
+
+    def __call__(self, t):
+        """(n, 3) float64, the frame at ``t`` in file order."""
+        return self.morph(t)[self.index]
+
+    def batch(self, ts):
+        """(k, n, 3) float64, the frames at ``ts`` in file order."""
+        return self.morph.batch(ts)[:, self.index]
+
+
+def weld_poses(poses, faces, names=None):
+    """:func:`weld_pair` for any number of poses: one map, from the first pose,
+    that every other pose must agree with.
+
+    Parameters
+    ----------
+    poses : sequence of (n, 3) float64, finite
+    faces : (f, 3) int
+    names : sequence of str or None, what error messages call the poses ("pose 0", ...)
+
+    Returns
+    -------
+    :class:`WeldedPoses`
+    """
+    names = list(names) if names is not None else [f"pose {i}" for i in range(len(poses))]
+    labels = coincident_labels(poses[0])
+    for pose, name in zip(poses[1:], names[1:]):
+        disagreement = first_disagreement(labels, coincident_labels(pose))
+        if disagreement is not None:
+            i, j, first_joins = disagreement
+            here, there = (names[0], name) if first_joins else (name, names[0])
+            raise MeshError(
+                f"cannot weld: vertices {j} and {i} are at one place in the {here} and apart in the {there}, "
+                "so the poses would weld to different meshes"
+            )
+    welded = [merge_coincident(pose, faces, labels)[0] for pose in poses]
+    return WeldedPoses(welded, labels[np.asarray(faces)].astype(np.int64), labels)
+
+
+@dataclasses.dataclass(frozen=True)
 class Welded:
     """A conforming pair with its seams welded.
 
@@ -187,15 +258,5 @@ def weld_pair(source, target, faces, names=("source", "target")):
     ------
     MeshError naming two vertices at one place in one pose and apart in the other.
     """
-    source_labels, target_labels = coincident_labels(source), coincident_labels(target)
-    disagreement = first_disagreement(source_labels, target_labels)
-    if disagreement is not None:
-        i, j, source_joins = disagreement
-        here, there = names if source_joins else names[::-1]
-        raise MeshError(
-            f"cannot weld: vertices {j} and {i} are at one place in the {here} and apart in the {there}, "
-            "so the two poses would weld to different meshes"
-        )
-    welded_source, welded_faces = merge_coincident(source, faces, source_labels)
-    welded_target, _ = merge_coincident(target, faces, source_labels)
-    return Welded(welded_source, welded_target, welded_faces, source_labels)
+    welded = weld_poses([source, target], faces, names)
+    return Welded(welded.poses[0], welded.poses[1], welded.faces, welded.index)
