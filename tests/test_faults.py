@@ -433,6 +433,150 @@ def signal_right_after_mkstemp(ctx):
 _OFF_TETRA = "OFF\n4 4 0\n0 0 0\n1 0 0\n0 1 0\n0 0 1\n3 0 2 1\n3 0 1 3\n3 0 3 2\n3 1 2 3\n"
 
 
+# -- issue 19: the command line ---------------------------------------------------------------
+
+
+def tetra_files(ctx, source=TETRA, target=None, faces=TETRA_FACES, suffix="obj"):
+    a = mesh_file(ctx, f"a.{suffix}", source, faces)
+    b = mesh_file(ctx, f"b.{suffix}", _target(source) if target is None else target, faces)
+    return a, b
+
+
+def cli_morph(*options, files=None, method="linear"):
+    """``warpmorph morph a b --method linear -q OPTIONS`` on the tetrahedron; ``{tmp}`` in an option is the temp dir."""
+    def action(ctx):
+        paths = files(ctx) if files is not None else tetra_files(ctx)
+        return ctx.cli("morph", *paths, "--method", method, "-q",
+                       *[str(o).replace("{tmp}", str(ctx.tmp)) for o in options])
+    return action
+
+
+def without_usd_core(action):
+    def run(ctx):
+        import sys
+        ctx.monkeypatch.setitem(sys.modules, "pxr", None)  # import pxr now raises ImportError
+        return action(ctx)
+    return run
+
+
+def and_no_file(name):
+    """An ``exits`` check, then nothing named ``name`` in the temp dir."""
+    class check(exits):
+        def check(self, action, ctx):
+            super().check(action, ctx)
+            assert not (ctx.tmp / name).exists()
+    return check
+
+
+def seam_files(ctx):
+    """The split tetrahedron's pair, written with every digit (warpmorph's OBJ writer)."""
+    target = np.vstack([_target(TETRA), _target(TETRA)[:1]])
+    for name, pose in (("a.obj", SEAM), ("b.obj", target)):
+        export.write_mesh(ctx.tmp / name, pose, SEAM_FACES)
+    return str(ctx.tmp / "a.obj"), str(ctx.tmp / "b.obj")
+
+
+def welded_seam_frames(ctx):
+    code, err = cli_morph("--weld", "--out", "{tmp}/out", "--frames", 3, files=seam_files, method="arap")(ctx)
+    assert code == 0 and err == "", err
+    return [wm.load_mesh(ctx.tmp / "out" / f"frame_000{k}.obj") for k in range(3)]
+
+
+def frames_in_file_order_closed(frames):
+    closed = arap(TETRA, _target(TETRA), TETRA_FACES).batch([0.0, 0.5, 1.0])
+    for (vertices, faces), expected in zip(frames, closed):
+        np.testing.assert_array_equal(faces, SEAM_FACES)  # the file's own faces and vertex numbers
+        np.testing.assert_allclose(vertices, expected[[0, 1, 2, 3, 0]], rtol=0, atol=1e-12)
+
+
+def flat_shaded_files(ctx):
+    soup_faces = np.arange(12).reshape(-1, 3)
+    return (mesh_file(ctx, "a.glb", TETRA[TETRA_FACES].reshape(-1, 3), soup_faces),
+            mesh_file(ctx, "b.glb", _target(TETRA)[TETRA_FACES].reshape(-1, 3), soup_faces))
+
+
+def flat_shaded_welded(ctx):
+    code, err = cli_morph("--weld", "--out", "{tmp}/out.npz", "--frames", 3, files=flat_shaded_files,
+                          method="arap")(ctx)
+    assert code == 0, err
+    with np.load(ctx.tmp / "out.npz") as data:
+        return data["frames"], data["faces"]
+
+
+def corners_stay_together(result):
+    frames, faces = result
+    assert frames.shape == (3, 12, 3)  # the file's 12 corners, in its order
+    np.testing.assert_array_equal(faces, np.arange(12).reshape(-1, 3))
+    corner_of = TETRA_FACES.ravel()  # which tetrahedron vertex each corner is
+    for frame in frames:
+        for v in range(4):
+            np.testing.assert_array_equal(frame[corner_of == v], np.repeat(frame[corner_of == v][:1], 3, axis=0))
+
+
+def icosphere_files(ctx):
+    vertices, faces = wm.shapes.icosphere(4)  # 2562 vertices
+    return mesh_file(ctx, "a.obj", vertices, faces), mesh_file(ctx, "b.obj", 1.2 * vertices, faces)
+
+
+def timed(action):
+    import time
+
+    def run(ctx):
+        t0 = time.perf_counter()
+        result = action(ctx)
+        assert time.perf_counter() - t0 < 10.0, "refused only after the work"
+        return result
+    return run
+
+
+def subprocess_run(shell_line):
+    """``sh -c`` a command line with ``{py}`` the Python of the tests and ``{a}``, ``{b}``
+    the tetrahedron's files: (exit status, stderr)."""
+    import subprocess
+    import sys
+
+    def action(ctx):
+        a, b = tetra_files(ctx)
+        line = shell_line.format(py=sys.executable, a=a, b=b, tmp=ctx.tmp)
+        run = subprocess.run(["sh", "-c", line], capture_output=True, text=True, cwd=ctx.tmp, timeout=300)
+        return run.returncode, run.stderr
+    return action
+
+
+_BURST_CHILD = r"""
+import os, signal, sys, threading, time
+from warpmorph.cli import main as cli
+from warpmorph.io import frames as export
+
+def burst():
+    for name in ("SIGINT", "SIGTERM", "SIGINT", "SIGHUP", "SIGTERM"):
+        os.kill(os.getpid(), getattr(signal, name))
+        time.sleep(0.001)
+
+real = export._write_all
+def writer(fh, data):
+    threading.Thread(target=burst).start()
+    time.sleep(0.5)  # the first signal ends this; the others land during the clean-up and the exit
+    real(fh, data)
+export._write_all = writer
+sys.exit(cli.main(sys.argv[1:]))
+"""
+
+
+def signal_burst(ctx):
+    import signal
+    import subprocess
+    import sys
+
+    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
+        pytest.skip("SIGINT is ignored here (started in the background), and so in the child")
+    a, b = tetra_files(ctx)
+    run = subprocess.run([sys.executable, "-c", _BURST_CHILD, "morph", a, b, "--out", str(ctx.tmp / "out"),
+                          "--frames", "3", "--method", "linear"], capture_output=True, text=True, timeout=300)
+    assert sorted(os.listdir(ctx.tmp / "out")) == [], os.listdir(ctx.tmp / "out")  # no frame, no temporary file
+    return run.returncode, run.stderr
+
+
 # -- expectations ----------------------------------------------------------------------------
 
 
@@ -764,6 +908,49 @@ CASES = [
     case("t-message-shows-the-t-given", lambda c: morph("linear")(1000000.5),
          raises(ValueError, r"t = 1000000\.5 ", RANGE)),
     case("pickle-reference", *same_frames_after(_PICKLE, "reference")),
+    # issue 19: the command line, one line and exit 2 for every user error
+    case("cli-usd-without-usd-core", without_usd_core(cli_morph("--out", "{tmp}/x.usd")),
+         and_no_file("x.usd")(2, r"^warpmorph: error: writing USD animations needs usd-core")),
+    case("cli-usdz-without-usd-core", without_usd_core(cli_morph("--out", "{tmp}/x.usdz")),
+         and_no_file("x.usdz")(2, r"^warpmorph: error: .*usd-core")),
+    case("cli-render-fps-0.001", lambda c: c.cli("render", *tetra_files(c), "--out", c.tmp / "x.gif",
+                                                 "--fps", "0.001", "--method", "linear", "-q"),
+         and_no_file("x.gif")(2, r"^warpmorph: error: ", "GIF frame lasts", "got 0.001")),
+    case("cli-t-minus-inf", cli_morph("--out", "{tmp}/out", "--t", "-inf"), exits(2, r"'-inf' is not finite")),
+    case("cli-fps-1e300-glb", cli_morph("--out", "{tmp}/x.glb", "--fps", "1e300"),
+         and_no_file("x.glb")(2, r"^warpmorph: error: fps 1e\+300 is too high", "float32")),
+    case("cli-out-in-a-missing-folder", cli_morph("--out", "{tmp}/missing/x.glb"),
+         and_no_file("missing")(2, r"{tmp}/missing: no such folder")),
+    case("cli-unknown-option-names-the-command-help", cli_morph("--out", "{tmp}/out", "--bogus"),
+         exits(2, "unrecognized arguments: --bogus", r"see 'warpmorph morph --help'")),
+    case("cli-info-with-one-mesh", lambda c: c.cli("info", tetra_files(c)[0]),
+         exits(2, "info takes two mesh files, SRC TGT; got 1", r"see 'warpmorph info --help'")),
+    case("cli-frame-is-not-frames", cli_morph("--out", "{tmp}/out", "--frame", 3),
+         exits(2, "unrecognized arguments: --frame")),
+    case("cli-frames-beyond-the-bound", timed(cli_morph("--out", "{tmp}/x.npz", "--frames", 600_000_000)),
+         exits(2, "--frames", "must be <= 10000000")),
+    case("cli-render-frames-beyond-the-pixels", timed(lambda c: c.cli("render", *tetra_files(c), "--out",
+                                                                      c.tmp / "x.gif", "--frames", 2_000_000)),
+         exits(2, "million pixels", "fewer --frames")),
+    case("cli-glb-over-4-gib-refused-before-the-work", timed(cli_morph("--out", "{tmp}/x.glb", "--frames", 100_000,
+                                                                       files=icosphere_files, method="arap")),
+         and_no_file("x.glb")(2, "100000 frames of 2562 vertices", "4 GiB")),
+    case("cli-obj-index-2-to-the-63", lambda c: c.cli("info", text_file(c, "a.obj", _OBJ_TETRA + f"f 1 2 {2**63}\n"),
+                                                      text_file(c, "b.obj", _OBJ_TETRA)),
+         exits(2, r"a\.obj, line 9: vertex index 9223372036854775808")),
+    case("cli-many-targets-warns", cli_morph("--out", "{tmp}/x.glb", "--frames", 300),
+         exits(0, "warning: 300 morph targets", "--frames 256 or fewer")),
+    case("cli-seams-warned-with-the-crack", lambda c: c.cli("morph", *seam_files(c), "--out", c.tmp / "out",
+                                                           "--frames", 2, "--device", "cpu"),
+         exits(0, r"a\.obj: 1 vertices sit at the place of another", r"up to [0-9.]+ % of the diagonal", "--weld")),
+    case("cli-weld-frames-in-file-order", welded_seam_frames, returns(frames_in_file_order_closed)),
+    case("cli-weld-flat-shaded-glb", flat_shaded_welded, returns(corners_stay_together)),
+    case("cli-stdout-closed-quiet", subprocess_run("{py} -m warpmorph morph {a} {b} --out {tmp}/o -q "
+                                                   "--method linear >&-"),
+         returns(lambda r: r == (0, "") or pytest.fail(str(r))), marks=pytest.mark.slow),
+    case("cli-stdout-closed", subprocess_run("{py} -m warpmorph morph {a} {b} --out {tmp}/o --method linear >&-"),
+         returns(lambda r: r == (141, "") or pytest.fail(str(r))), marks=pytest.mark.slow),
+    case("cli-signal-burst-one-line", signal_burst, exits(130, "^warpmorph: interrupted$"), marks=pytest.mark.slow),
 ]
 
 

@@ -66,7 +66,7 @@ def warn_of_seams(meshes, morph, t, args):
     import numpy as np
 
     seams = meshes.seams
-    if meshes.welded is not None or seams.count == 0 or getattr(args, "quiet", False):
+    if meshes.welded is not None or seams.count == 0:
         return
     frame = morph(t)
     width, i, j = seams.crack(frame)

@@ -111,7 +111,7 @@ def write_animation_file(morph, times, faces, path, fps, fmt, args):
     finally:
         bar.close()
     for w in caught:
-        if issubclass(w.category, ManyTargetsWarning) and not getattr(args, "quiet", False):
+        if issubclass(w.category, ManyTargetsWarning):
             warn(f"{w.message}: --frames 256 or fewer for a glb that plays everywhere")
     stops.check()
     total = time.perf_counter() - t0
