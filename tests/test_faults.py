@@ -543,20 +543,49 @@ def subprocess_run(shell_line):
     return action
 
 
+def signals_during_the_clean_up(ctx):
+    """SIGTERM stops a block; SIGINT, SIGHUP and SIGTERM arrive while it cleans up. Returns the
+    stop received and the handlers left after the block (the test's own are put back after)."""
+    import signal
+    import time
+
+    from warpmorph.cli import stops
+
+    names = ("SIGINT", "SIGTERM", "SIGHUP")
+    saved = {name: signal.getsignal(getattr(signal, name)) for name in names}
+    if saved["SIGINT"] is signal.SIG_IGN:
+        pytest.skip("SIGINT is ignored here (started in the background)")
+    try:
+        with stops.StopSignals() as caught:
+            try:
+                os.kill(os.getpid(), signal.SIGTERM)
+                time.sleep(5)
+            except stops.Stopped:
+                for name in ("SIGINT", "SIGHUP", "SIGTERM"):  # during the clean-up
+                    os.kill(os.getpid(), getattr(signal, name))
+                    time.sleep(0.01)
+        return caught.received, [signal.getsignal(getattr(signal, name)) for name in names]
+    finally:
+        for name, handler in saved.items():
+            signal.signal(getattr(signal, name), handler)
+
+
+def first_stop_only_then_ignored(result):
+    import signal
+    received, after = result
+    assert received == signal.SIGTERM
+    assert after == [signal.SIG_IGN] * 3  # the command is ending: later stops cannot interrupt it
+
+
 _BURST_CHILD = r"""
-import os, signal, sys, threading, time
+import sys, time
 from warpmorph.cli import main as cli
 from warpmorph.io import frames as export
 
-def burst():
-    for name in ("SIGINT", "SIGTERM", "SIGINT", "SIGHUP", "SIGTERM"):
-        os.kill(os.getpid(), getattr(signal, name))
-        time.sleep(0.001)
-
 real = export._write_all
 def writer(fh, data):
-    threading.Thread(target=burst).start()
-    time.sleep(0.5)  # the first signal ends this; the others land during the clean-up and the exit
+    print("writing", flush=True)
+    time.sleep(30)  # the test's signals end this
     real(fh, data)
 export._write_all = writer
 sys.exit(cli.main(sys.argv[1:]))
@@ -564,17 +593,25 @@ sys.exit(cli.main(sys.argv[1:]))
 
 
 def signal_burst(ctx):
+    """Five stop signals 1 ms apart, sent from outside while the command writes a frame."""
     import signal
     import subprocess
     import sys
+    import time
 
     if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
         pytest.skip("SIGINT is ignored here (started in the background), and so in the child")
     a, b = tetra_files(ctx)
-    run = subprocess.run([sys.executable, "-c", _BURST_CHILD, "morph", a, b, "--out", str(ctx.tmp / "out"),
-                          "--frames", "3", "--method", "linear"], capture_output=True, text=True, timeout=300)
-    assert sorted(os.listdir(ctx.tmp / "out")) == [], os.listdir(ctx.tmp / "out")  # no frame, no temporary file
-    return run.returncode, run.stderr
+    child = subprocess.Popen([sys.executable, "-c", _BURST_CHILD, "morph", a, b, "--out", str(ctx.tmp / "out"),
+                              "--frames", "3", "--method", "linear"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                             text=True)
+    assert child.stdout.readline() == "writing\n"
+    for name in ("SIGINT", "SIGTERM", "SIGINT", "SIGHUP", "SIGTERM"):
+        child.send_signal(getattr(signal, name))
+        time.sleep(0.001)
+    _, err = child.communicate(timeout=120)
+    assert os.listdir(ctx.tmp / "out") == []  # no frame, no temporary file
+    return child.returncode, err
 
 
 # -- expectations ----------------------------------------------------------------------------
@@ -950,6 +987,8 @@ CASES = [
          returns(lambda r: r == (0, "") or pytest.fail(str(r))), marks=pytest.mark.slow),
     case("cli-stdout-closed", subprocess_run("{py} -m warpmorph morph {a} {b} --out {tmp}/o --method linear >&-"),
          returns(lambda r: r == (141, "") or pytest.fail(str(r))), marks=pytest.mark.slow),
+    case("stop-signals-after-the-first-are-ignored", signals_during_the_clean_up,
+         returns(first_stop_only_then_ignored)),
     case("cli-signal-burst-one-line", signal_burst, exits(130, "^warpmorph: interrupted$"), marks=pytest.mark.slow),
 ]
 
