@@ -26,6 +26,9 @@ CHILD = r"""
 import os, signal, sys
 
 hook, signum, argv = sys.argv[1], int(sys.argv[2]), sys.argv[3:]
+# as started from a terminal: a suite run in the background (pytest &) hands its children SIGINT ignored,
+# and the command rightly keeps an ignored signal ignored
+signal.signal(signal.SIGINT, signal.default_int_handler)
 kind, what = hook.split(":")
 fired = []
 
