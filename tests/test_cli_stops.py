@@ -76,13 +76,6 @@ def pair(tmp_path_factory):
     return paths
 
 
-def _skip_if_ignored(signum):
-    """A signal ignored here (a background job ignores SIGINT; nohup SIGHUP) is ignored in the child too,
-    where the command leaves it so: nothing to test."""
-    if signal.getsignal(signum) is signal.SIG_IGN:
-        pytest.skip(f"{signal.Signals(signum).name} is ignored in this process, and so in the child")
-
-
 def _child(hook, signum, *argv, cwd):
     return subprocess.run([sys.executable, "-c", CHILD, hook, str(int(signum)), *map(str, argv)],
                           capture_output=True, text=True, cwd=cwd, timeout=180)
@@ -92,7 +85,6 @@ def _child(hook, signum, *argv, cwd):
                                   pytest.param("SIGINT", marks=pytest.mark.slow)])
 def test_signal_during_a_frame_write_cleans_up(pair, tmp_path, name):
     signum = getattr(signal, name)
-    _skip_if_ignored(signum)
     out = tmp_path / "frames"
     run = _child("write:3", signum, "morph", *pair, "--frames", 6, "--out", out, "--method", "linear",
                  cwd=tmp_path)
@@ -104,7 +96,6 @@ def test_signal_during_a_frame_write_cleans_up(pair, tmp_path, name):
 
 @pytest.mark.parametrize("module", ["trimesh.path", "warp"])
 def test_ctrl_c_while_the_libraries_load(pair, tmp_path, module):
-    _skip_if_ignored(signal.SIGINT)
     # trimesh's optional imports catch BaseException: the interrupt must not be lost;
     # Warp's import must not print a traceback
     out = tmp_path / "frames"

@@ -578,7 +578,8 @@ def first_stop_only_then_ignored(result):
 
 
 _BURST_CHILD = r"""
-import sys, time
+import signal, sys, time
+signal.signal(signal.SIGINT, signal.default_int_handler)  # as from a terminal, also when the suite runs in the background
 from warpmorph.cli import main as cli
 from warpmorph.io import frames as export
 
@@ -599,8 +600,6 @@ def signal_burst(ctx):
     import sys
     import time
 
-    if signal.getsignal(signal.SIGINT) is signal.SIG_IGN:
-        pytest.skip("SIGINT is ignored here (started in the background), and so in the child")
     a, b = tetra_files(ctx)
     child = subprocess.Popen([sys.executable, "-c", _BURST_CHILD, "morph", a, b, "--out", str(ctx.tmp / "out"),
                               "--frames", "3", "--method", "linear"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,

@@ -112,7 +112,7 @@ def write_animation_file(morph, times, faces, path, fps, fmt, args):
         bar.close()
     for w in caught:
         if issubclass(w.category, ManyTargetsWarning):
-            warn(f"{w.message}: --frames 256 or fewer for a glb that plays everywhere")
+            warn(f"{w.message}: --frames 256 or fewer plays everywhere")
     stops.check()
     total = time.perf_counter() - t0
     return len(times), timed.seconds, total - timed.seconds

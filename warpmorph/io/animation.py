@@ -483,7 +483,7 @@ def _write_glb(path, source, faces, times, fps, on_frame):
     if k > MANY_TARGETS:
         warnings.warn(ManyTargetsWarning(
             f"{k} morph targets: many glTF viewers (three.js, Babylon.js, ...) warn about or drop morph targets "
-            f"beyond {MANY_TARGETS}; fewer frames play everywhere"), stacklevel=3)
+            f"beyond {MANY_TARGETS}"), stacklevel=3)
     key_times = _key_times(k, fps)
     reserved = _json_upper_bytes(k, n)
     reserved += _pad4(reserved)
