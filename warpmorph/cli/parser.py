@@ -125,13 +125,13 @@ def build_parser():
     p.add_argument("meshes", nargs="+", metavar="MESH", help=meshes_help)
     p.add_argument("--out", required=True, metavar="DIR|FILE",
                    help="output directory (created if missing) for frame files, or an animation file "
-                        "ending in .glb, .usd, .usda, .usdc or .npz")
+                        "ending in .glb, .usd, .usda, .usdc, .usdz or .npz (its folder must exist)")
     _add_times(p, "frames", f"default: {DEFAULT_FRAMES}")
     _add_keys(p)
     p.add_argument("--method", choices=("arap", "linear"), default="arap", help="interpolation (default: arap)")
     p.add_argument("--format", choices=FRAME_FORMATS + ("usd", "npz"), default=None, type=str.lower,
-                   help="with --out DIR: the frame file format, obj (default), ply or glb (ply and glb "
-                        "store float32). With an animation --out it may repeat what the suffix says: "
+                   help="with --out DIR: the frame file format, obj (default), ply or glb (obj and ply keep "
+                        "every float64 digit, glb stores float32). With an animation --out it may repeat what the suffix says: "
                         "glb (morph targets played by a glTF animation, float32), usd (time-sampled "
                         "points; needs pip install \"warpmorph[usd]\") or npz (arrays frames (k, n, 3) "
                         "float64, times, faces, fps)")
