@@ -3,7 +3,6 @@ forms (endpoints, rigid motions, uniform scaling), the numpy reference, the
 two systems, batch vs single frames, components and unused vertices."""
 
 import fractions
-import inspect
 import warnings
 
 import numpy as np
@@ -15,9 +14,8 @@ from warpmorph import shapes
 from warpmorph.io import datasets
 from warpmorph.reference import ReferenceARAP
 
-# The seed's plain short-arc slerp per face (what ReferenceARAP does), whether
-# or not ARAPMorph has a consistent_rotations option.
-_plain = {"consistent_rotations": False} if "consistent_rotations" in inspect.signature(wm.ARAPMorph).parameters else {}
+# The seed's method exactly (short arcs, no robust treatment): what ReferenceARAP builds
+_plain = {"consistent_rotations": False, "robust": False}
 
 AREA_WEIGHTED = [False, True]
 

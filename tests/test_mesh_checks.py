@@ -12,13 +12,12 @@ import pytest
 import warpmorph as wm
 from warpmorph import mesh_checks, shapes
 from warpmorph.mesh_checks import MAX_ABS_TIME
-from warpmorph.reference import ReferenceARAP
+from warpmorph.reference import RobustReferenceARAP
 
 MORPHS = [
     pytest.param(wm.LinearMorph, id="linear"),
     pytest.param(lambda *a, **k: wm.ARAPMorph(*a, device="cpu", **k), id="arap"),
     pytest.param(lambda *a, **k: wm.ARAPMorph(*a, device="cpu", system="full", **k), id="arap-full"),
-    pytest.param(ReferenceARAP, id="reference"),
 ]
 ARAP_MORPHS = MORPHS[1:]
 
@@ -318,7 +317,6 @@ def morphs():
         wm.LinearMorph(src, tgt, faces),
         wm.ARAPMorph(src, tgt, faces, device="cpu"),
         wm.ARAPMorph(src, tgt, faces, device="cpu", system="full"),
-        ReferenceARAP(src, tgt, faces),
     ]
 
 
@@ -399,8 +397,8 @@ def test_every_t_in_the_range_gives_a_finite_frame(make, target):
         assert np.isfinite(m.batch(edge)).all()
     if isinstance(m, wm.LinearMorph):
         expected = src + np.array(edge)[:, None, None] * (tgt - src)
-    else:  # the numpy reference, in the seed's full system
-        reference = ReferenceARAP(src, tgt, faces)
+    else:  # the numpy reference, in the seed's full system, with the morph's per-face treatment
+        reference = RobustReferenceARAP(src, tgt, faces, m.robust_faces, m.face_weight)
         expected = np.stack([reference(t) for t in edge])
     size = np.abs(expected).max(axis=(1, 2))[:, None, None]
     assert (np.abs(frames - expected) <= 1e-9 * size).all()

@@ -1,6 +1,8 @@
 """Robust per-face transforms (``warpmorph.setup.robust``): folded-face detection,
-thin and stretched faces, their blend and weights in ``ARAPMorph``, and
-slivers (issue 10 item 2) that either morph with exact ends or are refused."""
+thin and stretched faces, their blend and edge terms in ``ARAPMorph`` (against
+``RobustReferenceARAP``, given the same treatment), and slivers (issue 10 item 2)
+that either morph with exact ends or are refused. The seed itself
+(``robust=False``) against ``ReferenceARAP``: ``test_seed.py``."""
 
 import warnings
 
@@ -12,7 +14,7 @@ import warpmorph as wm
 from warpmorph import shapes
 from warpmorph.mesh_checks import degenerate_faces
 from warpmorph.quality import edge_error_stats, edge_length_error
-from warpmorph.reference import ReferenceARAP, frames
+from warpmorph.reference import ReferenceARAP, RobustReferenceARAP, frames
 from warpmorph.setup import robust
 
 ROTATION = Rotation.from_rotvec([0.3, -0.5, 0.7]).as_matrix()
@@ -101,23 +103,21 @@ def test_morph_exposes_and_treats_the_fold():
         m = wm.ARAPMorph(src, tgt, faces)
     assert m.folded_faces.tolist() == [folded]
     assert folded in m.robust_faces
-    assert m.face_weight[folded] == robust.UNRELIABLE_WEIGHT
-    assert (np.delete(m.face_weight, m.robust_faces) == 1.0).all()
+    assert (m.face_weight == 1.0).all()  # treated, not weighted down: its edges stay held
     # a lower weight and a blended transform keep both ends exact
     scale = np.ptp(np.vstack([src, tgt]), axis=0).max()
     np.testing.assert_allclose(m(0.0), src, atol=1e-10 * scale)
     np.testing.assert_allclose(m(1.0), tgt, atol=1e-10 * scale)
 
 
-def test_warp_agrees_with_the_reference_on_treated_faces():
-    # the reference blends (1-t) I + t A_j and weights the energy with its own numpy code
+def test_warp_agrees_with_the_robust_reference_on_treated_faces():
+    # RobustReferenceARAP blends (1-t) I + t A_j on the faces it is given, with its own numpy code
     src, tgt, faces, _ = folded_grid()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", wm.InvertedFacesWarning)
         m = wm.ARAPMorph(src, tgt, faces, consistent_rotations=False)
-    ref = ReferenceARAP(src, tgt, faces)
-    assert ref.treated.tolist() == m.robust_faces.tolist()
-    plain_ref = ReferenceARAP(src, tgt, faces, robust=False)
+    ref = RobustReferenceARAP(src, tgt, faces, m.robust_faces, m.face_weight)
+    plain_ref = ReferenceARAP(src, tgt, faces)
     for t in (0.25, 0.5, 0.75):
         np.testing.assert_allclose(m(t), ref(t), atol=1e-9)
     # and the treatment does change the frame (the test could fail)
@@ -129,7 +129,7 @@ def test_the_fold_no_longer_drags_its_neighbours():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", wm.InvertedFacesWarning)
         robust_frame = wm.ARAPMorph(src, tgt, faces)(0.5)
-    plain = ReferenceARAP(src, tgt, faces, robust=False)(0.5)
+    plain = ReferenceARAP(src, tgt, faces)(0.5)
     linear = 0.5 * (src + tgt)
     err = {name: edge_error_stats(edge_length_error(fr, src, tgt, faces, 0.5))
            for name, fr in (("robust", robust_frame), ("plain", plain), ("linear", linear))}
@@ -147,13 +147,27 @@ def test_stretched_faces_are_blended_but_keep_their_weight():
     assert (trust.weight[trust.stretched] == 1.0).all()
 
 
-def test_thin_face_weight_falls_with_the_condition_number_squared():
+def test_thin_face_keeps_its_weight_with_its_seed_share_cut():
     V, T, F = sliver_tetrahedron(1e-6)
     sigma = np.linalg.svd(frames(T, F) @ np.linalg.inv(frames(V, F)), compute_uv=False)
     trust = robust.face_trust(V, T, F, sigma)
-    assert trust.thin.tolist() == [4]
+    assert trust.treated.size == 0  # moved rigidly: thinness alone treats nothing
     cond = robust.frame_condition(frames(V, F))[4]
-    np.testing.assert_allclose(trust.weight[4], robust.UNRELIABLE_WEIGHT * (robust.THIN_LIMIT / cond) ** 2, rtol=1e-6)
+    assert cond > robust.CONDITION_LIMIT
+    np.testing.assert_allclose(trust.weight[4], (robust.CONDITION_LIMIT / cond) ** 2, rtol=1e-6)
+    assert (np.delete(trust.weight, 4) == 1.0).all()
+
+
+def test_a_thin_face_on_its_edges_agrees_with_the_reference():
+    # the sliver's term is mostly measured on its edges (edge_springs): the Warp rows
+    # against RobustReferenceARAP's own numpy edge terms, both systems, t in and outside [0, 1]
+    src, tgt, faces = sliver_sphere(1e-6)
+    for system in ("reduced", "full"):
+        m = wm.ARAPMorph(src, tgt, faces, system=system, consistent_rotations=False)
+        assert (m.face_weight < 1e-6).sum() == 1
+        ref = RobustReferenceARAP(src, tgt, faces, m.robust_faces, m.face_weight, system=system)
+        for t in (0.3, 0.5, 1.4):
+            np.testing.assert_allclose(m(t), ref(t), atol=1e-9)
 
 
 # -- slivers (issue 10, item 2) ------------------------------------------------------
@@ -198,7 +212,7 @@ def test_slivers_morph_with_exact_ends_or_are_refused(make, h):
     assert np.abs(m(0.0) - src).max() <= 1e-8 * diagonal
     assert np.abs(m(1.0) - tgt).max() <= 1e-8 * diagonal
     assert np.isfinite(m(0.5)).all()
-    assert len(faces) - 1 in m.robust_faces
+    assert m.face_weight[len(faces) - 1] < 1.0  # measured on its edges
 
 
 def test_the_issues_sliver_morphs():
@@ -229,5 +243,5 @@ def test_extrapolation_past_one_is_continuous_with_treated_faces():
     assert m.robust_faces.size
     scale = np.ptp(np.vstack([src, tgt]), axis=0).max()
     assert np.abs(m(1.0 + 1e-9) - m(1.0)).max() < 1e-6 * scale
-    np.testing.assert_allclose(m.transforms(1.0)[folded], ReferenceARAP(src, tgt, faces).transforms(1.0)[folded],
-                               atol=1e-9)
+    ref = RobustReferenceARAP(src, tgt, faces, m.robust_faces, m.face_weight)
+    np.testing.assert_allclose(m.transforms(1.0)[folded], ref.transforms(1.0)[folded], atol=1e-9)

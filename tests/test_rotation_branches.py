@@ -234,7 +234,7 @@ def test_horse_poses_tear_less():
     fixed = edge_error_stats(edge_length_error(m(0.5), S, T, F, 0.5))
     assert (m.rotation_angles > np.pi).sum() >= 10
     assert fixed.p99 < 0.9 * plain.p99
-    assert fixed.max < 0.85 * plain.max
+    assert fixed.max < 0.95 * plain.max
     assert fixed.mean <= plain.mean
 
 

@@ -16,8 +16,8 @@ from warpmorph import shapes
 from warpmorph.reference import ReferenceARAP
 from warpmorph.runtime import resolve_device
 from warpmorph.solve import ordering, solvers
-from warpmorph.solve.factor import LDLFactor
 from warpmorph.solve.cholmod import CholmodSolver
+from warpmorph.solve.factor import LDLFactor
 from warpmorph.solve.levels import LevelScheduledLDL, elimination_chains
 from warpmorph.solve.sequential import SequentialLDL
 

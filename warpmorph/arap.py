@@ -24,7 +24,8 @@ from .mesh_checks import (
     check_times,
 )
 from .runtime import median_seconds, resolve_device
-from .setup import robust, rotation_branches
+from .setup import edge_springs, rotation_branches
+from .setup import robust as face_robust
 from .setup.face_data import add_coefficient_rows, affine_fits, polar_decompositions
 from .setup.system import AnchoredSystem, assemble_matrix, unknown_indices
 from .setup.topology import component_anchors, face_components
@@ -105,7 +106,7 @@ class ARAPMorph:
     CUDA_BATCH_CHUNK_BYTES = 2**30
 
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
-                 consistent_rotations=True, solver="auto"):
+                 consistent_rotations=True, solver="auto", robust=True):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n = self.source.shape[0]
         self.anchor = check_anchor(anchor, n)
@@ -120,9 +121,10 @@ class ARAPMorph:
         self.device = resolve_device(device)
         self.area_weighted = bool(area_weighted)
         self.consistent_rotations = bool(consistent_rotations)
+        self.robust = bool(robust)
         self._arguments = dict(anchor=self.anchor, device=self.device.alias, system=system,
                                area_weighted=self.area_weighted, consistent_rotations=self.consistent_rotations,
-                               solver=solver)
+                               solver=solver, robust=self.robust)
         self.n_vertices = n
         f = self.faces.shape[0]
         rows = 3 if system == "reduced" else 4
@@ -138,21 +140,27 @@ class ARAPMorph:
             affine, frame_inv = affine_fits(source_n, target_n, self.faces, d)
         with self._timed("polar"):
             self._faces = polar_decompositions(affine)
-        with self._timed("robust"):
-            # faces whose map is no trustworthy rotation and stretch (folded, thin,
-            # extreme stretch) take the linear blend of their map, and folded or
-            # thin ones a low weight, so that their neighbours decide
-            pairs = rotation_branches.face_adjacency(self.faces)
-            trust = robust.face_trust(source_n, target_n, self.faces, self._faces.stretch_values.numpy(), pairs)
-            self.face_weight, self.robust_faces, self.folded_faces = trust.weight, trust.treated, trust.folded
-            if trust.treated.size:
-                angle, stretch = robust.blend_treated(self._faces.angle.numpy(), self._faces.stretch.numpy(),
-                                                      affine.numpy(), trust.treated)
-                self._faces.angle = wp.array(angle, dtype=wp.float64, device=d)
-                self._faces.stretch = wp.array(stretch, dtype=wp.mat33d, device=d)
-                linear = np.zeros(f, dtype=np.int32)
-                linear[trust.treated] = 1
-                self._faces.linear_blend = wp.array(linear, dtype=wp.int32, device=d)
+        pairs = rotation_branches.face_adjacency(self.faces)
+        self.face_weight = np.ones(f)
+        self.robust_faces = self.folded_faces = np.empty(0, dtype=np.int64)
+        if self.robust:
+            with self._timed("robust"):
+                # faces whose map is no trustworthy rotation and stretch (folded,
+                # extreme stretch) take the linear blend of their map at full weight
+                trust = face_robust.face_trust(source_n, target_n, self.faces, self._faces.stretch_values.numpy(),
+                                               pairs)
+                self.face_weight = trust.weight
+                self.robust_faces, self.folded_faces = trust.treated, trust.folded
+                blended = np.zeros(f, dtype=bool)
+                blended[trust.treated] = True
+                if trust.treated.size:
+                    angle, stretch = face_robust.blend_treated(self._faces.angle.numpy(), self._faces.stretch.numpy(),
+                                                          affine.numpy(), trust.treated)
+                    self._faces.angle = wp.array(angle, dtype=wp.float64, device=d)
+                    self._faces.stretch = wp.array(stretch, dtype=wp.mat33d, device=d)
+                    linear = np.zeros(f, dtype=np.int32)
+                    linear[trust.treated] = 1
+                    self._faces.linear_blend = wp.array(linear, dtype=wp.int32, device=d)
         short_arcs = None
         if self.consistent_rotations:
             with self._timed("rotation_branches"):
@@ -178,6 +186,13 @@ class ARAPMorph:
         with self._timed("build_H"):
             weight = self.face_weight * (face_areas(source_n, self.faces) if self.area_weighted else 1.0)
             add_coefficient_rows(self._faces, frame_inv, weight, rows)
+            seed_coef = self._faces.coef.numpy().copy()  # numpy() shares memory on the CPU
+            added = None
+            if self.robust and (self.face_weight < 1.0).any():  # frames too thin for the seed's term alone
+                thin = np.flatnonzero(self.face_weight < 1.0)
+                area = face_areas(source_n, self.faces[thin]) if self.area_weighted else 1.0
+                added = edge_springs.add_edge_rows(self._faces, source_n, target_n, self.faces, thin,
+                                                   (1.0 - self.face_weight[thin]) * area, blended[thin])
             labels, self.n_components = face_components(self.faces, n)
             self.anchors = component_anchors(labels, self.n_components, self.anchor)
             size = n + (f if rows == 4 else 0)
@@ -188,8 +203,7 @@ class ARAPMorph:
             fixed_source = np.zeros((size, 3))
             fixed_target = np.zeros((size, 3))
             fixed_source[:n], fixed_target[:n] = source_n, target_n
-            matrix = assemble_matrix(self._faces.coef.numpy(), unknowns, size,
-                                     None if (weight == 1.0).all() else weight)
+            matrix = assemble_matrix(seed_coef, unknowns, size, None if (weight == 1.0).all() else weight, added)
             anchored = AnchoredSystem(matrix, fixed, fixed_source, fixed_target)
             del matrix
         with self._timed("factorize"):

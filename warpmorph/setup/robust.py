@@ -1,4 +1,4 @@
-"""Which faces' source-to-target maps to trust: folds, slivers, extreme stretch.
+"""Which faces' source-to-target maps to trust: folds and extreme stretch.
 
 Real poses are dirty: pressed lips and closed eyes fold triangles over, some
 faces shrink to slivers and grow back a thousandfold. Such a face's affine map
@@ -9,18 +9,20 @@ the face and its neighbours round. A face is *treated* when it is
 - *folded*: the signed bending angle across two or more of its edges
   changes by more than ``FOLD_ANGLE`` (90°) between the poses: the face
   folds over onto its neighbours or through them (:func:`folded_faces`);
-- *thin*: its frame's (Frobenius) condition number in either pose beyond
-  ``THIN_LIMIT`` (:func:`frame_condition`);
 - *stretched*: a principal stretch of ``A_j`` beyond ``STRETCH_LIMIT`` or
   below ``1 / STRETCH_LIMIT``.
 
 A treated face takes the linear blend ``(1-t) I + t A_j`` of its affine map
-(what linear interpolation does to it), and a folded or thin face also a low
-weight in ``E(t) = sum_j w_j ||A_j(t) - B_j||^2``, so that its well-behaved
-neighbours decide where its corners go. Both keep the ends exact: every face's
-transform is ``I`` at t = 0 and ``A_j`` at t = 1, met by the source and the
-target whatever the (positive) weights. The alternatives measured on the way
-are in ``bench/results/quality-before-and-alternatives.md``.
+(what linear interpolation does to it) at full weight: every edge stays held.
+(Until warpmorph 0.2 folded and thin faces also took a weight of 1e-3 or less,
+so that their neighbours decided; a strip of them left edges no term held,
+and the lip rim tore open: issue 17.) Thinness alone no longer treats a face:
+ordinary lip triangles have frame condition numbers of a few hundred and a
+sound rotation. A face too thin for the seed's
+affine-map term (frame condition number beyond ``CONDITION_LIMIT``) keeps its
+full weight, part of it measured on its edges (``edge_springs``). Both keep
+the ends exact: every face's transform is ``I`` at t = 0 and ``A_j`` at t = 1.
+The alternatives measured are in ``bench/results/quality-before-and-alternatives.md``.
 """
 
 from typing import NamedTuple
@@ -29,7 +31,8 @@ import numpy as np
 
 from .rotation_branches import face_adjacency
 
-__all__ = ["FaceTrust", "bending_angles", "blend_treated", "face_trust", "folded_faces", "frame_condition"]
+__all__ = ["FaceTrust", "bending_angles", "blend_treated", "face_trust", "folded_faces", "frame_condition",
+           "rotation_matrices"]
 
 
 def frames(points, faces):
@@ -47,13 +50,8 @@ def frames(points, faces):
 
 #: A bending angle that changes by more than this (radians) between the poses folds its edge.
 FOLD_ANGLE = 0.5 * np.pi
-#: Weight factor of a folded face (its neighbours then decide); thin faces get
-#: this times ``(THIN_LIMIT / condition number)^2``.
-UNRELIABLE_WEIGHT = 1e-3
 #: Principal stretches beyond this factor (either way) put a face on the blend.
 STRETCH_LIMIT = 12.0
-#: Frame condition numbers beyond this make a face thin.
-THIN_LIMIT = 200.0
 
 
 def face_normals(points, faces):
@@ -171,34 +169,51 @@ def frame_condition(frames):
 class FaceTrust(NamedTuple):
     """Which faces the robust path treats, and how (see :func:`face_trust`).
 
-    weight : (f,) float64 in (0, 1], the factor of each face's energy weight
+    weight : (f,) float64 in (0, 1], the share of each face's term measured in
+        the seed's affine-map metric; the rest, ``1 - weight``, is measured on
+        its edges (``edge_springs``); below 1 only where the frame's condition
+        number exceeds ``CONDITION_LIMIT``
     treated : (r,) int64, faces whose transform is the linear blend
-        ``(1-t) I + t A_j`` (folded, thin or stretched), increasing
+        ``(1-t) I + t A_j``, increasing
     folded : (d,) int64, folded faces (:func:`folded_faces`)
-    thin : (h,) int64, faces whose frame's condition number (:func:`frame_condition`) in
-        either pose exceeds ``THIN_LIMIT``
     stretched : (s,) int64, faces with a principal stretch beyond ``STRETCH_LIMIT`` either way
     """
 
     weight: np.ndarray
     treated: np.ndarray
     folded: np.ndarray
-    thin: np.ndarray
     stretched: np.ndarray
+
+
+#: Frame condition numbers up to this keep the seed's term at full weight. Its
+#: coefficients grow like the condition number k and its share of ``H`` like k^2;
+#: beyond the limit the share is cut to ``(CONDITION_LIMIT / k)^2`` and the rest
+#: of the face's weight measured on its edges, which holds every edge whatever the
+#: shape. A numerical bound (k^2 = 1e6 of a double's 1e16), not a shape judgement.
+CONDITION_LIMIT = 1e3
+
+
+def rotation_matrices(axis, angle):
+    """Rotations by ``angle`` (f,) about unit ``axis`` (f, 3) (Rodrigues), (f, 3, 3)."""
+    u = np.asarray(axis, dtype=np.float64)
+    angle = np.asarray(angle, dtype=np.float64)
+    cross = np.zeros((u.shape[0], 3, 3))
+    cross[:, 0, 1], cross[:, 0, 2], cross[:, 1, 2] = -u[:, 2], u[:, 1], -u[:, 0]
+    cross -= cross.transpose(0, 2, 1)
+    return np.eye(3) + np.sin(angle)[:, None, None] * cross + (1.0 - np.cos(angle))[:, None, None] * (cross @ cross)
 
 
 def face_trust(source, target, faces, stretch_values, pairs=None):
     """Classify the faces whose source-to-target map is no trustworthy rotation + stretch.
 
-    Folded, thin and stretched faces take the linear blend ``(1-t) I + t A_j``
-    of their affine map instead of ``R_j(t) ((1-t) I + t S_j)``: their polar
+    Folded and strongly stretched faces take the linear blend ``(1-t) I + t A_j`` of
+    their affine map instead of ``R_j(t) ((1-t) I + t S_j)``: their polar
     rotation is a coin toss (a folded face comes out as a half turn) and
-    interpolating it drags the face round. Folded and thin faces also get a
-    low weight, so that their neighbours decide where their corners go; a
-    thin face's weight falls with the square of its frame's condition number
-    ``k``, ``UNRELIABLE_WEIGHT (THIN_LIMIT / k)^2``, so that its coefficients
-    (which grow like ``k``) add no more to ``H`` than a well-shaped face does.
-    Both ends stay exact: ``(1-t) I + t A_j`` is ``I`` at 0 and ``A_j`` at 1.
+    interpolating it drags the face round. Every face keeps its full weight;
+    a face too thin for the seed's term (frame condition number ``k`` beyond
+    ``CONDITION_LIMIT``) has that term's share cut to ``(CONDITION_LIMIT/k)^2``
+    and the rest measured on its edges. Both ends stay exact: ``(1-t) I + t A_j``
+    is ``I`` at 0 and ``A_j`` at 1.
 
     Parameters
     ----------
@@ -215,24 +230,19 @@ def face_trust(source, target, faces, stretch_values, pairs=None):
     source = np.asarray(source, dtype=np.float64)
     target = np.asarray(target, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
-    f = faces.shape[0]
     if pairs is None:
         pairs = face_adjacency(faces)
     folded = folded_faces(source, target, faces, pairs)
     cond = np.maximum(frame_condition(frames(source, faces)), frame_condition(frames(target, faces)))
-    thin = ~(cond <= THIN_LIMIT)
     sigma = np.abs(np.asarray(stretch_values, dtype=np.float64))
     with np.errstate(divide="ignore"):
         log_stretch = np.abs(np.log(sigma)).max(axis=1)
     stretched = ~(log_stretch <= np.log(STRETCH_LIMIT))
-    weight = np.ones(f)
-    weight[folded] = UNRELIABLE_WEIGHT
     with np.errstate(divide="ignore", invalid="ignore"):
-        weight[thin] = np.minimum(weight[thin], UNRELIABLE_WEIGHT * (THIN_LIMIT / cond[thin]) ** 2)
-    treated = np.zeros(f, dtype=bool)
+        weight = np.minimum(1.0, (CONDITION_LIMIT / cond) ** 2)
+    treated = stretched.copy()
     treated[folded] = True
-    treated |= thin | stretched
-    return FaceTrust(weight, np.flatnonzero(treated), folded, np.flatnonzero(thin), np.flatnonzero(stretched))
+    return FaceTrust(weight, np.flatnonzero(treated), folded, np.flatnonzero(stretched))
 
 
 def blend_treated(angle, stretch, affine, treated):

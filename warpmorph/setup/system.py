@@ -23,7 +23,7 @@ def unknown_indices(faces, n_vertices, rows):
     return np.column_stack([faces, extra])
 
 
-def assemble_matrix(coef, unknowns, size, weight=None):
+def assemble_matrix(coef, unknowns, size, weight=None, added=None):
     """``H = sum_j w_j sum_(k,l) (c_k . c_l) e_k e_l^T``, as CSR.
 
     Parameters
@@ -32,10 +32,14 @@ def assemble_matrix(coef, unknowns, size, weight=None):
     unknowns : (f, rows) int, the unknown each row belongs to
     size : int, number of unknowns m
     weight : (f,) float64 or None (all 1), the face weights ``w_j``
+    added : (faces, blocks) or None: faces (r,) whose block of ``H`` gains
+        ``blocks`` ((r, rows, rows), their edge terms: ``edge_springs.add_edge_rows``)
     """
     blocks = np.einsum("fkd,fld->fkl", coef, coef)
     if weight is not None:
         blocks /= weight[:, None, None]
+    if added is not None:
+        blocks[added[0]] += added[1]
     rows = np.broadcast_to(unknowns[:, :, None], blocks.shape).ravel()
     cols = np.broadcast_to(unknowns[:, None, :], blocks.shape).ravel()
     return sp.csr_matrix((blocks.ravel(), (rows, cols)), shape=(size, size))
