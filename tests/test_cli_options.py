@@ -15,6 +15,7 @@ from PIL import Image
 
 import warpmorph as wm
 from warpmorph import arap as arap_module
+from warpmorph import keyframes as keyframes_module
 from warpmorph import runtime, shapes
 from warpmorph.cli import build
 from warpmorph.cli import main as cli
@@ -116,6 +117,17 @@ def test_system_reaches_the_morph(meshes, tmp_path, capsys, monkeypatch, system)
     np.testing.assert_allclose(got, wm.ARAPMorph(V, W, F).batch(TIMES), atol=OBJ_ATOL, rtol=0)
 
 
+@pytest.mark.parametrize("files", [("src", "tgt"), ("src", "mid", "tgt")])
+def test_no_robust_reaches_every_morph(meshes, tmp_path, capsys, monkeypatch, files):
+    # these bars have no treated faces, so the frames cannot tell: look at the morphs built
+    monkeypatch.setattr(arap_module, "ARAPMorph", _Recording)
+    monkeypatch.setattr(keyframes_module, "ARAPMorph", _Recording)
+    monkeypatch.setattr(arap_module, "load_kernels", lambda device=None: 0.0)
+    _Recording.made.clear()
+    _morph_frames(capsys, meshes, tmp_path / "o", "--no-robust", "--no-consistent-rotations", files=files)
+    assert [(m.robust, m.consistent_rotations) for m in _Recording.made] == [(False, False)] * (len(files) - 1)
+
+
 @pytest.mark.parametrize("timing", ["linear", "ease"])
 @pytest.mark.parametrize("method", ["arap", "linear"])
 def test_key_times_and_timing_reach_the_keyframe_morph(meshes, tmp_path, capsys, method, timing):
@@ -190,6 +202,7 @@ def test_render_method(meshes, tmp_path, capsys, method):
         (["--method", "linear", "--anchor", "3"], ["--anchor", "ARAP", "--method linear"]),
         (["--method", "linear", "--area-weighted", "--system", "full"], ["--area-weighted, --system", "ARAP"]),
         (["--method", "linear", "--no-consistent-rotations"], ["--no-consistent-rotations"]),
+        (["--method", "linear", "--no-robust"], ["--no-robust", "ARAP"]),
         (["--t", "0.5", "--frames", "3"], ["--frames", "not allowed with", "--t"]),
         (["--fps", "30"], ["--fps", "animation file"]),
         (["--fps", "0"], ["--fps", "> 0"]),

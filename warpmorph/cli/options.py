@@ -45,6 +45,8 @@ def arap_options(args):
         options["area_weighted"] = True
     if not getattr(args, "consistent_rotations", True):
         options["consistent_rotations"] = False
+    if not getattr(args, "robust", True):
+        options["robust"] = False
     return options
 
 
@@ -54,6 +56,7 @@ def check_method_options(args):
         return
     given = [flag for flag, on in (("--anchor", args.anchor is not None), ("--area-weighted", args.area_weighted),
                                    ("--no-consistent-rotations", not args.consistent_rotations),
+                                   ("--no-robust", not args.robust),
                                    ("--system", args.system is not None)) if on]
     if given:
         raise ValueError(f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to ARAP, "

@@ -54,6 +54,9 @@ def _arap_parent():
     g.add_argument("--no-consistent-rotations", dest="consistent_rotations", action="store_false",
                    help="every face takes the short arc of its rotation (the paper's plain form) instead of "
                         "the branch its neighbours agree on")
+    g.add_argument("--no-robust", dest="robust", action="store_false",
+                   help="no robust treatment of folded, strongly stretched or very thin faces: with "
+                        "--no-consistent-rotations, the paper's method exactly")
     g.add_argument("--system", choices=("reduced", "full"), default=None,
                    help="reduced (default: extra vertices eliminated, n x n) or full (the paper's literal "
                         "(n + f) x (n + f) system); the frames agree to round-off")
