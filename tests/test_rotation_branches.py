@@ -314,40 +314,68 @@ def test_keep_branches_compares_the_two_frames():
     from warpmorph.setup.rotation_branches import keep_branches
 
     V, F = shapes.bar(6, 2, 2)
+    every = np.ones(len(F), dtype=bool)  # every face off its short arc: one region
     exact = V.copy()
     stretched = V * [1.02, 1.0, 1.0]  # every edge along x 2 % long
     spike = V.copy()
     spike[0] += [0.3, 0.0, 0.0]  # a few edges far off, the rest exact
-    assert keep_branches(V, V, F, frame_short=stretched, frame_chosen=exact).tolist() == [True]
-    assert keep_branches(V, V, F, frame_short=exact, frame_chosen=stretched).tolist() == [False]
+    assert keep_branches(V, V, F, stretched, exact, every).all()
+    assert not keep_branches(V, V, F, exact, stretched, every).any()
     # within 1 % on mean and p99 but a larger max: not kept
     slightly = V * [1.0 + 1.005 * 0.02, 1.0, 1.0]
-    assert not keep_branches(V, V, F, frame_short=stretched,
-                             frame_chosen=np.where(np.arange(len(V))[:, None] == 0, spike, slightly))[0]
+    assert not keep_branches(V, V, F, stretched, np.where(np.arange(len(V))[:, None] == 0, spike, slightly),
+                             every).any()
+    # faces on their short arc keep it whatever the frames
+    assert keep_branches(V, V, F, exact, stretched, np.zeros(len(F), dtype=bool)).all()
 
 
-def test_keep_branches_decides_per_component():
-    from warpmorph.quality import edge_length_error, unique_edges
-    from warpmorph.setup.rotation_branches import _group_stats, keep_branches
+def test_keep_branches_decides_region_by_region():
+    from warpmorph.setup.rotation_branches import branch_regions, keep_branches
 
-    V, F = shapes.bar(6, 2, 2)
-    two = np.vstack([V, V + [20.0, 0, 0]])
-    faces = np.vstack([F, F + len(V)])
-    label = np.repeat([0, 1], len(V))
-    good = two.copy()
-    bad_first = two * np.where(label[:, None] == 0, [1.05, 1, 1], [1, 1, 1])
-    bad_second = np.where(label[:, None] == 1, (two - [20.0, 0, 0]) * [1.05, 1, 1] + [20.0, 0, 0], two)
-    # short arcs bad on the second piece, chosen bad on the first: keep only the second's
-    keep = keep_branches(two, two, faces, frame_short=bad_second, frame_chosen=bad_first, vertex_label=label)
-    assert keep.tolist() == [False, True]
-    assert keep_branches(two, two, faces, good, good, vertex_label=label).tolist() == [True, True]
-    # the grouped statistics are numpy's own per piece
-    err = edge_length_error(bad_first, two, two, faces, 0.5)
-    edge_label = label[unique_edges(faces)[:, 0]]
-    stats = _group_stats(err, edge_label, 2)
-    for c in (0, 1):
-        mine = err[edge_label == c]
-        np.testing.assert_allclose(stats[:, c], [mine.mean(), np.percentile(mine, 99), mine.max()], rtol=1e-12)
+    # one bar, two regions off the short arc, one at each end
+    V, F = shapes.bar(30, 2, 2)
+    x = V[F].mean(axis=1)[:, 0]
+    near, far = x < 0.2 * x.max(), x > 0.8 * x.max()
+    label, count = branch_regions(F, near | far)
+    assert count == 2 and len(set(label[near])) == 1 and len(set(label[far])) == 1
+    # short arcs bad at the far end, chosen branches bad at the near end: keep only the far region's
+    bad_near = np.where((V[:, 0] < 0.15 * x.max())[:, None], V * [1.05, 1.0, 1.0], V)
+    bad_far = np.where((V[:, 0] > 0.85 * x.max())[:, None], V * [1.05, 1.0, 1.0], V)
+    keep = keep_branches(V, V, F, frame_short=bad_far, frame_chosen=bad_near, off=near | far)
+    assert not keep[near].any() and keep[far].all()
+
+
+def _split_edge(src, tgt, faces, fraction):
+    """The surface unchanged, one edge split at ``fraction`` of its length from one end: a needle."""
+    pairs = face_adjacency(faces)
+    fi, fj = faces[pairs[0, 0]], faces[pairs[0, 1]]
+    i, j = [v for v in fi if v in fj]
+    m = len(src)
+    new = [src, tgt]
+    for k, pts in enumerate(new):
+        new[k] = np.vstack([pts, pts[i] + fraction * (pts[j] - pts[i])])
+    out = []
+    for face in faces:
+        if i in face and j in face:  # (.., i, j, ..) in either order: two faces, the same way round
+            for old in (i, j):
+                out.append(np.where(face == old, m, face))
+        else:
+            out.append(face)
+    return new[0], new[1], np.array(out)
+
+
+def test_the_branch_check_ignores_needles_and_scale():
+    # the bent bar keeps its long branches; neither a needle nor extreme coordinates change that
+    V, F = shapes.bar(40, 4, 4)
+    T = shapes.bend(V, np.radians(200))
+    keeps = wm.ARAPMorph(V, T, F).rotation_angles.max()
+    assert keeps > np.pi
+    src, tgt, faces = _split_edge(V, T, F, 1e-7)
+    assert len(faces) == len(F) + 2
+    assert wm.ARAPMorph(src, tgt, faces).rotation_angles.max() == pytest.approx(keeps, abs=1e-6)
+    for scale in (1e158, 1e-161):
+        m = wm.ARAPMorph(V * scale, T * scale, F)
+        assert m.rotation_angles.max() == pytest.approx(keeps, abs=1e-9)
 
 
 def test_two_pieces_get_their_own_branch_check():

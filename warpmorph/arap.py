@@ -140,7 +140,7 @@ class ARAPMorph:
             affine, frame_inv = affine_fits(source_n, target_n, self.faces, d)
         with self._timed("polar"):
             self._faces = polar_decompositions(affine)
-        pairs = rotation_branches.face_adjacency(self.faces)
+        pairs = self._pairs = rotation_branches.face_adjacency(self.faces)
         self.face_weight = np.ones(f)
         self.robust_faces = self.folded_faces = np.empty(0, dtype=np.int64)
         if self.robust:
@@ -227,7 +227,7 @@ class ARAPMorph:
         self._local = threading.local()
         if short_arcs is not None:
             with self._timed("branch_check"):
-                self._check_branches(labels, *short_arcs)
+                self._check_branches(*short_arcs)
         with self._timed("check_ends"):
             self._check_ends()
 
@@ -266,15 +266,16 @@ class ARAPMorph:
         self._faces.axis.assign(np.ascontiguousarray(axes[order]))
         self._faces.angle.assign(np.ascontiguousarray(angles[order]))
 
-    def _check_branches(self, labels, short_axis, short_angle, axis, angle):
-        """Keep the chosen rotation branches only in the components whose frame
+    def _check_branches(self, short_axis, short_angle, axis, angle):
+        """Keep the chosen rotation branches only in the regions whose frame
         at ``rotation_branches.CHECK_TIME`` they make better than the short arcs."""
         t = rotation_branches.CHECK_TIME
         frame_chosen = self(t)
         self.set_rotations(short_axis, short_angle)
         frame_short = self(t)
+        off = (angle != short_angle) | (axis != short_axis).any(axis=1)  # a half turn may only flip its axis
         keep = rotation_branches.keep_branches(self.source, self.target, self.faces, frame_short, frame_chosen,
-                                               labels)[labels[self.faces[:, 0]]]
+                                               off, t, self._pairs)
         self.set_rotations(np.where(keep[:, None], axis, short_axis), np.where(keep, angle, short_angle))
 
     def _check_ends(self):

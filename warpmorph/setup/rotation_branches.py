@@ -45,8 +45,8 @@ the robust path treats (folded, thin, strongly stretched) are left out of the
 trees altogether. Tear counts still miss a smooth field that turns a whole
 region the long way (a mirrored sphere: half of it by up to 350°), so
 ``ARAPMorph`` finally compares its frame at t = 0.5 with the chosen branches
-and with the short arcs (:func:`keep_branches`) and keeps, per connected
-component, the better one.
+and with the short arcs (:func:`keep_branches`) and keeps, region by region
+(each connected region of faces off their short arc), the better one.
 """
 
 import numpy as np
@@ -57,7 +57,7 @@ from scipy.sparse.csgraph import (
     minimum_spanning_tree,
 )
 
-__all__ = ["branch_distance", "consistent_rotations", "face_adjacency", "keep_branches"]
+__all__ = ["branch_distance", "branch_regions", "consistent_rotations", "face_adjacency", "keep_branches"]
 
 METHODS = ("tree", "bfs")
 
@@ -208,39 +208,98 @@ CHECK_TIME = 0.5
 KEEP_TOLERANCE = 0.01
 
 
-def keep_branches(source, target, faces, frame_short, frame_chosen, vertex_label=None, t=CHECK_TIME):
-    """Per connected component: whether the chosen branches make a morph no worse than the short arcs.
+def branch_regions(faces, off, pairs=None):
+    """Connected regions of the faces off their short arc.
+
+    Parameters
+    ----------
+    faces : (f, 3) int; off : (f,) bool, faces whose chosen branch is not the short arc
+    pairs : (p, 2) int or None, ``face_adjacency(faces)`` if computed already
+
+    Returns
+    -------
+    label : (f,) int64, the region of each face off its short arc (0 .. r-1), -1 elsewhere
+    n_regions : int
+    """
+    faces = np.asarray(faces, dtype=np.int64)
+    f = faces.shape[0]
+    off = np.asarray(off, dtype=bool)
+    if pairs is None:
+        pairs = face_adjacency(faces)
+    both = off[pairs[:, 0]] & off[pairs[:, 1]]
+    _, piece = connected_components(_graph(pairs[both], np.ones(int(both.sum())), f), directed=False)
+    label = np.full(f, -1, dtype=np.int64)
+    pieces, label[off] = np.unique(piece[off], return_inverse=True)
+    return label, int(pieces.size)
+
+
+def keep_branches(source, target, faces, frame_short, frame_chosen, off, t=CHECK_TIME, pairs=None):
+    """Region by region: whether the chosen branches make a morph no worse than the short arcs.
 
     The last guard against a branch choice that runs away: the frames at
     ``t`` of the same morph with the short arcs and with the chosen branches
-    (one solve each, the factor made once) are compared by their edge-length
-    error (``warpmorph.quality``), component by component. A component keeps
-    its branches when their mean and 99th percentile are at most the short
-    arcs', or within ``KEEP_TOLERANCE`` of them while their largest error is
-    no larger.
+    (one solve each, the factor made once) are compared around each region of
+    faces off their short arc (:func:`branch_regions`): on the edges of the
+    region's faces and of the faces that share a vertex with it. The error of
+    an edge there is ``|l(t) - L(t)|`` (``L(t) = (1-t) l0 + t l1``, its blended
+    rest length) over the mean ``L(t)`` of the region's edges: scale-free, and
+    a needle (an edge far shorter than its neighbours) counts by its length,
+    not by its own relative error, which rounding alone makes large. A region
+    keeps its branches when the mean and 99th percentile of those errors are at
+    most the short arcs', or within ``KEEP_TOLERANCE`` of them while the largest
+    is no larger. Coordinates are normalised to the bounding box first, so any
+    finite size gives the same verdict.
 
     Parameters
     ----------
     source, target : (n, 3) float64; faces : (f, 3) int
     frame_short, frame_chosen : (n, 3) float64, the two frames at ``t``
-    vertex_label : (n,) int or None, the component of each vertex (-1 for
-        vertices no face uses; ``topology.face_components``); None: one component
+    off : (f,) bool, faces whose chosen branch is not the short arc
     t : float
+    pairs : (p, 2) int or None, ``face_adjacency(faces)`` if computed already
 
     Returns
     -------
-    (c,) bool, one per component label ``0 .. c-1``
+    (f,) bool, per face: keep its chosen branch (True on faces on the short arc)
     """
-    from ..quality import edge_length_error, unique_edges
+    faces = np.asarray(faces, dtype=np.int64)
+    f = faces.shape[0]
+    label, n_regions = branch_regions(faces, off, pairs)
+    keep = np.ones(f, dtype=bool)
+    if n_regions == 0:
+        return keep
+    poses = [np.asarray(x, dtype=np.float64) for x in (source, target, frame_short, frame_chosen)]
+    stacked = np.concatenate(poses[:2])
+    low, high = stacked.min(axis=0), stacked.max(axis=0)
+    scale = float(np.max(high - low)) or 1.0
+    source, target, frame_short, frame_chosen = ((x - 0.5 * (low + high)) / scale for x in poses)
+    n = source.shape[0]
+    # each region with the faces that share a vertex with it: (f, r) incidence
+    incidence = sp.csr_matrix((np.ones(3 * f), (np.repeat(np.arange(f), 3), faces.ravel())), shape=(f, n))
+    members = np.flatnonzero(label >= 0)
+    in_region = sp.csr_matrix((np.ones(members.size), (members, label[members])), shape=(f, n_regions))
+    around = (incidence @ (incidence.T @ in_region)) > 0  # (f, r)
+    # the edges of those faces, once per region
+    edges = np.sort(faces[:, [[0, 1], [1, 2], [2, 0]]].reshape(-1, 2), axis=1)
+    key = edges[:, 0] * n + edges[:, 1]
+    unique_key, edge_of = np.unique(key, return_inverse=True)
+    edge_face = sp.csr_matrix((np.ones(3 * f), (edge_of, np.repeat(np.arange(f), 3))), shape=(unique_key.size, f))
+    edge_region = ((edge_face @ around) > 0).tocoo()
+    ends = np.column_stack([unique_key // n, unique_key % n])[edge_region.row]
+    region = edge_region.col
 
-    edges = unique_edges(faces)
-    label = np.zeros(edges.shape[0], dtype=np.int64) if vertex_label is None else np.asarray(vertex_label)[edges[:, 0]]
-    n_labels = int(label.max(initial=-1)) + 1
-    short = _group_stats(edge_length_error(frame_short, source, target, faces, t), label, n_labels)
-    chosen = _group_stats(edge_length_error(frame_chosen, source, target, faces, t), label, n_labels)
+    def length(points):
+        return np.linalg.norm(points[ends[:, 1]] - points[ends[:, 0]], axis=1)
+
+    rest = (1.0 - t) * length(source) + t * length(target)
+    mean_rest = np.bincount(region, rest, minlength=n_regions) / np.maximum(np.bincount(region, minlength=n_regions), 1)
+    unit = np.where(mean_rest > 0, mean_rest, 1.0)[region]
+    short = _group_stats(np.abs(length(frame_short) - rest) / unit, region, n_regions)
+    chosen = _group_stats(np.abs(length(frame_chosen) - rest) / unit, region, n_regions)
     no_worse = (chosen[0] <= short[0]) & (chosen[1] <= short[1])
     close = (chosen[0] <= (1.0 + KEEP_TOLERANCE) * short[0]) & (chosen[1] <= (1.0 + KEEP_TOLERANCE) * short[1])
-    return no_worse | (close & (chosen[2] <= short[2]))
+    keep[members] = (no_worse | (close & (chosen[2] <= short[2])))[label[members]]
+    return keep
 
 
 def _group_stats(values, label, n_labels):
