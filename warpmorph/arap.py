@@ -69,6 +69,14 @@ class ARAPMorph:
         that neighbouring faces agree, per connected component (see
         ``warpmorph.setup.rotation_branches``); False: every face takes the short
         arc, the seed's plain form.
+    robust : bool, default True: faces whose map is no trustworthy rotation
+        and stretch (folded over between the poses, or stretched beyond 12x)
+        take the linear blend ``(1-t) I + t A_j`` of their map, at full weight,
+        and a face too thin for the seed's term (frame condition number beyond
+        1e3) has part of its weight measured on its edges
+        (``warpmorph.setup.robust``, ``warpmorph.setup.edge_springs``); False:
+        every face as the seed has it. ``robust=False, consistent_rotations=False``
+        is the seed's method exactly (``warpmorph.reference.ReferenceARAP``).
     solver : one of ``warpmorph.solve.solvers.SOLVERS``: "auto" (default) takes
         "sequential" on the CPU (SuperLU's factor, a single-thread Warp
         substitution) and "levels" on CUDA (the same factor in
@@ -83,14 +91,16 @@ class ARAPMorph:
     inverted_faces : (d,) int array, faces whose affine fit has det < 0
     folded_faces : (d,) int64 array, faces that fold over between the poses
         (``warpmorph.setup.robust.folded_faces``)
-    robust_faces : (r,) int64 array, faces the robust path treats (folded,
-        thin or strongly stretched): their transform is the linear blend
-        ``(1-t) I + t A_j`` (``warpmorph.setup.robust.face_trust``)
-    face_weight : (f,) float64, each face's weight factor in the energy
-        (1, or less for folded and thin faces)
+    robust_faces : (r,) int64 array, faces the robust path treats (folded or
+        strongly stretched): their transform is the linear blend
+        ``(1-t) I + t A_j`` (``warpmorph.setup.robust.face_trust``); empty
+        with ``robust=False``
+    face_weight : (f,) float64 in (0, 1], the share of each face's weight in
+        the seed's term; the rest, ``1 - face_weight``, is measured on its edges
+        (below 1 only on frames too thin for the seed's term; 1 with ``robust=False``)
     solver : warpmorph.solve.base.Solver, the factorised system
     setup_times : dict, seconds spent in each setup stage ("fits", "polar",
-        "robust", "rotation_branches", "build_H", "factorize", "branch_check"
+        "robust" unless ``robust=False``, "rotation_branches", "build_H", "factorize", "branch_check"
         when some face is put past 180 degrees, "check_ends")
 
     A morph may be used from several threads at once (each thread gets its

@@ -37,7 +37,7 @@ class KeyframeMorph:
         different directions, so any velocity that is continuous there is zero.)
     method : "arap" (default) or "linear", the morph of each segment
     **arap_options : passed to every segment's :class:`ARAPMorph` (anchor,
-        device, system, area_weighted, consistent_rotations); none are
+        device, system, area_weighted, consistent_rotations, robust, solver); none are
         accepted with ``method="linear"``
 
     Times before the first key hold the first pose, times after the last hold
