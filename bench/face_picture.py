@@ -2,7 +2,7 @@
 
 "Before" is the seed's plain form as main had it without the robust path:
 every face on ``R_j(t) ((1-t) I + t S_j)`` with weight 1, short arcs
-(``ReferenceARAP(robust=False)``; main's default branch choice was worse still,
+(``ReferenceARAP``, the seed; main's default branch choice was worse still,
 see ``bench/results/quality.md``). "Now" is ``ARAPMorph`` with default options.
 The picture is cropped to the region of the folded faces (the lips), raised
 to take in the eyes, seen from the front.
@@ -53,7 +53,7 @@ def main():
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", wm.InvertedFacesWarning)
         now = wm.ARAPMorph(src, tgt, faces)
-    before = ReferenceARAP(src, tgt, faces, system="reduced", robust=False)
+    before = ReferenceARAP(src, tgt, faces, system="reduced")
     frames = {"linear": (1 - t) * src + t * tgt, "ARAP before": before(t), "ARAP now": now(t)}
     # the folds are at the mouth; the eyes sit at about 3/4 of the face's height
     y = src[:, 1]

@@ -71,8 +71,11 @@ def cmd_info(args):
         print_line(f"inverted faces (det < 0 from source to target): {_listing(inv) if inv.size else 0}")
         folded, robust = arap.folded_faces, arap.robust_faces
         print_line(f"folded faces (folded over between source and target): {_listing(folded) if folded.size else 0}")
-        print_line(f"robust faces (folded, thin or stretched: transform blended linearly, weight lowered): "
+        print_line(f"robust faces (folded or stretched: transform blended linearly): "
                    f"{_listing(robust) if robust.size else 0}")
+        thin = np.flatnonzero(arap.face_weight < 1.0)
+        print_line(f"faces partly measured on their edges (frames too thin for the seed's term): "
+                   f"{_listing(thin) if thin.size else 0}")
         angles = arap.rotation_angles
         j = int(np.argmax(angles))
         print_line(f"largest per-face rotation: {np.degrees(angles[j]):.1f} deg ({angles[j]:.3f} rad) at face {j}; "
