@@ -9,6 +9,7 @@ the faces 0.2's robust path treated on 1 -> 3 (folded or thin) and two rings
 around them."""
 
 import pathlib
+import pickle
 import warnings
 
 import numpy as np
@@ -140,3 +141,11 @@ def test_keyframes_take_robust_false():
     assert [m.robust for m in keys.segments] == [False, False]
     oracle = ReferenceARAP(mid, tgt, faces, system="reduced")
     np.testing.assert_allclose(keys(1.5), oracle(0.5), atol=1e-9 * diagonal(mid, tgt))
+
+
+def test_robust_false_survives_pickling():
+    src, tgt, faces = lips(1, 3)
+    seed = wm.ARAPMorph(src, tgt, faces, robust=False, consistent_rotations=False)
+    copy = pickle.loads(pickle.dumps(seed))
+    assert copy.robust is False and copy.consistent_rotations is False
+    np.testing.assert_array_equal(copy(0.5), seed(0.5))
