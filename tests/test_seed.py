@@ -10,12 +10,14 @@ around them."""
 
 import pathlib
 import pickle
+import re
 import warnings
 
 import numpy as np
 import pytest
 
 import warpmorph as wm
+from warpmorph import shapes
 from warpmorph.io import datasets
 from warpmorph.quality import edge_error_stats, edge_length_error, unique_edges
 from warpmorph.reference import ReferenceARAP
@@ -149,3 +151,20 @@ def test_robust_false_survives_pickling():
     copy = pickle.loads(pickle.dumps(seed))
     assert copy.robust is False and copy.consistent_rotations is False
     np.testing.assert_array_equal(copy(0.5), seed(0.5))
+
+
+@pytest.mark.parametrize("change, words", [
+    (lambda s, t, f: (s[:, :2], t, f), "shape (n, 3)"),
+    (lambda s, t, f: (np.where(np.arange(len(s))[:, None] == 4, np.nan, s), t, f), "vertex [4]"),
+    (lambda s, t, f: (s, t[:-1], f), "vertices"),
+    (lambda s, t, f: (s, t, np.vstack([f, [[0, 1, len(s)]]])), "faces [80]"),
+    (lambda s, t, f: (s, t, np.vstack([f, [[0, 1, 1]]])), "repeat a corner"),
+    (lambda s, t, f: (np.vstack([s, s[:1]]), np.vstack([t, t[:1]]), np.vstack([f, [[0, len(s), 1]]])), "zero area"),
+])
+def test_the_oracle_checks_its_own_input(change, words):
+    # the oracle shares no input checks with the morph: its own say what is wrong and where
+    src, faces = shapes.icosphere(1)
+    with pytest.raises(ValueError, match=re.escape(words)):
+        ReferenceARAP(*change(src, 1.1 * src, faces))
+    with pytest.raises(ValueError, match="finite"):
+        ReferenceARAP(src, 1.1 * src, faces)(np.inf)
