@@ -162,10 +162,11 @@ def test_a_thin_face_on_its_edges_agrees_with_the_reference():
     # the sliver's term is mostly measured on its edges (edge_springs): the Warp rows
     # against RobustReferenceARAP's own numpy edge terms, both systems, t in and outside [0, 1]
     src, tgt, faces = sliver_sphere(1e-6)
-    for system in ("reduced", "full"):
-        m = wm.ARAPMorph(src, tgt, faces, system=system, consistent_rotations=False)
+    for system, area_weighted in (("reduced", False), ("full", False), ("reduced", True)):
+        m = wm.ARAPMorph(src, tgt, faces, system=system, consistent_rotations=False, area_weighted=area_weighted)
         assert (m.face_weight < 1e-6).sum() == 1
-        ref = RobustReferenceARAP(src, tgt, faces, m.robust_faces, m.face_weight, system=system)
+        ref = RobustReferenceARAP(src, tgt, faces, m.robust_faces, m.face_weight, system=system,
+                                  area_weighted=area_weighted)
         for t in (0.3, 0.5, 1.4):
             np.testing.assert_allclose(m(t), ref(t), atol=1e-9)
 
