@@ -32,7 +32,7 @@ import warpmorph as wm
 from warpmorph.cli import main as cli
 from warpmorph.io import frames as export
 from warpmorph.mesh_checks import MAX_ABS_TIME
-from warpmorph.reference import ReferenceARAP
+from warpmorph.reference import ReferenceARAP, RobustReferenceARAP
 
 # -- meshes ----------------------------------------------------------------------------
 
@@ -98,6 +98,7 @@ def morph(kind):
     """One morph of each kind on the octahedron, made once for the t rows."""
     if kind not in _MORPHS:
         make = {"linear": wm.LinearMorph, "arap": arap, "reference": ReferenceARAP,
+                "robust-reference": lambda s, t, f: RobustReferenceARAP(s, t, f, treated=[0, 3]),
                 "keyframes": lambda s, t, f: wm.KeyframeMorph([s, t, _target(t)], f, device="cpu"),
                 "keyframes-linear": lambda s, t, f: wm.KeyframeMorph([s, t, _target(t)], f, method="linear")}[kind]
         _MORPHS[kind] = make(OCTA, OCTA_TARGET, OCTA_FACES)
@@ -943,6 +944,7 @@ CASES = [
     case("t-message-shows-the-t-given", lambda c: morph("linear")(1000000.5),
          raises(ValueError, r"t = 1000000\.5 ", RANGE)),
     case("pickle-reference", *same_frames_after(_PICKLE, "reference")),
+    case("pickle-robust-reference", *same_frames_after(_PICKLE, "robust-reference")),
     # issue 19: the command line, one line and exit 2 for every user error
     case("cli-usd-without-usd-core", without_usd_core(cli_morph("--out", "{tmp}/x.usd")),
          and_no_file("x.usd")(2, r"^warpmorph: error: writing USD animations needs usd-core")),
