@@ -16,7 +16,7 @@ from warpmorph.kernels import shells as kernels
 
 from warpmorph import ARAPMorph, MeshError, shapes
 from warpmorph.quality import edge_error_stats, edge_length_error
-from warpmorph.refine import reference
+from warpmorph.refine import reference, shells
 from warpmorph.refine.targets import ShellTargets, dihedral_angles, hinges, wrap
 
 ITERATIONS = 3
@@ -44,7 +44,8 @@ def reference_frame(plain, refined, t, iterations=ITERATIONS, taken=None):
     offset, scale = refined._offset, refined._scale
     source = (refined.source - offset) / scale
     target = (refined.target - offset) / scale
-    targets = ShellTargets(source, target, refined.faces, refined.face_weight, r.edge_floor)
+    targets = ShellTargets(source, target, refined.faces,
+                           shells.term_weights(refined.face_weight, refined.folded_faces), r.edge_floor)
     free = np.flatnonzero(r._vertex_free.numpy() >= 0)
     H = sp.csr_matrix((r._h_values.numpy(), r._h_columns.numpy(), r._h_offsets.numpy()), shape=(free.size,) * 2)
     factor = splu(H.tocsc())

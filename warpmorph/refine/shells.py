@@ -8,9 +8,10 @@ Levenberg-Marquardt steps on
 with ``L(t) = (1-t) l0 + t l1`` the blended edge lengths and
 ``Theta(t) = (1-t) theta0 + t theta1`` the blended dihedral angles (theta1 the
 target's angle moved by 2 pi k to within pi of the source's, so no hinge
-winds the long way round). ``w_h`` is the least ``ARAPMorph.face_weight`` of
-the hinge's two faces: folded and thin faces, which the robust path already
-distrusts, bend freely (without that, on face poses 2 -> 3 the hinges of the
+winds the long way round). ``w_h`` is the least weight of the hinge's two
+faces (:func:`term_weights`: ``ARAPMorph.face_weight``, at most
+``FOLDED_WEIGHT`` on folded faces): folded and thin faces, which the robust
+path already distrusts, bend freely (without that, on face poses 2 -> 3 the hinges of the
 399 folded faces are 80 % of the energy and the steps barely move the
 rest). ``w_e`` is the least weight of the edge's faces but at least
 ``EDGE_FLOOR``: at weight 1 the folded regions' edges still dominate, near 0
@@ -57,6 +58,19 @@ DAMPING = 0.1
 
 
 REFINEMENTS = (None, "shells")
+
+#: The weight of a folded face (``ARAPMorph.folded_faces``) in the edge and
+#: hinge weights (the robust path gave folded faces about this much, 1e-3 on
+#: the horse, when the defaults here were measured).
+FOLDED_WEIGHT = 1e-3
+
+
+def term_weights(face_weight, folded_faces):
+    """Per-face weights (f,) for the edge and hinge weights: ``ARAPMorph.face_weight``
+    (below 1 for faces too thin for ARAP's term), ``FOLDED_WEIGHT`` at most on folded faces."""
+    weight = np.array(face_weight, dtype=np.float64)
+    weight[folded_faces] = np.minimum(weight[folded_faces], FOLDED_WEIGHT)
+    return weight
 
 
 def check_options(refine, iterations, bending_weight, system):
