@@ -262,8 +262,10 @@ def main():
     default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT, shells.EDGE_FLOOR)
     configs = [default]
     if args.sweep:
-        configs = [(K, cg, w, floor) for w in (0.03, 0.1) for floor in (0.1, 0.3, 1.0)
-                   for K, cg in ((2, 2), (3, 2), (2, 3), (3, 3), (4, 2), (4, 4))]
+        # the grid of bench/results/shells_sweep.md (shells_sweep_pre_seams.md had w 0.03, 0.1; floor 0.1, 0.3,
+        # 1; and K x CG 2x2, 3x2, 2x3, 3x3, 4x2, 4x4)
+        configs = [(K, cg, w, floor) for w in (0.03, 0.1, 0.3) for floor in (0.1, 1.0)
+                   for K, cg in ((2, 3), (3, 2), (3, 3), (4, 4))]
         if default not in configs:
             configs.append(default)
     results = []
