@@ -109,7 +109,7 @@ class _Recording(arap_module.ARAPMorph):
 def test_system_reaches_the_morph(meshes, tmp_path, capsys, monkeypatch, system):
     # the two systems agree to round-off, so the frames cannot tell them apart: look at the morph built
     monkeypatch.setattr(arap_module, "ARAPMorph", _Recording)
-    monkeypatch.setattr(arap_module, "load_kernels", lambda device=None: 0.0)
+    monkeypatch.setattr(arap_module, "load_kernels", lambda device=None, refine=None: 0.0)
     _Recording.made.clear()
     got = _morph_frames(capsys, meshes, tmp_path / "o", "--system", system)
     assert [m.system for m in _Recording.made] == [system]
@@ -122,7 +122,7 @@ def test_no_robust_reaches_every_morph(meshes, tmp_path, capsys, monkeypatch, fi
     # these bars have no treated faces, so the frames cannot tell: look at the morphs built
     monkeypatch.setattr(arap_module, "ARAPMorph", _Recording)
     monkeypatch.setattr(keyframes_module, "ARAPMorph", _Recording)
-    monkeypatch.setattr(arap_module, "load_kernels", lambda device=None: 0.0)
+    monkeypatch.setattr(arap_module, "load_kernels", lambda device=None, refine=None: 0.0)
     _Recording.made.clear()
     _morph_frames(capsys, meshes, tmp_path / "o", "--no-robust", "--no-consistent-rotations", files=files)
     assert [(m.robust, m.consistent_rotations) for m in _Recording.made] == [(False, False)] * (len(files) - 1)
@@ -316,11 +316,11 @@ def test_compiling_is_announced_and_not_counted(meshes, tmp_path, capsys, monkey
     monkeypatch.setattr(build, "COMPILE_NOTE_AFTER_S", 0.2)
     pause = 0.6
 
-    def slow_first_load(device=None):  # what a cold kernel cache looks like from the command
+    def slow_first_load(device=None, refine=None):  # what a cold kernel cache looks like from the command
         import time
 
         time.sleep(pause)
-        return pause + real(device)
+        return pause + real(device, refine)
 
     monkeypatch.setattr(arap_module, "load_kernels", slow_first_load)
     code, out, err = _run(capsys, "morph", meshes["src"], meshes["tgt"], "--out", tmp_path / "o", "--frames", 2,

@@ -592,18 +592,19 @@ _TETRAHEDRON_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
 _QUARTER_TURN = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
-def load_kernels(device=None):
+def load_kernels(device=None, refine=None):
     """Compile (the first time) or load from the cache every kernel a morph runs, now.
 
     Warp compiles a kernel module when it is first launched: seconds on a
     CPU, once, then it loads from the kernel cache (see ``warpmorph.runtime.init_warp``) in
     milliseconds. Call this first to keep that cost out of timings; it morphs
-    a tetrahedron on ``device``, one frame and a batch of two, and one frame
-    with ``refine="shells"``.
+    a tetrahedron on ``device``, one frame and a batch of two, and, with
+    ``refine="shells"``, one refined frame.
 
     Parameters
     ----------
     device : str or None, Warp device ("cpu", "cuda:0", None = Warp's default)
+    refine : None or "shells": also the refinement's kernels
 
     Returns
     -------
@@ -614,5 +615,6 @@ def load_kernels(device=None):
     morph = ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device)
     morph(0.5)
     morph.batch([0.25, 0.75])
-    ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device, refine="shells")(0.5)
+    if refine is not None:
+        ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device, refine=refine)(0.5)
     return time.perf_counter() - start

@@ -136,7 +136,7 @@ def load_kernels(args):
     timer.daemon = True
     timer.start()
     try:
-        seconds = load(args.device)
+        seconds = load(args.device, refine="shells" if getattr(args, "method", None) == "shells" else None)
     finally:
         timer.cancel()
     stops.check()
