@@ -170,7 +170,11 @@ def scatter_solution_kernel(
 # to libm.
 _SIN_COS_BLOCK = r"""
             for (int b = 0; b < nb; ++b) {
-                const double n = __builtin_rint(th[b] * 6.36619772367581382433e-01);  // 2 / pi
+#if defined(__CUDA_ARCH__)
+                const double n = rint(th[b] * 6.36619772367581382433e-01);  // 2 / pi
+#else
+                const double n = __builtin_rint(th[b] * 6.36619772367581382433e-01);  // inlined: the loop vectorises
+#endif
                 const double r = th[b] - n * 1.57079632673412561417e+00;  // pi/2, first 33 bits
                 const double w = n * 6.07710050650619224932e-11;  // pi/2, the rest
                 const double yh = r - w;

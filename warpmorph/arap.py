@@ -515,7 +515,8 @@ def _faces_in_row_order(unknowns, free_index, position):
     """Faces sorted by the lowest solver row among their unknowns (faces with
     none last), shape (f,)."""
     row = free_index[unknowns]
-    row = np.where(row >= 0, np.asarray(position)[np.maximum(row, 0)], np.iinfo(np.int64).max)
+    # int64 explicitly: numpy >= 2.5 keeps int32 here and the int64 sentinel overflows it
+    row = np.where(row >= 0, np.asarray(position, dtype=np.int64)[np.maximum(row, 0)], np.iinfo(np.int64).max)
     return np.argsort(row.min(axis=1), kind="stable")
 
 
