@@ -9,6 +9,9 @@ captured in a CUDA graph.
   ``L D L^T`` walked by one thread in a Warp kernel.
 - :class:`LevelScheduledLDL` (``"levels"``, the CUDA default): the same factor
   in the nested-dissection order, its rows grouped by dependency level.
+- :class:`SupernodalLDL` (``"supernodal"``): the same kind of factor cut
+  into supernodes, dense triangles per supernode, the supernodal tree level
+  by level; the order (minimum degree or nested dissection) chosen per mesh.
 - :class:`CholmodSolver` (``"cholmod"``, optional: ``pip install
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
 """
@@ -16,8 +19,9 @@ captured in a CUDA graph.
 from .cholmod import CholmodSolver
 from .levels import LevelScheduledLDL
 from .sequential import SequentialLDL
+from .supernodal_gpu import SupernodalLDL
 
-SOLVERS = ("auto", "sequential", "levels", "cholmod")
+SOLVERS = ("auto", "sequential", "levels", "supernodal", "cholmod")
 
 
 def make_solver(kind, matrix, device, points=None):
@@ -33,4 +37,6 @@ def make_solver(kind, matrix, device, points=None):
         return SequentialLDL(matrix)
     if kind == "cholmod":
         return CholmodSolver(matrix)
+    if kind == "supernodal":
+        return SupernodalLDL(matrix, device, points=points)
     return LevelScheduledLDL(matrix, device, points=points)
