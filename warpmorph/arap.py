@@ -330,7 +330,12 @@ class ARAPMorph:
             self._stages(buffers, points_out)
             return buffers
         frame_stages.upload_times(buffers, self.device)
+        if not getattr(self.solver, "capturable", True):  # e.g. cuDSS, where its solve cannot be captured
+            self._stages(buffers, buffers.points)
+            return buffers
         if buffers.graph is None:
+            if hasattr(self.solver, "prepare"):  # solver scratch for k frames, made outside the capture
+                self.solver.prepare(buffers.k)
             with wp.ScopedCapture(device=self.device) as capture:
                 self._stages(buffers, buffers.points)
             buffers.graph = capture.graph

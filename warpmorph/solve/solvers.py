@@ -12,31 +12,52 @@ captured in a CUDA graph.
 - :class:`SupernodalLDL` (``"supernodal"``): the same kind of factor cut
   into supernodes, dense triangles per supernode, the supernodal tree level
   by level; the order (minimum degree or nested dissection) chosen per mesh.
+- :class:`CudssSolver` (``"cudss"``, optional, CUDA only: ``pip install
+  "warpmorph[cudss]"``): NVIDIA cuDSS, factor and solve on the GPU.
+  ``"auto"`` takes it on CUDA when it is installed (``CUDSS_FIRST``: it
+  solved faster than every Warp substitution at every size measured,
+  bench/results/gpu/gpu.md); otherwise the default stays the Warp
+  substitution over scipy's factor.
 - :class:`CholmodSolver` (``"cholmod"``, optional: ``pip install
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
 """
 
 from .cholmod import CholmodSolver
+from .cudss import CudssSolver, cudss_available
 from .levels import LevelScheduledLDL
 from .sequential import SequentialLDL
 from .supernodal_gpu import SupernodalLDL
 
-SOLVERS = ("auto", "sequential", "levels", "supernodal", "cholmod")
+#: The Warp substitution "auto" takes on CUDA without cuDSS.
+CUDA_DEFAULT = "levels"
+
+SOLVERS = ("auto", "sequential", "levels", "supernodal", "cudss", "cholmod")
+
+#: "auto" on CUDA prefers cuDSS where it is installed (measured faster: bench/results/gpu/gpu.md).
+CUDSS_FIRST = True
 
 
 def make_solver(kind, matrix, device, points=None):
     """The solver ``kind`` (one of SOLVERS) for ``matrix`` with right-hand
-    sides on ``device``; "auto": sequential on the CPU, levels on CUDA."""
+    sides on ``device``; "auto": sequential on the CPU; on CUDA cuDSS where
+    installed (``CUDSS_FIRST``), else ``CUDA_DEFAULT``."""
     if kind not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {kind!r}")
     if kind == "auto":
-        kind = "levels" if device.is_cuda else "sequential"
+        if not device.is_cuda:
+            kind = "sequential"
+        elif CUDSS_FIRST and cudss_available():
+            kind = "cudss"
+        else:
+            kind = CUDA_DEFAULT
     if kind in ("sequential", "cholmod") and device.is_cuda:
         raise ValueError(f'solver="{kind}" runs on the CPU only; on {device} use "levels" or "auto"')
     if kind == "sequential":
         return SequentialLDL(matrix)
     if kind == "cholmod":
         return CholmodSolver(matrix)
+    if kind == "cudss":
+        return CudssSolver(matrix, device)
     if kind == "supernodal":
         return SupernodalLDL(matrix, device, points=points)
     return LevelScheduledLDL(matrix, device, points=points)

@@ -1,0 +1,145 @@
+"""``"cudss"`` (optional, CUDA only): NVIDIA cuDSS through nvmath-python's bindings.
+
+cuDSS factorises ``H_ff`` on the GPU once (its own reordering, SPD, the
+upper triangle given) and solves each frame on Warp's stream, reading and
+writing Warp arrays by pointer: the frame's right-hand sides are copied on
+the device into a column-major scratch matrix and back (two small kernels),
+nothing goes through the host. Whether cuDSS's solve can be captured in the
+frame's CUDA graph is tried once at set-up (``capturable``); if not, the frame
+runs its stages without a graph.
+
+Install: ``pip install "warpmorph[cudss]"`` (nvmath-python and
+nvidia-cudss-cu13; nvmath loads ``libcudss.so.0`` from the library path).
+"""
+
+import threading
+
+import numpy as np
+import scipy.sparse as sp
+import warp as wp
+
+from ..kernels import dense_columns
+from .base import Solver, _float64, _int32
+
+_INSTALL = 'solver="cudss" needs nvmath-python and cuDSS: pip install "warpmorph[cudss]"'
+
+
+def load_cudss():
+    """nvmath's cuDSS bindings, or ImportError saying how to install them."""
+    try:
+        from nvmath.bindings import cudss
+    except ImportError as exc:  # nvmath missing, or its native part failed to load
+        raise ImportError(_INSTALL) from exc
+    return cudss
+
+
+def cudss_available():
+    """Whether ``solver="cudss"`` can be made here: nvmath's bindings import and
+    cuDSS's library loads (a handle is made and released)."""
+    try:
+        cudss = load_cudss()
+        cudss.destroy(cudss.create())
+    except Exception:  # ImportError, or cuDSS's library missing (nvmath raises its own types)
+        return False
+    return True
+
+
+class CudssSolver(Solver):
+    """``H_ff`` factorised and solved by cuDSS on a CUDA device.
+
+    Parameters
+    ----------
+    matrix : (m, m) scipy sparse, symmetric positive definite
+    device : Warp CUDA device
+
+    Attributes
+    ----------
+    capturable : bool, whether a solve can go inside a CUDA graph (tried at set-up)
+    """
+
+    name = "cudss"
+
+    def __init__(self, matrix, device):
+        self.device = wp.get_device(device)
+        if not self.device.is_cuda:
+            raise ValueError(f'solver="cudss" runs on CUDA devices only; on {self.device} use "sequential" or "auto"')
+        cudss = load_cudss()
+        self._cudss = cudss
+        m = matrix.shape[0]
+        self.size = m
+        self.position = np.arange(m, dtype=np.int32)
+        self.factor_nnz = None
+        upper = sp.triu(sp.csr_matrix(matrix)).tocsr()
+        upper.sort_indices()
+        d = self.device
+        self._csr = (_int32(upper.indptr, d), _int32(upper.indices, d), _float64(upper.data, d))
+        self._lock = threading.Lock()
+        self._scratch = {}
+        try:
+            self._handle = cudss.create()
+        except Exception as exc:
+            raise ImportError(f"{_INSTALL} (cuDSS's library did not load: {exc})") from exc
+        self._config = cudss.config_create()
+        self._data = cudss.data_create(self._handle)
+        cudss.set_stream(self._handle, wp.get_stream(d).cuda_stream)
+        rowptr, cols, vals = self._csr
+        self._matrix = cudss.matrix_create_csr(
+            m, m, int(upper.nnz), rowptr.ptr, 0, cols.ptr, vals.ptr, cudss.DataType.R_32I, cudss.DataType.R_32I,
+            cudss.DataType.R_64F, cudss.MatrixType.SPD, cudss.MatrixViewType.UPPER, cudss.IndexBase.ZERO)
+        x, b = self.prepare(1)
+        for phase in (cudss.Phase.ANALYSIS, cudss.Phase.FACTORIZATION):
+            cudss.execute(self._handle, phase, self._config, self._data, self._matrix, x, b)
+        wp.synchronize_device(d)
+        self.capturable = self._try_capture()
+
+    def prepare(self, k):
+        """Scratch matrices for ``k`` frames (made outside any graph capture);
+        returns cuDSS's (solution, right-hand side) matrix handles."""
+        with self._lock:
+            found = self._scratch.get(k)
+            if found is None:
+                cudss = self._cudss
+                b_cols, x_cols = (wp.zeros(3 * k * self.size, dtype=wp.float64, device=self.device) for _ in range(2))
+                b, x = (cudss.matrix_create_dn(self.size, 3 * k, self.size, a.ptr, cudss.DataType.R_64F,
+                                               cudss.Layout.COL_MAJOR) for a in (b_cols, x_cols))
+                found = self._scratch[k] = (b_cols, x_cols, x, b)
+        return found[2], found[3]
+
+    def solve(self, rhs):
+        m, k = rhs.shape
+        if k not in self._scratch:
+            if self.device.is_capturing:
+                raise RuntimeError("CudssSolver.prepare(k) must run before a solve of k frames is captured")
+            self.prepare(k)
+        b_cols, x_cols, x, b = self._scratch[k]
+        d = self.device
+        wp.launch(dense_columns.rows_to_columns_kernel, dim=(m, k), inputs=[rhs], outputs=[b_cols], device=d)
+        self._cudss.execute(self._handle, self._cudss.Phase.SOLVE, self._config, self._data, self._matrix, x, b)
+        wp.launch(dense_columns.columns_to_rows_kernel, dim=(m, k), inputs=[x_cols], outputs=[rhs], device=d)
+
+    def _try_capture(self):
+        """Capture one solve in a graph and replay it; False if cuDSS refuses."""
+        probe = wp.zeros((self.size, 1), dtype=wp.vec3d, device=self.device)
+        try:
+            with wp.ScopedCapture(device=self.device) as capture:
+                self.solve(probe)
+            wp.capture_launch(capture.graph)
+            wp.synchronize_device(self.device)
+        except Exception:  # cuDSS synchronises or allocates in its solve: no graph
+            return False
+        return True
+
+    def __del__(self):
+        cudss = getattr(self, "_cudss", None)
+        if cudss is None or not hasattr(self, "_handle"):
+            return
+        try:
+            for _, _, x, b in self._scratch.values():
+                cudss.matrix_destroy(x)
+                cudss.matrix_destroy(b)
+            cudss.matrix_destroy(self._matrix)
+            cudss.data_destroy(self._handle, self._data)
+            cudss.config_destroy(self._config)
+            cudss.destroy(self._handle)
+        except Exception:  # interpreter shutting down
+            pass
