@@ -1,11 +1,24 @@
-"""The whole frame on a CUDA device: stages, end-to-end rates, batches, memory,
-and the level-scheduled substitution against cholespy's GPU solve.
+"""The whole frame on a CUDA device, per solver, against the CPU frame on the same host.
 
-    python bench/gpu.py [--meshes horse,bar-200k,bar-1m] [--out DIR]
+    python bench/gpu.py [--meshes horse,bar-200k,bar-1m] [--out DIR] [--repeats 9] [--budget 420]
 
-Writes DIR/gpu.json after every mesh (a run cut short keeps what it
-measured) and DIR/gpu.md at the end. cholespy is timed only where it imports
-(a bench-only dependency; torch supplies its CUDA tensors).
+Per mesh:
+
+- the frame with the default Warp substitution (``--solver``, "supernodal"):
+  stages, frame kept on the device (one graph launch), frame with the copy
+  to a host array, ``batch(64)`` per frame, set-up times;
+- the same with ``solver="cudss"`` where nvmath-python and cuDSS import,
+  with and without the CUDA graph;
+- the 3-column solve of the same ``H_ff`` by every solver, each captured in a
+  graph and replayed (no Python launch cost in it): supernodal (both orders
+  and three block widths where the budget allows), levels, cuDSS, and
+  cholespy's CUDA solve (a bench-only yardstick; torch supplies its tensors);
+- the CPU frame on the same host (Warp's CPU backend, the default solver).
+
+Each solve is checked against SuperLU's (relative error). Writes
+DIR/gpu.json and DIR/gpu.md after every mesh (a run cut short keeps what it
+measured). Optional variants are skipped once ``--budget`` seconds have
+passed. ``--device cpu`` dry-runs the whole script on Warp's CPU backend.
 """
 
 import argparse
@@ -25,60 +38,89 @@ from run import copy_bandwidth, machine  # noqa: E402
 import warpmorph as wm  # noqa: E402
 import warpmorph.arap  # noqa: E402
 from warpmorph.runtime import median_seconds as median  # noqa: E402
+from warpmorph.solve import cudss as cudss_module  # noqa: E402
+from warpmorph.solve.levels import LevelScheduledLDL  # noqa: E402
+from warpmorph.solve.supernodal_gpu import SupernodalLDL  # noqa: E402
 
 T_FRAME = 0.37
 CASES = {
     "horse": meshes.horse,
+    "bar-20k": lambda: meshes.bent_bar(20_000),
     "bar-200k": lambda: meshes.bent_bar(200_000),
     "bar-1m": lambda: meshes.bent_bar(1_000_000),
 }
+START = time.perf_counter()
+
+
+def elapsed():
+    return time.perf_counter() - START
 
 
 def capture_free_block():
-    """Keep the last H_ff handed to a solver (for the cholespy comparison)."""
+    """Keep the last H_ff (and unknown positions) handed to a solver."""
     seen = {}
     make = warpmorph.arap.make_solver
 
     def recording(kind, matrix, device, points=None):
-        seen["matrix"] = matrix
+        seen["matrix"], seen["points"] = matrix, points
         return make(kind, matrix, device, points=points)
 
     warpmorph.arap.make_solver = recording
     return seen
 
 
-def solve_variants(morph, matrix, device, repeats, with_mmd):
-    """The chain-scheduled solve (3 columns, and 48 = 16 frames) for other
-    block widths, and in the minimum-degree order instead of nested dissection."""
-    from warpmorph.solve.levels import LevelScheduledLDL
+def graph_seconds(fn, device, repeats):
+    """Median seconds of ``fn``'s launches replayed as one CUDA graph (on the CPU: run directly)."""
+    fn()
+    if not device.is_cuda:
+        return median(fn, repeats, device)
+    with wp.ScopedCapture(device=device) as capture:
+        fn()
+    return median(lambda: wp.capture_launch(capture.graph), repeats, device)
 
-    solvers = {"nd": morph.solver}
-    if with_mmd:
-        start = time.perf_counter()
-        solvers["mmd"] = LevelScheduledLDL(matrix, device, points=None)
-        mmd_setup = time.perf_counter() - start
-    out = {}
-    for label, solver in solvers.items():
-        m = solver.size
-        for k in (1, 16):
-            rhs = wp.array(np.random.default_rng(2).standard_normal((m, k, 3)), dtype=wp.vec3d, device=device)
-            for block in (32, 64, 128):
-                solver.block_dim = block
-                out[f"{label}_k{k}_block{block}"] = median(lambda: solver.solve(rhs), repeats, device)
-        solver.block_dim = 32
-        out[f"{label}_factor_nnz"] = solver.factor_nnz
-        out[f"{label}_levels"] = solver.levels
-        out[f"{label}_longest_chain"] = solver.longest_chain
-    if with_mmd:
-        out["mmd_setup"] = mmd_setup
+
+def check_solve(solver, factor_or_matrix, device):
+    """Relative error of ``solver``'s 3-column solve against SuperLU's."""
+    m = solver.size
+    b = np.random.default_rng(0).standard_normal((m, 3))
+    rows = np.empty_like(b)
+    rows[solver.position] = b
+    rhs = wp.array(rows[:, None, :], dtype=wp.vec3d, device=device)
+    solver.solve(rhs)
+    x = rhs.numpy()[:, 0, :][solver.position]
+    x_ref = factor_or_matrix.solve_superlu(b)
+    return float(np.abs(x - x_ref).max() / np.abs(x_ref).max())
+
+
+def solve_3(solver, device, repeats):
+    rhs = wp.array(np.random.default_rng(2).standard_normal((solver.size, 1, 3)), dtype=wp.vec3d, device=device)
+    return graph_seconds(lambda: solver.solve(rhs), device, repeats)
+
+
+def frame_numbers(morph, V, device, repeats, batch=True):
+    """Stages, device frame, host frame, batch(64) of ``morph`` (seconds)."""
+    out = {"stages": morph.time_stages(T_FRAME, repeats=repeats)}
+    frame_dev = wp.empty(V.shape[0], dtype=wp.vec3d, device=device)
+    out["frame_on_device"] = median(lambda: morph.frame_on_device(T_FRAME, out=frame_dev), repeats, device)
+    host = np.empty((V.shape[0], 3))
+    out["frame_host"] = median(lambda: morph(T_FRAME, out=host), repeats, device)
+    if batch:
+        ts = np.linspace(0.0, 1.0, 64)
+        batch_out = np.empty((64,) + V.shape)
+        morph.batch(ts, out=batch_out)
+        out["batch64_per_frame"] = median(lambda: morph.batch(ts, out=batch_out), max(3, repeats // 3), device) / 64
+        out["batch64_vs_frame"] = out["batch64_per_frame"] / out["frame_host"]
     return out
 
 
 def cholespy_gpu(matrix, repeats):
-    """cholespy's CUDA solve of ``matrix`` for 3 columns (seconds), or the reason it did not run."""
+    """cholespy's CUDA solve of ``matrix`` for 3 columns (seconds), or why it did not run."""
     try:
         import cholespy
         import torch
+
+        if not torch.cuda.is_available():
+            return {"skipped": "no CUDA for torch"}
     except ImportError as exc:
         return {"skipped": str(exc)}
     coo = matrix.tocoo()
@@ -93,7 +135,6 @@ def cholespy_gpu(matrix, repeats):
     b = torch.randn(matrix.shape[0], 3, dtype=torch.float64, device=dev)
     x = torch.empty_like(b)
     solver.solve(b, x)
-    torch.cuda.synchronize()
     runs = []
     for _ in range(repeats):
         torch.cuda.synchronize()
@@ -101,75 +142,121 @@ def cholespy_gpu(matrix, repeats):
         solver.solve(b, x)
         torch.cuda.synchronize()
         runs.append(time.perf_counter() - start)
-    residual = float((torch.tensor(matrix @ x.cpu().numpy()) - b.cpu()).abs().max() / b.abs().max().cpu())
+    residual = float(np.abs(matrix @ x.cpu().numpy() - b.cpu().numpy()).max() / b.abs().max().item())
     return {"solve_3_columns": float(np.median(runs)), "setup": setup, "relative_residual": residual}
 
 
-def bench(name, build, device, bandwidth, repeats, seen):
-    _, V, T, F = build()
-    out = {"vertices": int(V.shape[0]), "faces": int(F.shape[0])}
-    wp.synchronize_device(device)
-    if device.is_cuda and hasattr(wp, "reset_mempool_used_mem_high"):
-        wp.reset_mempool_used_mem_high(device)
+def timed(fn):
     start = time.perf_counter()
-    morph = wm.ARAPMorph(V, T, F, device=device, solver="levels")
-    out["setup_total"] = time.perf_counter() - start
+    value = fn()
+    return value, time.perf_counter() - start
+
+
+def bench(name, build, device, repeats, seen, args, log):
+    _, V, T, F = build()
+    big = F.shape[0] > 500_000
+    out = {"vertices": int(V.shape[0]), "faces": int(F.shape[0])}
+    # 1. the default Warp substitution, the whole frame
+    morph, out["setup_total"] = timed(lambda: wm.ARAPMorph(V, T, F, device=device, solver=args.solver))
     out["setup"] = dict(morph.setup_times)
+    matrix, points = seen["matrix"], seen["points"]
     s = morph.solver
-    out["solver"] = {"name": s.name, "factor_nnz": s.factor_nnz, "levels": s.levels, "launches": s.launches}
-    # the substitution against SuperLU's own solve on the same factor
-    rng = np.random.default_rng(0)
-    b = rng.standard_normal((s.size, 3))
-    rhs = wp.array(b[s.position][:, None, :].copy(), dtype=wp.vec3d, device=device)
-    s.solve(rhs)
-    x = rhs.numpy()[:, 0, :][s.position]
-    x_ref = s.factor.solve_superlu(b)
-    out["solve_relative_error_vs_superlu"] = float(np.abs(x - x_ref).max() / np.abs(x_ref).max())
-    # stages (each launched and synchronised alone) and whole frames
-    out["stages"] = morph.time_stages(T_FRAME, repeats=repeats)
-    host = np.empty((V.shape[0], 3))
-    out["frames_per_s_host"] = 1.0 / out["stages"]["whole"]
-    out["stages"].setdefault("whole_on_device", out["stages"]["whole"])  # the CPU backend: one and the same
-    out["frames_per_s_device"] = 1.0 / out["stages"]["whole_on_device"]
-    frame_dev = wp.empty(V.shape[0], dtype=wp.vec3d, device=device)
-    out["frame_on_device"] = median(lambda: morph.frame_on_device(T_FRAME, out=frame_dev), repeats, device)
-    ts = np.linspace(0.0, 1.0, 64)
-    batch_out = np.empty((64,) + V.shape)
-    morph.batch(ts, out=batch_out)
-    out["batch64_per_frame"] = median(lambda: morph.batch(ts, out=batch_out), max(3, repeats // 3), device) / 64
-    out["batch64_per_frame_vs_frame"] = out["batch64_per_frame"] / out["stages"]["whole"]
-    if F.shape[0] <= 250_000:  # the frame against the CPU path
-        cpu = wm.ARAPMorph(V, T, F, device="cpu")
-        out["max_abs_diff_vs_cpu"] = float(np.abs(morph(T_FRAME, out=host) - cpu(T_FRAME)).max())
+    out["solver"] = {"name": s.name, "factor_nnz": s.factor_nnz, "launches": s.launches,
+                     **{key: getattr(s, key) for key in ("levels", "order", "supernodes", "largest_supernode")
+                        if hasattr(s, key)}}
+    if hasattr(s, "order_costs"):
+        out["solver"]["order_costs"] = {k: {"model_s": c, "nnz": n, "levels": lv}
+                                        for k, (c, n, lv) in s.order_costs.items()}
+    out["solve_error_vs_superlu"] = check_solve(s, s.factor, device)
+    out[args.solver] = frame_numbers(morph, V, device, repeats)
+    log(name, f"{args.solver} frame", out[args.solver])
+    solves = out["solve_3_columns"] = {args.solver: solve_3(s, device, repeats)}
+    if device.is_cuda and hasattr(s, "block_dim"):
+        for block in (64, 256):
+            s.block_dim = block
+            solves[f"{args.solver}_block{block}"] = solve_3(s, device, repeats)
+        s.block_dim = 128
+    # 2. the other order of the supernodal solve (its own factorisation)
+    if args.solver == "supernodal" and points is not None and elapsed() < args.budget and not big:
+        other = "mmd" if s.order == "nd" else "nd"
+        alt, t_alt = timed(lambda: SupernodalLDL(matrix, device, points=points, order=other))
+        solves[f"supernodal_{other}"] = solve_3(alt, device, repeats)
+        out[f"supernodal_{other}"] = {"setup": t_alt, "factor_nnz": alt.factor_nnz, "levels": alt.levels,
+                                      "error_vs_superlu": check_solve(alt, alt.factor, device)}
+        del alt
+    # 3. levels (the 0.2 CUDA default): its solve alone
+    if elapsed() < args.budget:
+        lv, t_lv = timed(lambda: LevelScheduledLDL(matrix, device, points=points))
+        solves["levels"] = solve_3(lv, device, max(3, repeats // 3) if big else repeats)
+        out["levels"] = {"setup": t_lv, "factor_nnz": lv.factor_nnz, "levels": lv.levels,
+                         "error_vs_superlu": check_solve(lv, lv.factor, device)}
+        del lv
+    # 4. cuDSS: the whole frame, with and without the graph
+    if device.is_cuda and cudss_module.cudss_available():
+        cm, t_c = timed(lambda: wm.ARAPMorph(V, T, F, device=device, solver="cudss"))
+        cs = cm.solver
+        out["cudss"] = {"setup_total": t_c, "setup": dict(cm.setup_times), "capturable": cs.capturable}
+        x_ref = s.factor.solve_superlu
+        b = np.random.default_rng(0).standard_normal((cs.size, 3))
+        rhs = wp.array(b[:, None, :], dtype=wp.vec3d, device=device)
+        cs.solve(rhs)
+        x = rhs.numpy()[:, 0, :]
+        out["cudss"]["error_vs_superlu"] = float(np.abs(x - x_ref(b)).max() / np.abs(x_ref(b)).max())
+        rhs3 = wp.array(np.random.default_rng(2).standard_normal((cs.size, 1, 3)), dtype=wp.vec3d, device=device)
+        solves["cudss_direct"] = median(lambda: cs.solve(rhs3), repeats, device)
+        if cs.capturable:
+            solves["cudss"] = solve_3(cs, device, repeats)
+        out["cudss"]["frame"] = frame_numbers(cm, V, device, repeats)
+        if cs.capturable:
+            cs.capturable = False  # the frame's stages launched one by one, no graph
+            out["cudss"]["frame_no_graph"] = frame_numbers(cm, V, device, repeats, batch=False)
+            cs.capturable = True
+        log(name, "cudss", out["cudss"])
+        del cm, cs
+    else:
+        out["cudss"] = {"skipped": "no CUDA device" if not device.is_cuda else "nvmath-python/cuDSS not importable"}
+    # 5. cholespy's GPU solve, the yardstick
+    out["cholespy_gpu"] = cholespy_gpu(matrix, repeats) if device.is_cuda else {"skipped": "no CUDA device"}
+    if "solve_3_columns" in out["cholespy_gpu"]:
+        solves["cholespy_gpu"] = out["cholespy_gpu"]["solve_3_columns"]
+    # 6. the CPU frame on this host, default CPU solver
+    if device.is_cuda and (elapsed() < args.budget or not big):
+        cpu, t_cpu = timed(lambda: wm.ARAPMorph(V, T, F, device="cpu"))
+        host = np.empty((V.shape[0], 3))
+        out["cpu"] = {"setup_total": t_cpu, "frame_host": median(lambda: cpu(T_FRAME, out=host), 5, cpu.device),
+                      "solver": cpu.solver.name}
+        out["max_abs_diff_gpu_vs_cpu"] = float(np.abs(morph(T_FRAME) - cpu(T_FRAME)).max())
         del cpu
     out["gpu_pool_high_mb"] = (wp.get_mempool_used_mem_high(device) / 2**20
                                if device.is_cuda and hasattr(wp, "get_mempool_used_mem_high") else None)
-    f, rows = F.shape[0], 3
-    slots = f * rows
-    nbytes = {"face_rhs": f * (24 + 8 + 2 * rows * 24 + rows * 24 + 72 + 24),
-              "gather": s.size * (8 + 48 + 24) + slots * (4 + 24)}
-    out["bandwidth_fraction"] = {k: (v / bandwidth) / out["stages"][k] for k, v in nbytes.items()}
-    out["solve_variants"] = solve_variants(morph, seen["matrix"], device, repeats, with_mmd=F.shape[0] <= 250_000)
-    out["cholespy_gpu"] = cholespy_gpu(seen["matrix"], repeats)
-    if "solve_3_columns" in out["cholespy_gpu"]:
-        out["levels_vs_cholespy"] = out["stages"]["solve"] / out["cholespy_gpu"]["solve_3_columns"]
+    out["elapsed_s"] = elapsed()
     return out
 
 
-def markdown(results):
-    lines = [f"# GPU frame, {results['machine']['device_name']} ({results['machine']['date']})", "",
-             "| mesh | faces | setup s | face_rhs ms | gather ms | solve ms | scatter ms | frame (host) ms |"
-             " frame (device) ms | fps host | fps device | batch64/frame | cholespy solve ms | levels/cholespy |"
-             " pool MiB |", "|" + "---|" * 15]
-    for name, e in results["meshes"].items():
-        st = e["stages"]
-        ch = e["cholespy_gpu"].get("solve_3_columns")
+def _ms(value):
+    return "—" if value is None else f"{value * 1e3:.3f}"
+
+
+def markdown(results, solver):
+    name = results["machine"]["device_name"]
+    lines = [f"# GPU frame, {name} ({results['machine']['date']})", "",
+             f"Default Warp substitution: `{solver}`. Times in ms, medians; 3-column solves replayed as CUDA graphs.",
+             "", "| mesh | faces | set-up s | frame on device | frame, host copy | CPU frame, same host | "
+             "batch(64)/frame | cuDSS frame on device | cuDSS frame, host copy | cuDSS frame, no graph |",
+             "|" + "---|" * 10]
+    for mesh, e in results["meshes"].items():
+        w, c = e[solver], e.get("cudss", {})
+        cf = c.get("frame", {})
         lines.append(
-            f"| {name} | {e['faces']} | {e['setup_total']:.2f} | {st['face_rhs'] * 1e3:.3f} | {st['gather'] * 1e3:.3f} | "
-            f"{st['solve'] * 1e3:.3f} | {st['scatter'] * 1e3:.3f} | {st['whole'] * 1e3:.3f} | "
-            f"{st['whole_on_device'] * 1e3:.3f} | {e['frames_per_s_host']:.0f} | {e['frames_per_s_device']:.0f} | "
-            f"{e['batch64_per_frame_vs_frame']:.2f} | {'' if ch is None else f'{ch * 1e3:.3f}'} | "
-            f"{e.get('levels_vs_cholespy', float('nan')):.2f} | {e['gpu_pool_high_mb'] or 0:.0f} |")
+            f"| {mesh} | {e['faces']} | {e['setup_total']:.1f} | {_ms(w['frame_on_device'])} | {_ms(w['frame_host'])} | "
+            f"{_ms(e.get('cpu', {}).get('frame_host'))} | {_ms(w.get('batch64_per_frame'))} | "
+            f"{_ms(cf.get('frame_on_device'))} | {_ms(cf.get('frame_host'))} | "
+            f"{_ms(c.get('frame_no_graph', {}).get('frame_on_device'))} |")
+    keys = sorted({k for e in results["meshes"].values() for k in e["solve_3_columns"]})
+    lines += ["", "3-column solve of the same `H_ff`, ms:", "", "| mesh | " + " | ".join(keys) + " |",
+              "|" + "---|" * (len(keys) + 1)]
+    for mesh, e in results["meshes"].items():
+        lines.append(f"| {mesh} | " + " | ".join(_ms(e["solve_3_columns"].get(k)) for k in keys) + " |")
     return "\n".join(lines) + "\n"
 
 
@@ -177,24 +264,29 @@ def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     parser.add_argument("--meshes", default="horse,bar-200k,bar-1m")
     parser.add_argument("--device", default="cuda:0")
-    parser.add_argument("--repeats", type=int, default=21)
+    parser.add_argument("--solver", default="supernodal")
+    parser.add_argument("--repeats", type=int, default=9)
+    parser.add_argument("--budget", type=float, default=360.0, help="seconds after which optional variants are skipped")
     parser.add_argument("--out", default="bench/results/gpu")
     args = parser.parse_args(argv)
     device = wm.runtime.resolve_device(args.device)
     seen = capture_free_block()
-    warm = meshes.bent_bar(500)
-    wm.ARAPMorph(*warm[1:], device=device)(0.5)
+    for kind in {args.solver, "levels"}:  # compile every kernel first
+        wm.ARAPMorph(*meshes.bent_bar(500)[1:], device=device, solver=kind).batch([0.2, 0.5])
     results = {"machine": machine(device), "meshes": {}}
-    bandwidth = copy_bandwidth(device, 256 if device.is_cuda else 64)
-    results["copy_bandwidth_gb_s"] = bandwidth / 1e9
+    results["copy_bandwidth_gb_s"] = copy_bandwidth(device, 256 if device.is_cuda else 64) / 1e9
     outdir = pathlib.Path(args.out)
     outdir.mkdir(parents=True, exist_ok=True)
+
+    def log(mesh, what, value):
+        print(f"[{elapsed():.0f}s] {mesh} {what}: {json.dumps(value)}", flush=True)
+
     for name in args.meshes.split(","):
-        results["meshes"][name] = bench(name, CASES[name], device, bandwidth, args.repeats, seen)
-        print(name, json.dumps(results["meshes"][name]), flush=True)
+        results["meshes"][name] = bench(name, CASES[name], device, args.repeats, seen, args, log)
+        log(name, "all", results["meshes"][name])
         (outdir / "gpu.json").write_text(json.dumps(results, indent=1))
-        (outdir / "gpu.md").write_text(markdown(results))
-    print(markdown(results))
+        (outdir / "gpu.md").write_text(markdown(results, args.solver))
+    print(markdown(results, args.solver))
 
 
 if __name__ == "__main__":

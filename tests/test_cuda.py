@@ -57,3 +57,45 @@ def test_threads_on_gpu(bent_bar):
         got = list(pool.map(gpu, ts))
     for a, b in zip(got, expected):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("solver", ["supernodal", "levels"])
+def test_frames_match_cpu_with_each_warp_solver(bent_bar, solver):
+    cpu = wm.ARAPMorph(*bent_bar, device="cpu")
+    gpu = wm.ARAPMorph(*bent_bar, device="cuda:0", solver=solver)
+    assert gpu.solver.name == solver
+    scale = np.abs(bent_bar[0]).max()
+    ts = [-0.5, 0.3, 1.0, 1.7]
+    np.testing.assert_allclose(gpu.batch(ts), cpu.batch(ts), rtol=0, atol=1e-9 * scale)
+
+
+@pytest.mark.parametrize("block_dim", [32, 128, 256])
+@pytest.mark.parametrize("max_size", [7, 300])
+def test_supernodal_solve_on_cuda_matches_spsolve(block_dim, max_size):
+    """Supernodes of several panels and of one, every block width: the CUDA
+    branch of the triangle kernel (barriers, the panel warp) against scipy."""
+    import scipy.sparse as sp
+    import scipy.sparse.linalg as spla
+
+    from warpmorph.solve.supernodal_gpu import SupernodalLDL
+
+    a = np.random.default_rng(4).standard_normal((200, 200))
+    dense = sp.csc_matrix(a @ a.T + 200 * np.eye(200))
+    V, F = shapes.bar(20, 4, 4)
+    from warpmorph.reference import ReferenceARAP
+
+    ref = ReferenceARAP(V, shapes.bend(V, 1.0), F, system="reduced")
+    bar = sp.csc_matrix(ref.H_ff)
+    for matrix, points in ((dense, None), (bar, V[ref.free])):
+        for order in (["mmd"] if points is None else ["mmd", "nd"]):
+            solver = SupernodalLDL(matrix, "cuda:0", points=points, order=order, block_dim=block_dim,
+                                   max_size=max_size)
+            m = matrix.shape[0]
+            rhs = np.random.default_rng(m).standard_normal((m, 4, 3))
+            rows = np.empty_like(rhs)
+            rows[solver.position] = rhs
+            x = wp.array(rows, dtype=wp.vec3d, device="cuda:0")
+            solver.solve(x)
+            got = x.numpy()[solver.position]
+            expected = spla.spsolve(matrix, rhs.reshape(m, 12)).reshape(m, 4, 3)
+            assert np.linalg.norm(got - expected) <= 1e-10 * np.linalg.norm(expected), (order, block_dim, max_size)
