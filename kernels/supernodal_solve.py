@@ -16,7 +16,9 @@ the panel's small triangle (each lane owns one row), then every thread of the
 block updates the rows below the panel with the panel's columns (a dense
 matrix-vector product). Backward mirrors it from the last panel up. The
 supernode's right-hand side is staged in shared memory; a block synchronises
-twice per panel, not once per column.
+three times per panel (the panel's square block is staged in shared
+memory first, so the warp's column steps read no global memory), not once
+per column.
 
 The same native loops run on Warp's CPU backend with one thread per block
 (the lane loops then cover every row), which is how they are tested.
@@ -24,7 +26,8 @@ The same native loops run on Warp's CPU backend with one thread per block
 
 import warp as wp
 
-#: Columns of the largest supernode (its right-hand side, 3 doubles a row, sits in shared memory: 24 KiB).
+#: Columns of the largest supernode (its right-hand side, 3 doubles a row, sits in shared memory: 24 KiB,
+#: with 8 KiB for a panel's block).
 MAX_SUPERNODE = 1024
 #: Columns per panel: one warp.
 PANEL = 32
@@ -32,10 +35,12 @@ PANEL = 32
 _TRIANGLES = r"""
 #if defined(__CUDA_ARCH__)
     __shared__ double sx[3 * MAX_SN];
+    __shared__ double tp[PANEL_W * PANEL_W];
     #define SN_SYNC() __syncthreads()
     #define SN_WARP_SYNC() __syncwarp()
 #else
     double sx[3 * MAX_SN];
+    double tp[PANEL_W * PANEL_W];
     #define SN_SYNC()
     #define SN_WARP_SYNC()
 #endif
@@ -58,14 +63,16 @@ _TRIANGLES = r"""
     if (backward == 0) {
         for (int j0 = 0; j0 < s; j0 += PANEL_W) {
             const int pw = (s - j0) < PANEL_W ? (s - j0) : PANEL_W;
+            for (int e = lane; e < pw * pw; e += nt)  // the panel's square block, staged by every thread
+                tp[e] = sq[(long long)(j0 + e / pw) * s + j0 + e % pw];
+            SN_SYNC();
             if (lane < wl) {
                 for (int jj = 0; jj < pw; ++jj) {
                     const int j = j0 + jj;
                     const double y0 = sx[3 * j], y1 = sx[3 * j + 1], y2 = sx[3 * j + 2];
-                    const double* col = sq + (long long)j * s;
                     for (int r = jj + 1 + lane; r < pw; r += wl) {
                         const int i = j0 + r;
-                        const double v = col[i];
+                        const double v = tp[jj * pw + r];
                         sx[3 * i] -= v * y0; sx[3 * i + 1] -= v * y1; sx[3 * i + 2] -= v * y2;
                     }
                     SN_WARP_SYNC();
@@ -88,14 +95,16 @@ _TRIANGLES = r"""
         for (int p = panels - 1; p >= 0; --p) {
             const int j0 = p * PANEL_W;
             const int pw = (s - j0) < PANEL_W ? (s - j0) : PANEL_W;
+            for (int e = lane; e < pw * pw; e += nt)
+                tp[e] = sq[(long long)(j0 + e / pw) * s + j0 + e % pw];
+            SN_SYNC();
             if (lane < wl) {
                 for (int ii = pw - 1; ii >= 0; --ii) {
                     const int i = j0 + ii;
                     const double y0 = sx[3 * i], y1 = sx[3 * i + 1], y2 = sx[3 * i + 2];
-                    const double* row = sq + (long long)i * s;
                     for (int r = lane; r < ii; r += wl) {
                         const int j = j0 + r;
-                        const double v = row[j];
+                        const double v = tp[ii * pw + r];
                         sx[3 * j] -= v * y0; sx[3 * j + 1] -= v * y1; sx[3 * j + 2] -= v * y2;
                     }
                     SN_WARP_SYNC();
