@@ -1,6 +1,6 @@
 """The whole frame on a CUDA device, per solver, against the CPU frame on the same host.
 
-    python bench/gpu.py [--meshes horse,bar-200k,bar-1m] [--out DIR] [--repeats 9] [--budget 420]
+    python bench/gpu.py [--meshes horse,bar-200k,tube-200k,tube-1m] [--out DIR] [--repeats 9] [--budget 420]
 
 Per mesh:
 
@@ -48,6 +48,9 @@ CASES = {
     "bar-20k": lambda: meshes.bent_bar(20_000),
     "bar-200k": lambda: meshes.bent_bar(200_000),
     "bar-1m": lambda: meshes.bent_bar(1_000_000),
+    "tube-20k": lambda: meshes.capped_tube(10_000),
+    "tube-200k": lambda: meshes.capped_tube(100_000),
+    "tube-1m": lambda: meshes.capped_tube(500_000),
 }
 START = time.perf_counter()
 
@@ -262,7 +265,7 @@ def markdown(results, solver):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--meshes", default="horse,bar-200k,bar-1m")
+    parser.add_argument("--meshes", default="horse,bar-200k,tube-200k,tube-1m")
     parser.add_argument("--device", default="cuda:0")
     parser.add_argument("--solver", default="supernodal")
     parser.add_argument("--repeats", type=int, default=9)

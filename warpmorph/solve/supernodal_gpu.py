@@ -14,7 +14,9 @@ The backward pass runs the levels in reverse: each column gathers its
 entries below its supernode (and takes ``1 / D``), then the transposed
 triangle. All launches go into the frame's CUDA graph as before. The
 partition (``supernode_partition``) is one plain function of the factor, to be
-swapped for another (e.g. ``solve/supernodes.py``) without touching the solve.
+swapped for another (e.g. ``solve/supernodes.find_supernodes``) without
+touching the solve. The factor is postordered first
+(``solve/supernodes.postorder``), so elimination-tree chains are column ranges.
 
 The elimination order is chosen per mesh (``order="auto"``): minimum degree
 and, where positions are given, geometric nested dissection are both
@@ -33,6 +35,7 @@ from . import ordering
 from .base import Solver, _float64, _int32
 from .factor import LDLFactor
 from .levels import _CPU_TILE_LOCK
+from .supernodes import elimination_tree, permute_lower, postorder
 
 #: Explicit zeros allowed in a supernode's triangle: at least this share of it holds entries of L.
 MIN_DENSITY = 0.5
@@ -88,14 +91,20 @@ class SupernodalLDL(Solver):
         for name in names:
             pre_order = ordering.nested_dissection(matrix, points) if name == "nd" else None
             factor = LDLFactor(matrix, pre_order=pre_order)
-            plan = SupernodePlan(factor.lower, max_size=max_size)
+            # postordered: each subtree's columns consecutive, the heaviest child last, so chains are ranges
+            order_ = postorder(elimination_tree(factor.lower), weight=np.diff(factor.lower.indptr))
+            plan = SupernodePlan(permute_lower(factor.lower, order_), max_size=max_size)
             cost = solve_cost(plan)
             self.order_costs[name] = (cost, factor.nnz, plan.levels)
             if best is None or cost < best[0]:
-                best = (cost, name, factor, plan)
-        _, self.order, factor, plan = best
+                best = (cost, name, factor, plan, order_)
+        _, self.order, factor, plan, post = best
         self.factor = factor
-        self.size, self.position, self.factor_nnz = factor.size, factor.position, factor.nnz
+        rank = np.empty_like(post)
+        rank[post] = np.arange(post.size)
+        diag = factor.diag[post]
+        self.size, self.factor_nnz = factor.size, factor.nnz
+        self.position = rank[factor.position].astype(np.int32)
         self.supernodes, self.levels = plan.col0.size, plan.levels
         self.largest_supernode = int(plan.size.max(initial=0))
         self.block_dim = int(block_dim) if self.device.is_cuda else 1
@@ -107,9 +116,9 @@ class SupernodalLDL(Solver):
         level_rows = _int32(plan.level_rows, d)
         self._gathers = [
             [_int32(forward.indptr, d), _int32(forward.indices, d), _float64(forward.data, d),
-             _float64(1.0 / factor.diag, d), 0, level_rows, one_row],
+             _float64(1.0 / diag, d), 0, level_rows, one_row],
             [_int32(backward.indptr, d), _int32(backward.indices, d), _float64(backward.data, d),
-             _float64(1.0 / factor.diag, d), 1, level_rows, one_row],
+             _float64(1.0 / diag, d), 1, level_rows, one_row],
         ]
         self._triangles = [_int32(plan.col0, d), _int32(plan.size, d),
                            wp.array(plan.square_start, dtype=wp.int64, device=d), _float64(plan.squares, d)]
