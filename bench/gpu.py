@@ -156,6 +156,7 @@ def timed(fn):
 
 
 def bench(name, build, device, repeats, seen, args, log):
+    parts = set(args.parts.split(","))
     _, V, T, F = build()
     big = F.shape[0] > 500_000
     out = {"vertices": int(V.shape[0]), "faces": int(F.shape[0])}
@@ -180,7 +181,8 @@ def bench(name, build, device, repeats, seen, args, log):
             solves[f"{args.solver}_block{block}"] = solve_3(s, device, repeats)
         s.block_dim = 128
     # 2. the other order of the supernodal solve (its own factorisation)
-    if args.solver == "supernodal" and points is not None and elapsed() < args.budget and not big:
+    if ("orders" in parts and args.solver == "supernodal" and points is not None and elapsed() < args.budget
+            and not big):
         other = "mmd" if s.order == "nd" else "nd"
         alt, t_alt = timed(lambda: SupernodalLDL(matrix, device, points=points, order=other))
         solves[f"supernodal_{other}"] = solve_3(alt, device, repeats)
@@ -188,14 +190,16 @@ def bench(name, build, device, repeats, seen, args, log):
                                       "error_vs_superlu": check_solve(alt, alt.factor, device)}
         del alt
     # 3. levels (the 0.2 CUDA default): its solve alone
-    if elapsed() < args.budget:
+    if "levels" in parts and elapsed() < args.budget:
         lv, t_lv = timed(lambda: LevelScheduledLDL(matrix, device, points=points))
         solves["levels"] = solve_3(lv, device, max(3, repeats // 3) if big else repeats)
         out["levels"] = {"setup": t_lv, "factor_nnz": lv.factor_nnz, "levels": lv.levels,
                          "error_vs_superlu": check_solve(lv, lv.factor, device)}
         del lv
     # 4. cuDSS: the whole frame, with and without the graph
-    if device.is_cuda and cudss_module.cudss_available():
+    if "cudss" not in parts:
+        out["cudss"] = {"skipped": "not asked for (--parts)"}
+    elif device.is_cuda and cudss_module.cudss_available():
         cm, t_c = timed(lambda: wm.ARAPMorph(V, T, F, device=device, solver="cudss"))
         cs = cm.solver
         out["cudss"] = {"setup_total": t_c, "setup": dict(cm.setup_times), "capturable": cs.capturable}
@@ -219,11 +223,12 @@ def bench(name, build, device, repeats, seen, args, log):
     else:
         out["cudss"] = {"skipped": "no CUDA device" if not device.is_cuda else "nvmath-python/cuDSS not importable"}
     # 5. cholespy's GPU solve, the yardstick
-    out["cholespy_gpu"] = cholespy_gpu(matrix, repeats) if device.is_cuda else {"skipped": "no CUDA device"}
+    out["cholespy_gpu"] = (cholespy_gpu(matrix, repeats) if device.is_cuda and "cholespy" in parts
+                           else {"skipped": "no CUDA device or not asked for"})
     if "solve_3_columns" in out["cholespy_gpu"]:
         solves["cholespy_gpu"] = out["cholespy_gpu"]["solve_3_columns"]
     # 6. the CPU frame on this host, default CPU solver
-    if device.is_cuda and (elapsed() < args.budget or not big):
+    if "cpu" in parts and device.is_cuda and (elapsed() < args.budget or not big):
         cpu, t_cpu = timed(lambda: wm.ARAPMorph(V, T, F, device="cpu"))
         host = np.empty((V.shape[0], 3))
         out["cpu"] = {"setup_total": t_cpu, "frame_host": median(lambda: cpu(T_FRAME, out=host), 5, cpu.device),
@@ -271,6 +276,8 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--budget", type=float, default=360.0, help="seconds after which optional variants are skipped")
     parser.add_argument("--out", default="bench/results/gpu")
+    parser.add_argument("--parts", default="orders,levels,cudss,cholespy,cpu",
+                        help="what to measure beside the default solver's frame")
     args = parser.parse_args(argv)
     device = wm.runtime.resolve_device(args.device)
     seen = capture_free_block()
