@@ -34,7 +34,7 @@ from ..kernels import triangular_solve as ts
 from . import ordering
 from .base import Solver, _float64, _int32
 from .factor import LDLFactor
-from .levels import _CPU_TILE_LOCK
+from .levels import LevelScheduledLDL
 from .supernodes import elimination_tree, permute_lower, postorder
 
 #: Explicit zeros allowed in a supernode's triangle: at least this share of it holds entries of L.
@@ -126,12 +126,7 @@ class SupernodalLDL(Solver):
         self._steps = plan.steps
         self.launches = (sum(1 + s[2] for s in plan.steps), 2 * plan.levels)
 
-    def solve(self, rhs):
-        if self.device.is_cuda:
-            self._launch(rhs)
-        else:
-            with _CPU_TILE_LOCK:
-                self._launch(rhs)
+    solve = LevelScheduledLDL.solve  # _launch, under the CPU tile lock on the CPU
 
     def _launch(self, rhs):
         k = rhs.shape[1]
