@@ -14,10 +14,11 @@ captured in a CUDA graph.
   by level; the order (minimum degree or nested dissection) chosen per mesh.
 - :class:`CudssSolver` (``"cudss"``, optional, CUDA only: ``pip install
   "warpmorph[cudss]"``): NVIDIA cuDSS, factor and solve on the GPU.
-  ``"auto"`` takes it on CUDA when it is installed (``CUDSS_FIRST``: it
-  solved faster than every Warp substitution at every size measured,
-  bench/results/gpu/gpu.md); otherwise the default stays the Warp
-  substitution over scipy's factor.
+  ``"auto"`` takes it on CUDA where it is installed (``CUDSS_FIRST``): on an
+  H100 (issue 16, 2026-12-15) its 3-column solve took 0.89 ms and 2.75 ms at
+  200k and 1M faces, where the whole ``"levels"`` frame took 43 ms and
+  268 ms. Without it the default stays a Warp substitution over scipy's
+  factor (``CUDA_DEFAULT``).
 - :class:`CholmodSolver` (``"cholmod"``, optional: ``pip install
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
 """
@@ -33,7 +34,7 @@ CUDA_DEFAULT = "levels"
 
 SOLVERS = ("auto", "sequential", "levels", "supernodal", "cudss", "cholmod")
 
-#: "auto" on CUDA prefers cuDSS where it is installed (measured faster: bench/results/gpu/gpu.md).
+#: "auto" on CUDA prefers cuDSS where it is installed (see the module docstring for the measurement).
 CUDSS_FIRST = True
 
 
