@@ -114,6 +114,7 @@ class CudssSolver(Solver):
         b_cols, x_cols, x, b = self._scratch[k]
         d = self.device
         wp.launch(dense_columns.rows_to_columns_kernel, dim=(m, k), inputs=[rhs], outputs=[b_cols], device=d)
+        self._cudss.set_stream(self._handle, wp.get_stream(d).cuda_stream)  # Warp's current stream, every time
         self._cudss.execute(self._handle, self._cudss.Phase.SOLVE, self._config, self._data, self._matrix, x, b)
         wp.launch(dense_columns.columns_to_rows_kernel, dim=(m, k), inputs=[x_cols], outputs=[rhs], device=d)
 
