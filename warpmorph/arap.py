@@ -377,9 +377,16 @@ class ARAPMorph:
             self._stages(buffers, points_out)
             return buffers
         frame_stages.upload_times(buffers, self.device)
+        # buffers of the refinement and scratch of the solver for k frames: made
+        # here, never inside a graph capture (both are looked up once made)
+        if self._refiner is not None:
+            self._refiner.prepare(buffers.k)
+        if hasattr(self.solver, "prepare"):
+            self.solver.prepare(buffers.k)
+        if not getattr(self.solver, "capturable", True):  # e.g. cuDSS, where its solve cannot be captured
+            self._stages(buffers, buffers.points)
+            return buffers
         if buffers.graph is None:
-            if self._refiner is not None:
-                self._refiner.prepare(times.shape[0])  # its buffers made before the capture
             with wp.ScopedCapture(device=self.device) as capture:
                 self._stages(buffers, buffers.points)
             buffers.graph = capture.graph
@@ -550,7 +557,8 @@ def _faces_in_row_order(unknowns, free_index, position):
     """Faces sorted by the lowest solver row among their unknowns (faces with
     none last), shape (f,)."""
     row = free_index[unknowns]
-    row = np.where(row >= 0, np.asarray(position)[np.maximum(row, 0)], np.iinfo(np.int64).max)
+    # int64 explicitly: numpy >= 2.5 keeps int32 here and the int64 sentinel overflows it
+    row = np.where(row >= 0, np.asarray(position, dtype=np.int64)[np.maximum(row, 0)], np.iinfo(np.int64).max)
     return np.argsort(row.min(axis=1), kind="stable")
 
 
