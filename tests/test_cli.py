@@ -10,7 +10,7 @@ import trimesh
 from PIL import Image
 
 from warpmorph import shapes
-from warpmorph.cli import demo
+from warpmorph.cli import demo, parser
 from warpmorph.cli import main as cli
 from warpmorph.io import frames as export
 
@@ -225,11 +225,12 @@ def test_errors_as_a_subprocess(pair, tmp_path):
     assert run.stderr.strip() == f"warpmorph: error: {missing}: no such file"
     assert run.stdout == ""
 
-    run = subprocess.run([sys.executable, "-m", "warpmorph", "info", pair["src"], pair["other"], "--debug"],
-                         capture_output=True, text=True, env=env, cwd=tmp_path, timeout=120)
-    assert run.returncode == 2
-    assert "Traceback" in run.stderr and "MeshError" in run.stderr
-    assert run.stderr.strip().splitlines()[-1].startswith("warpmorph: error: ")
+
+def test_debug_adds_the_traceback(pair, capsys):
+    code, _, err = _run(capsys, "info", pair["src"], pair["other"], "--debug")
+    assert code == 2
+    assert "Traceback" in err and "MeshError" in err
+    assert err.strip().splitlines()[-1].startswith("warpmorph: error: ")
 
 
 def test_help_and_version(capsys):
@@ -367,18 +368,22 @@ def test_info_errors(pair, capsys):
 
 
 def test_demo(tmp_path, capsys):
+    # the full default demo (8 files, a 16-frame GIF: 3 s here) runs in .ci/run; here its defaults
+    # reach the command, and a smaller run writes what they ask for
+    defaults = parser.build_parser().parse_args(["demo"])
+    assert (defaults.frames, defaults.gif_frames) == (demo.DEMO_FILE_FRAMES, demo.DEMO_GIF_FRAMES)
     out = tmp_path / "demo"
-    code, stdout, err = _run(capsys, "demo", "--out", out, "--device", "cpu")
+    code, stdout, err = _run(capsys, "demo", "--out", out, "--device", "cpu", "--frames", 3, "--gif-frames", 2)
     assert code == 0, err
     frames = sorted(os.listdir(out / "frames"))
-    assert frames == [f"frame_{i:04d}.obj" for i in range(demo.DEMO_FILE_FRAMES)]
+    assert frames == [f"frame_{i:04d}.obj" for i in range(3)]
     v, f = _load(out / "frames" / frames[0])
     assert v.shape == (8431, 3) and f.shape == (16843, 3)
-    assert len(_gif_frames(out / demo.DEMO_GIF_NAME)) == demo.DEMO_GIF_FRAMES
+    assert len(_gif_frames(out / demo.DEMO_GIF_NAME)) == 2
     assert str(out / demo.DEMO_GIF_NAME) in stdout and "ms" in stdout
 
     # again over its own output: fine, and old frames do not linger
-    code, _, err = _run(capsys, "demo", "--out", out, "--frames", 2, "--gif-frames", 2, "-q")
+    code, _, err = _run(capsys, "demo", "--out", out, "--frames", 2, "--gif-frames", 1, "-q")
     assert code == 0, err
     assert sorted(os.listdir(out / "frames")) == ["frame_0000.obj", "frame_0001.obj"]
 

@@ -313,8 +313,8 @@ def test_force_removes_temporary_files_a_killed_run_left(meshes, tmp_path, capsy
 
 def test_compiling_is_announced_and_not_counted(meshes, tmp_path, capsys, monkeypatch):
     real = arap_module.load_kernels
-    monkeypatch.setattr(build, "COMPILE_NOTE_AFTER_S", 0.2)
-    pause = 0.6
+    monkeypatch.setattr(build, "COMPILE_NOTE_AFTER_S", 0.1)
+    pause = 0.3
 
     def slow_first_load(device=None, refine=None):  # what a cold kernel cache looks like from the command
         import time

@@ -39,6 +39,9 @@ from warpmorph.reference import ReferenceARAP
 _plain = {"consistent_rotations": False} if "consistent_rotations" in inspect.signature(wm.ARAPMorph).parameters else {}
 
 FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+# properties that test_arap.py also checks on fixed meshes (endpoints, full == reduced, batch ==
+# single, anchor, pieces, unused vertices, extreme t): fewer random examples each run
+COVERED = settings(FAST, max_examples=10)
 
 BASES = {
     "icosphere1": shapes.icosphere(1),  # 42 vertices, 80 faces, edges ~0.6
@@ -182,7 +185,7 @@ def test_similarity_gives_scaled_rigid_frames(p, anchor, t):
     assert_close(frame, expected, 1e-9, p.scale)
 
 
-@FAST
+@COVERED
 @given(pairs(), anchors, st.sampled_from(["reduced", "full"]))
 def test_endpoints_are_the_inputs(p, anchor, system):
     m = arap(p.src, p.tgt, p.faces, anchor=anchor % p.n, system=system)
@@ -206,7 +209,7 @@ def test_warp_matches_reference(p, anchor, system, ts):
         assert_close(frame, ref(t), 1e-9, p.scale)
 
 
-@FAST
+@COVERED
 @given(pairs(), anchors, st.lists(times, min_size=1, max_size=3))
 def test_full_matches_reduced(p, anchor, ts):
     a = anchor % p.n
@@ -215,7 +218,7 @@ def test_full_matches_reduced(p, anchor, ts):
     assert_close(full, reduced, 1e-9, p.scale)
 
 
-@FAST
+@COVERED
 @given(pairs(), st.lists(times, min_size=1, max_size=40), st.sampled_from(["reduced", "full"]))
 def test_batch_equals_single(p, ts, system):
     m = arap(p.src, p.tgt, p.faces, system=system)
@@ -225,7 +228,7 @@ def test_batch_equals_single(p, ts, system):
         assert_close(frame, m(t), 1e-13, p.scale)
 
 
-@FAST
+@COVERED
 @given(pairs(), st.floats(-1e6, 1e6))
 def test_any_finite_t_gives_finite_frames(p, t):
     m = arap(p.src, p.tgt, p.faces)
@@ -245,7 +248,7 @@ def test_translations(p, c_src, c_tgt, ts):
         assert_close(b, a + (1 - t) * c_src + t * c_tgt, 1e-9, s)
 
 
-@FAST
+@COVERED
 @given(pairs(), anchors, anchors, st.lists(times, min_size=1, max_size=3))
 def test_anchor_only_translates(p, first, second, ts):
     a, b = first % p.n, second % p.n
@@ -297,7 +300,7 @@ def test_relabeling_changes_nothing(p, seed, anchor, ts, system):
 # -- pieces and unused vertices -----------------------------------------------------
 
 
-@FAST
+@COVERED
 @given(pairs(), pairs(), seeds, anchors, st.lists(times, min_size=1, max_size=3))
 def test_pieces_morph_like_each_alone(p, q, seed, anchor, ts):
     offset = np.array([40.0, 0.0, 0.0])  # keep them apart (not that it matters to the method)
@@ -325,7 +328,7 @@ def test_pieces_morph_like_each_alone(p, q, seed, anchor, ts):
             assert_close(frame[members], expected, 1e-9, s)
 
 
-@FAST
+@COVERED
 @given(pairs(), seeds, st.integers(1, 4), st.lists(times, min_size=1, max_size=4), st.sampled_from(["reduced", "full"]))
 def test_unused_vertices_are_exactly_linear(p, seed, count, ts, system):
     rng = np.random.default_rng(seed)
