@@ -15,9 +15,9 @@ import numpy as np
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import meshes  # noqa: E402
+from gpu import capture_free_block  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
-import warpmorph.arap  # noqa: E402
 from warpmorph.solve import ordering  # noqa: E402
 from warpmorph.solve.factor import LDLFactor  # noqa: E402
 from warpmorph.solve.levels import elimination_chains  # noqa: E402
@@ -38,14 +38,7 @@ def tree_height(lower):
 
 
 def main():
-    seen = {}
-    make = warpmorph.arap.make_solver
-
-    def recording(kind, matrix, device, points=None):
-        seen["matrix"], seen["points"] = matrix, points
-        return make(kind, matrix, device, points=points)
-
-    warpmorph.arap.make_solver = recording
+    seen = capture_free_block()
     print("| mesh | order | nnz(L) | launches a pass | chains | longest chain | tree height (rows) |")
     print("|---|---|---:|---:|---:|---:|---:|")
     for name, V, T, F in (meshes.horse(), meshes.bent_bar(200_000)):
