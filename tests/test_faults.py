@@ -260,6 +260,25 @@ def seam_opening_between_poses(ctx):
     return weld_pair(SEAM, target, SEAM_FACES)
 
 
+def weld_with(change):
+    """weld_pair on the split tetrahedron after ``change(source, target, faces)``."""
+    def action(ctx):
+        from warpmorph.io.seams import weld_pair
+        source, target, faces = SEAM.copy(), np.vstack([_target(TETRA), _target(TETRA)[:1]]), SEAM_FACES.copy()
+        return weld_pair(*change(source, target, faces))
+    return action
+
+
+def _nan_at_last_vertex(source, target, faces):
+    source[4] = np.nan
+    return source, target, faces
+
+
+def _face_out_of_range(source, target, faces):
+    faces[3, 2] = 9
+    return source, target, faces
+
+
 class _NoFrames:
     """A morph that must not be asked for frames: the writer refuses before computing any."""
     n_vertices = 8431
@@ -914,6 +933,13 @@ CASES = [
     case("seam-weld-flat-shaded-glb", flat_shaded_glb, returns(welded_to_the_tetrahedron)),
     case("seam-weld-refused-when-poses-differ", seam_opening_between_poses,
          raises(wm.MeshError, r"vertices 0 and 4", "one place in the source", "apart in the target")),
+    # weld_pair's own input checks, in the file's numbering (welded, vertex 4 would be vertex 0 there)
+    case("seam-weld-names-a-nan-vertex-by-its-file-index", weld_with(_nan_at_last_vertex),
+         raises(wm.MeshError, "source", "NaN or infinite coordinates at vertex 4")),
+    case("seam-weld-face-out-of-range-is-a-mesh-error", weld_with(_face_out_of_range),
+         raises(wm.MeshError, r"face 3: vertex index out of range \[0, 5\)")),
+    case("seam-weld-poses-of-different-sizes", weld_with(lambda s, t, f: (s, t[:4], f)),
+         raises(wm.MeshError, "source has 5 vertices but target has 4")),
     # animation files: sizes checked before any frame is computed; memory bounded however many frames
     case("glb-over-4-gib-refused-up-front", glb_too_big,
          raises(ValueError, "100000 frames", "8431 vertices", r"4 GiB", "glb")),

@@ -14,6 +14,7 @@ import dataclasses
 import numpy as np
 
 from ..errors import MeshError
+from ..mesh_checks import check_faces, check_points
 from ..setup.topology import face_components
 
 
@@ -206,6 +207,13 @@ def weld_poses(poses, faces, names=None):
     :class:`WeldedPoses`
     """
     names = list(names) if names is not None else [f"pose {i}" for i in range(len(poses))]
+    # checked here, in the file's own numbering: after welding a bad vertex would be named by its new index
+    poses = [check_points(pose, name) for pose, name in zip(poses, names)]
+    for pose, name in zip(poses[1:], names[1:]):
+        if pose.shape != poses[0].shape:
+            raise MeshError(f"{names[0]} has {poses[0].shape[0]} vertices but {name} has {pose.shape[0]}: "
+                            "the meshes do not conform")
+    faces = check_faces(faces, poses[0].shape[0])
     labels = coincident_labels(poses[0])
     for pose, name in zip(poses[1:], names[1:]):
         disagreement = first_disagreement(labels, coincident_labels(pose))
