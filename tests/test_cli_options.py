@@ -218,6 +218,13 @@ def test_bad_morph_options(meshes, tmp_path, capsys, args, words):
     assert not out.exists()
 
 
+@pytest.mark.parametrize("command", ["morph", "render", "demo"])
+def test_an_empty_out_is_named(meshes, capsys, command):
+    files = [] if command == "demo" else [meshes["src"], meshes["tgt"]]
+    code, _, err = _run(capsys, command, *files, "--out=")
+    _assert_error(code, err, "argument --out: is empty", f"warpmorph {command} --help")
+
+
 def test_animation_suffix_and_frame_format_disagree(meshes, tmp_path, capsys):
     out = tmp_path / "anim.glb"
     code, _, err = _run(capsys, "morph", meshes["src"], meshes["tgt"], "--out", out, "--format", "obj")

@@ -7,7 +7,7 @@ from .demo import DEMO_FILE_FRAMES, DEMO_FRAMES_DIR, DEMO_GIF_FRAMES, DEMO_GIF_N
 from .info import cmd_info
 from .morph import DEFAULT_FPS, DEFAULT_FRAMES, FRAME_FORMATS, cmd_morph
 from .render import DEFAULT_GIF_FRAMES, DEFAULT_STRIP_TIMES, MAX_PICTURE_HEIGHT, MAX_PICTURE_PIXELS, cmd_render
-from .values import finite_float, frame_count, int_at_least, parse_times, positive_float, unit_float
+from .values import finite_float, frame_count, int_at_least, output_path, parse_times, positive_float, unit_float
 
 #: Exit status of a usage error and of any other error (one line on stderr).
 EXIT_ERROR = 2
@@ -126,7 +126,7 @@ def build_parser():
                     "temporary name and renamed when complete.",
     )
     p.add_argument("meshes", nargs="+", metavar="MESH", help=meshes_help)
-    p.add_argument("--out", required=True, metavar="DIR|FILE",
+    p.add_argument("--out", required=True, type=output_path, metavar="DIR|FILE",
                    help="output directory (created if missing) for frame files, or an animation file "
                         "ending in .glb, .usd, .usda, .usdc, .usdz or .npz (its folder must exist)")
     _add_times(p, "frames", f"default: {DEFAULT_FRAMES}")
@@ -161,7 +161,7 @@ def build_parser():
                     "below, one column per t. An existing FILE is replaced (atomically).",
     )
     p.add_argument("meshes", nargs="+", metavar="MESH", help=meshes_help)
-    p.add_argument("--out", required=True, metavar="FILE", help="output picture, .gif or .png")
+    p.add_argument("--out", required=True, type=output_path, metavar="FILE", help="output picture, .gif or .png")
     _add_times(p, "times", f"default: {DEFAULT_GIF_FRAMES} for a GIF, {len(DEFAULT_STRIP_TIMES)} "
                            f"(0, .25, .5, .75, 1) for a PNG")
     _add_keys(p)
@@ -183,7 +183,7 @@ def build_parser():
                     f"Re-running over its own earlier output is fine; a DIR holding anything else "
                     f"is refused unless --force.",
     )
-    p.add_argument("--out", default="warpmorph-demo", metavar="DIR",
+    p.add_argument("--out", default="warpmorph-demo", type=output_path, metavar="DIR",
                    help="output directory (default: ./warpmorph-demo)")
     p.add_argument("--frames", type=frame_count, default=DEMO_FILE_FRAMES, metavar="N",
                    help=f"frame files to write (default: {DEMO_FILE_FRAMES})")

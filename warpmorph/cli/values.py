@@ -22,6 +22,14 @@ def int_at_least(minimum, maximum=None):
     return parse
 
 
+def output_path(text):
+    """An argparse type: a path to write to, not empty (``--out=`` or ``--out ""``: else
+    a bare "No such file or directory: ''")."""
+    if not text:
+        raise argparse.ArgumentTypeError("is empty: give a file or directory to write")
+    return text
+
+
 #: The most frames one run may ask for (--frames, --gif-frames): checked before any time is made.
 MAX_FRAMES = 10_000_000
 
