@@ -42,6 +42,9 @@ FAST = settings(max_examples=25, deadline=None, suppress_health_check=[HealthChe
 # properties that test_arap.py also checks on fixed meshes (endpoints, full == reduced, batch ==
 # single, anchor, pieces, unused vertices, extreme t): fewer random examples each run
 COVERED = settings(FAST, max_examples=10)
+# closed forms and equivariances that test_arap.py / test_conditioning.py also check on fixed rotations,
+# scales and shifts: fewer random examples than the comparisons with the reference
+CLOSED_FORM = settings(FAST, max_examples=15)
 
 BASES = {
     "icosphere1": shapes.icosphere(1),  # 42 vertices, 80 faces, edges ~0.6
@@ -158,7 +161,7 @@ times = st.floats(-2.0, 3.0)
 # -- closed forms --------------------------------------------------------------------
 
 
-@FAST
+@CLOSED_FORM
 @given(pairs(kinds=("rigid",)), anchors, st.lists(times, min_size=1, max_size=4), st.sampled_from(["reduced", "full"]))
 def test_rigid_motion_gives_rigid_frames(p, anchor, ts, system):
     a = anchor % p.n
@@ -170,7 +173,7 @@ def test_rigid_motion_gives_rigid_frames(p, anchor, ts, system):
         np.testing.assert_allclose(edge_lengths(frame, e), edge_lengths(p.src, e), rtol=1e-8, atol=0)
 
 
-@FAST
+@CLOSED_FORM
 @given(pairs(kinds=("similarity",)), anchors, times)
 def test_similarity_gives_scaled_rigid_frames(p, anchor, t):
     k = (1 - t) + t * p.factor
@@ -238,7 +241,7 @@ def test_any_finite_t_gives_finite_frames(p, t):
 # -- equivariances -------------------------------------------------------------------
 
 
-@FAST
+@CLOSED_FORM
 @given(pairs(), vectors(20.0), vectors(20.0), st.lists(times, min_size=1, max_size=3))
 def test_translations(p, c_src, c_tgt, ts):
     base = arap(p.src, p.tgt, p.faces).batch(ts)
@@ -258,7 +261,7 @@ def test_anchor_only_translates(p, first, second, ts):
         assert_close(fb, fa + (lerp(p.src[b], p.tgt[b], t) - fa[b]), 1e-9, p.scale)
 
 
-@FAST
+@CLOSED_FORM
 @given(pairs(), rotation_vectors(180.0), st.booleans(), st.floats(0.1, 10.0), vectors(5.0),
        st.lists(times, min_size=1, max_size=3))
 def test_rotating_mirroring_and_scaling_both_meshes(p, rotvec, mirror, factor, center, ts):
