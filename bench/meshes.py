@@ -37,3 +37,27 @@ def suite(max_faces):
     cases += [lambda s=s: twisted_icosphere(s) for s in (3, 5, 6)]
     estimated = [16843] + [1_000, 10_000, 100_000, 200_000, 1_000_000] + [20 * 4**s for s in (3, 5, 6)]
     return [case for case, f in zip(cases, estimated) if f <= max_faces * 1.1]
+
+
+def capped_tube(n_vertices, aspect=8.0):
+    """A closed cylinder along x (radius 0.5, length ``aspect``), bent by 0.8 pi:
+    rings of quads split into triangles, each end closed by a fan around a
+    centre vertex; about ``n_vertices`` vertices. (name, source, target, faces)."""
+    around = max(8, int(round(np.sqrt(n_vertices * np.pi / aspect))))
+    rings = max(2, int(round(n_vertices / around)))
+    phi = 2 * np.pi * np.arange(around) / around
+    x = np.linspace(0.0, aspect, rings)
+    ring = np.stack([np.zeros(around), 0.5 * np.cos(phi), 0.5 * np.sin(phi)], axis=1)
+    V = np.concatenate([ring + np.array([xi, 0.0, 0.0]) for xi in x] + [[[0.0, 0.0, 0.0]], [[aspect, 0.0, 0.0]]])
+    i, k = np.meshgrid(np.arange(rings - 1), np.arange(around), indexing="ij")
+    a = i * around + k
+    b = i * around + (k + 1) % around
+    c, d = a + around, b + around
+    side = np.concatenate([np.stack([a, b, d], -1).reshape(-1, 3), np.stack([a, d, c], -1).reshape(-1, 3)])
+    first, last = rings * around, rings * around + 1
+    k = np.arange(around)
+    caps = np.concatenate([np.stack([np.full(around, first), (k + 1) % around, k], -1),
+                           np.stack([np.full(around, last), (rings - 1) * around + k,
+                                     (rings - 1) * around + (k + 1) % around], -1)])
+    F = np.concatenate([side, caps]).astype(np.int64)
+    return f"tube-{V.shape[0]}", V, shapes.bend(V, 0.8 * np.pi), F
