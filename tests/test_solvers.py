@@ -16,10 +16,12 @@ from warpmorph import shapes
 from warpmorph.reference import ReferenceARAP
 from warpmorph.runtime import resolve_device
 from warpmorph.solve import ordering, solvers
-from warpmorph.solve.factor import LDLFactor
 from warpmorph.solve.cholmod import CholmodSolver
+from warpmorph.solve.factor import LDLFactor
 from warpmorph.solve.levels import LevelScheduledLDL, elimination_chains
 from warpmorph.solve.sequential import SequentialLDL
+from warpmorph.solve.subtrees import SubtreeLDL, split_subtrees
+from warpmorph.solve.supernodes import find_supernodes, postordered
 
 HAVE_CHOLESPY = importlib.util.find_spec("cholespy") is not None
 needs_cholespy = pytest.mark.skipif(not HAVE_CHOLESPY, reason='cholespy is not installed (pip install "warpmorph[cholmod]")')
@@ -58,10 +60,13 @@ def make(name, matrix, points):
         return LevelScheduledLDL(matrix, "cpu", points=points)
     if name == "cholmod":
         return CholmodSolver(matrix)
+    if name.startswith("subtrees"):
+        order = ordering.nested_dissection(matrix, points) if name.endswith("nd") else None
+        return SubtreeLDL(LDLFactor(matrix, pre_order=order), threads=int(name[8]))
     raise AssertionError(name)
 
 
-SOLVER_NAMES = ["sequential", "levels-mmd", "levels-nd", pytest.param("cholmod", marks=needs_cholespy)]
+SOLVER_NAMES = ["sequential", "subtrees1", "subtrees2", "subtrees2-nd", "levels-mmd", "levels-nd", pytest.param("cholmod", marks=needs_cholespy)]
 MATRICES = {"bar": (BAR_H, BAR_POINTS), "random": (RANDOM_H, RANDOM_POINTS)}
 
 
@@ -132,10 +137,83 @@ def test_sequential_and_levels_report_factor_size():
 # -- choosing a solver ------------------------------------------------------
 
 
-def test_auto_is_sequential_on_the_cpu():
+def test_auto_is_subtrees_on_the_cpu_in_the_order_that_fills_least():
     solver = solvers.make_solver("auto", BAR_H, resolve_device("cpu"), points=BAR_POINTS)
-    assert isinstance(solver, SequentialLDL)
-    assert solver.name == "sequential"
+    assert isinstance(solver, SubtreeLDL)
+    assert solver.name == "subtrees"
+    _, _, fills = ordering.choose_factor(BAR_H)
+    assert solver.factor_nnz == min(f.nnz for f in fills if f.name == solver.order_name)
+    assert solver.factor_nnz <= min(f.nnz for f in fills) / (1.0 - ordering.MIN_GAIN)
+
+
+# -- the subtree split --------------------------------------------------------
+
+
+def block_diagonal_spd():
+    """Three decoupled random SPD blocks: a forest of three trees."""
+    return sp.csc_matrix(sp.block_diag([random_spd(40, seed=s) for s in (1, 2, 3)]))
+
+
+@pytest.mark.parametrize("matrix", [BAR_H, RANDOM_H, block_diagonal_spd()], ids=["bar", "random", "forest"])
+def test_split_covers_every_supernode_once_and_keeps_subtrees_apart(matrix):
+    _, lower, _ = postordered(LDLFactor(matrix))
+    sn = find_supernodes(lower, relax=None)
+    ranges, split, top = split_subtrees(sn)
+    owner = np.full(sn.count, -1)
+    for q, (lo, hi) in enumerate(ranges):
+        assert (owner[lo:hi] == -1).all()
+        owner[lo:hi] = 0 if q < split else 1
+    assert (owner[top] == -1).all() and (owner >= 0).sum() + top.size == sn.count
+    # a supernode of a thread's subtree has its parent in the same thread or in the top
+    for k in range(sn.count):
+        p = sn.parent[k]
+        if owner[k] >= 0 and p >= 0:
+            assert owner[p] in (owner[k], -1)
+        if owner[k] == -1 and p >= 0:
+            assert owner[p] == -1  # the top is closed under parents
+
+
+@pytest.mark.parametrize("k", [1, 4])
+def test_two_threads_give_the_one_thread_solution_bitwise(k):
+    matrix = block_diagonal_spd() + sp.csc_matrix(sp.random(120, 120, 0.01, random_state=4) * 0.01)
+    matrix = sp.csc_matrix(matrix + matrix.T)
+    rhs = np.random.default_rng(k).standard_normal((120, k, 3))
+    one, two = (SubtreeLDL(LDLFactor(matrix), threads=t) for t in (1, 2))
+    got_one, got_two = solve_with(one, rhs), solve_with(two, rhs)
+    assert np.array_equal(got_one, got_two)
+    expected = spla.spsolve(matrix, rhs.reshape(120, 3 * k)).reshape(120, k, 3)
+    assert np.linalg.norm(got_two - expected) <= 1e-10 * np.linalg.norm(expected)
+    assert 0.0 < two.parallel_share <= 1.0
+
+
+# -- choosing the order by fill ------------------------------------------------
+
+
+@pytest.mark.parametrize("order_name", ["mmd", "nd", "natural"])
+def test_symbolic_fill_counts_the_nonzeros_of_the_real_factor(order_name):
+    order = {"mmd": None, "nd": ordering.nested_dissection(BAR_H, BAR_POINTS),
+             "natural": np.arange(BAR_H.shape[0])}[order_name]
+    factor = LDLFactor(BAR_H, pre_order=order)
+    fill = ordering.symbolic_fill(BAR_H, np.argsort(factor.position))
+    assert fill.nnz == factor.lower.nnz
+    parent = np.full(factor.size, -1)
+    lower = factor.lower
+    has = np.diff(lower.indptr) > 0
+    parent[has] = lower.indices[lower.indptr[:-1][has]]
+    depth = np.ones(factor.size, dtype=int)
+    for j in range(factor.size):
+        if parent[j] >= 0:
+            depth[parent[j]] = max(depth[parent[j]], depth[j] + 1)
+    assert fill.height == depth.max()
+
+
+def test_choose_factor_prefers_the_shallow_order_for_a_level_schedule():
+    factor, name, fills = ordering.choose_factor(BAR_H, BAR_POINTS, prefer_shallow=True)
+    by_name = {f.name: f for f in fills}
+    assert "nd" in by_name and name in by_name
+    assert by_name[name].nnz <= 1.5 * min(f.nnz for f in fills)
+    assert by_name[name].height == min(f.height for f in fills if f.nnz <= 1.5 * min(g.nnz for g in fills))
+    assert factor.lower.nnz == by_name[name].nnz
 
 
 def test_make_solver_levels_on_the_cpu_uses_the_points():
@@ -167,7 +245,7 @@ def test_arap_morph_rejects_bad_solver_names(bad):
 
 
 @needs_cuda
-@pytest.mark.parametrize("name", ["sequential", "cholmod"])
+@pytest.mark.parametrize("name", ["subtrees", "sequential", "cholmod"])
 def test_cpu_only_solvers_refuse_cuda(name):
     with pytest.raises(ValueError, match="CPU"):
         solvers.make_solver(name, BAR_H, resolve_device("cuda:0"))

@@ -123,3 +123,16 @@ def test_an_order_that_is_not_topological_is_refused():
     lower = sp.csc_matrix(sp.diags(np.full(4, 0.5), -1))
     with pytest.raises(ValueError, match="topological"):
         S.permute_lower(lower, np.array([4, 3, 2, 1, 0]))
+
+
+def test_an_exact_cancellation_keeps_its_place_in_the_factor():
+    # l_21 = (h_21 - l_10 d_0 l_20) / d_1 = (1 - 1) / 1 = 0: SuperLU drops it, the structure has it
+    H = sp.csc_matrix(np.array([[1.0, 1.0, 1.0], [1.0, 2.0, 1.0], [1.0, 1.0, 3.0]]))
+    factor = LDLFactor(H, pre_order=np.arange(3))
+    lower = factor.lower.toarray()
+    assert np.array_equal(lower, [[0, 0, 0], [1, 0, 0], [1, 0, 0]])
+    assert factor.lower.nnz == 3  # the zero at (2, 1) is stored
+    assert np.array_equal(S.elimination_tree(factor.lower), [1, 2, -1])
+    sf = S.supernodal_factor(factor, relax=None)
+    assert sf.supernodes.count == 1 and sf.supernodes.explicit_zeros == 0  # the zero is L's own
+    assert np.array_equal(sf.values.reshape(3, 3), [[1, 0, 0], [1, 1, 0], [1, 0, 1]])

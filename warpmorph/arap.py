@@ -69,8 +69,9 @@ class ARAPMorph:
         ``warpmorph.setup.rotation_branches``); False: every face takes the short
         arc, the seed's plain form.
     solver : one of ``warpmorph.solve.solvers.SOLVERS``: "auto" (default) takes
-        "sequential" on the CPU (SuperLU's factor, a single-thread Warp
-        substitution) and "levels" on CUDA (the same factor in
+        "subtrees" on the CPU (the factor in the order that fills least, its
+        substitution split over two threads by subtree; "sequential" is
+        0.2's single-thread one) and "levels" on CUDA (the factor in
         nested-dissection order, substituted level by level on the GPU);
         "cholmod" needs the optional cholespy (CPU). All are exact to round-off.
 

@@ -19,7 +19,10 @@ Orderings:
 import numpy as np
 import scipy.sparse as sp
 import scipy.sparse.linalg as spla
+import warp as wp
 from scipy.sparse.csgraph import reverse_cuthill_mckee
+
+from ..kernels import symbolic
 
 
 def strictly_lower(factor):
@@ -34,6 +37,69 @@ def strictly_lower(factor):
     )
     lower.sort_indices()
     return lower
+
+
+def symbolic_factor(lower_rows):
+    """The elimination tree and the counts of ``L`` for a symmetric matrix
+    given by the pattern of its strictly lower part (``kernels/symbolic.py``).
+
+    Parameters
+    ----------
+    lower_rows : (m, m) CSR, strictly lower part (only the pattern is read)
+
+    Returns
+    -------
+    parent : (m,) int32, -1 for a root
+    column_count : (m,) int32, nonzeros of each column of L below the diagonal
+    row_count : (m,) int32, nonzeros of each row of L left of the diagonal
+    """
+    m = lower_rows.shape[0]
+    cpu = wp.get_device("cpu")
+    out = [wp.empty(m, dtype=wp.int32, device=cpu) for _ in range(3)]
+    wp.launch(symbolic.symbolic_cholesky_kernel, dim=1,
+              inputs=[_int32(lower_rows.indptr), _int32(lower_rows.indices), wp.empty(2 * m, dtype=wp.int32, device=cpu)],
+              outputs=out, device=cpu)
+    return tuple(a.numpy() for a in out)
+
+
+def closed_pattern(lower):
+    """``lower`` with its pattern closed: the explicit zeros added that a
+    factor's structure has but SuperLU dropped (exact cancellations), so that
+    every entry's row is an ancestor of its column in the elimination tree
+    (the first entry of each column its parent), as supernodes assume.
+
+    Parameters
+    ----------
+    lower : (m, m) CSC, strictly lower, sorted indices
+
+    Returns
+    -------
+    (m, m) CSC, sorted indices: ``lower`` itself when its pattern is closed
+    """
+    m = lower.shape[0]
+    rows = sp.csr_matrix(lower)
+    rows.sort_indices()
+    parent, column_count, row_count = symbolic_factor(rows)
+    if np.array_equal(column_count, np.diff(lower.indptr)):
+        return lower
+    row_start = np.concatenate([[0], np.cumsum(row_count)]).astype(np.int32)
+    cols = wp.empty(max(1, int(row_start[-1])), dtype=wp.int32, device="cpu")
+    wp.launch(symbolic.symbolic_pattern_kernel, dim=1,
+              inputs=[_int32(rows.indptr), _int32(rows.indices), _int32(parent), _int32(row_start),
+                      wp.empty(m, dtype=wp.int32, device="cpu")],
+              outputs=[cols], device="cpu")
+    pattern = sp.csr_matrix((np.zeros(row_start[-1]), cols.numpy()[:row_start[-1]], row_start), shape=(m, m))
+    closed = sp.csc_matrix(pattern)
+    closed.sort_indices()
+    cols_of = np.repeat(np.arange(m), np.diff(closed.indptr))
+    key = cols_of.astype(np.int64) * m + closed.indices
+    given_cols = np.repeat(np.arange(m), np.diff(lower.indptr))
+    closed.data[np.searchsorted(key, given_cols.astype(np.int64) * m + lower.indices)] = lower.data
+    return closed
+
+
+def _int32(values):
+    return wp.array(np.ascontiguousarray(values, dtype=np.int32), dtype=wp.int32, device="cpu")
 
 
 class NotPositiveDefinite(RuntimeError):
@@ -54,9 +120,11 @@ class LDLFactor:
     size : int, m
     position : (m,) int32, row of the factor that unknown i occupies
         (for the right-hand side and the solution alike)
-    lower : (m, m) CSC, the strictly lower part of L, sorted indices
+    lower : (m, m) CSC, the strictly lower part of L, sorted indices; its
+        pattern closed (``closed_pattern``: explicit zeros where SuperLU
+        dropped an entry of the factor's structure)
     diag : (m,) float64, D
-    nnz : int, nonzeros of L below the diagonal
+    nnz : int, entries of L below the diagonal (explicit zeros included)
     """
 
     def __init__(self, matrix, pre_order=None):
@@ -81,7 +149,7 @@ class LDLFactor:
         # unknown pre_order[k] is row k of the reordered matrix, which SuperLU puts at perm_r[k]
         self.position = np.empty(self.size, dtype=np.int32)
         self.position[self._pre_order] = lu.perm_r
-        self.lower = strictly_lower(lu.L)
+        self.lower = closed_pattern(strictly_lower(lu.L))
         self.nnz = int(self.lower.nnz)
         self._superlu = lu
 

@@ -1,4 +1,14 @@
-"""Geometric nested dissection: an elimination order with a shallow, wide
+"""Elimination orders, and the choice among them by measured fill.
+
+``choose_factor`` factors ``H`` once in the order that fills least among
+SuperLU's minimum degree (after reverse Cuthill-McKee), METIS's nested
+dissection (when the optional ``pymetis`` is installed) and, for the GPU, the
+geometric nested dissection below (the shallowest tree). The fill of each
+candidate is counted symbolically (``kernels/symbolic.py``: the elimination
+tree and the column counts of ``L``, no numbers), so only the chosen order is
+factorised (and minimum degree, whose order SuperLU only gives by factoring).
+
+Geometric nested dissection: an elimination order with a shallow, wide
 elimination tree, for the level-scheduled (GPU) substitution.
 
 Unknowns are split in two by the median of their positions along the
@@ -9,8 +19,13 @@ factor runs them side by side. Minimum degree (SuperLU's MMD) fills about as
 little but makes a much deeper tree (bench/NOTES.md has both, measured).
 """
 
+import importlib.util
+from dataclasses import dataclass
+
 import numpy as np
 import scipy.sparse as sp
+
+from .factor import LDLFactor, symbolic_factor
 
 #: Parts of at most this many unknowns are not split further.
 LEAF_SIZE = 64
@@ -68,3 +83,116 @@ def nested_dissection(matrix, points, leaf_size=LEAF_SIZE):
         stack.append((right_members, lo + third, lo + 2 * third))
         order_key[separator] = lo + 2 * third + third * np.arange(separator.size) / max(separator.size, 1)
     return np.argsort(order_key, kind="stable")
+
+
+#: An order replaces minimum degree only when it fills at least this much less
+#: (its factorisation then costs a second one at set-up).
+MIN_GAIN = 0.03
+
+
+@dataclass(frozen=True)
+class OrderFill:
+    """The symbolic factor of one order.
+
+    Attributes
+    ----------
+    name : str
+    nnz : int, nonzeros of L below the diagonal
+    height : int, rows on the longest path of the elimination tree (the
+        critical path of a level-scheduled substitution)
+    """
+
+    name: str
+    nnz: int
+    height: int
+
+
+def symbolic_fill(matrix, order, name=""):
+    """Nonzeros of ``L`` and height of the elimination tree of ``matrix`` in ``order``.
+
+    Parameters
+    ----------
+    matrix : (m, m) scipy sparse, symmetric pattern
+    order : (m,) int permutation, unknown ``order[k]`` eliminated k-th
+    name : str, for the result
+
+    Returns
+    -------
+    OrderFill
+    """
+    order = np.asarray(order, dtype=np.int64)
+    permuted = sp.csr_matrix(sp.csr_matrix(matrix)[order][:, order])
+    lower = sp.tril(permuted, k=-1, format="csr")
+    lower.sort_indices()
+    parent, count, _ = symbolic_factor(lower)
+    return OrderFill(name, int(count.astype(np.int64).sum()), _tree_height(parent))
+
+
+def _tree_height(parent):
+    """Nodes on the longest leaf-to-root path of a forest (parents after children)."""
+    depth = np.ones(parent.size, dtype=np.int64)
+    depth_list, parent_list = depth.tolist(), parent.tolist()
+    for k, p in enumerate(parent_list):
+        if p >= 0 and depth_list[k] + 1 > depth_list[p]:
+            depth_list[p] = depth_list[k] + 1
+    return max(depth_list, default=0)
+
+
+def metis_order(matrix):
+    """METIS's nested dissection of ``matrix``'s graph (``pymetis``), or None
+    when pymetis is not installed.
+
+    Returns
+    -------
+    (m,) int64 permutation, unknown ``order[k]`` eliminated k-th, or None
+    """
+    if importlib.util.find_spec("pymetis") is None:
+        return None
+    import pymetis
+
+    graph = sp.csr_matrix(matrix, copy=True)
+    graph.setdiag(0)
+    graph.eliminate_zeros()
+    perm, _ = pymetis.nested_dissection(
+        adjacency=pymetis.CSRAdjacency(graph.indptr.astype(np.int32), graph.indices.astype(np.int32)))
+    return np.asarray(perm, dtype=np.int64)
+
+
+def choose_factor(matrix, points=None, prefer_shallow=False):
+    """``L D L^T`` of ``matrix`` in the candidate order that fills least.
+
+    Parameters
+    ----------
+    matrix : (m, m) scipy sparse, symmetric positive definite
+    points : (m, 3) float or None, a position per unknown (for the geometric
+        nested dissection; None: not a candidate)
+    prefer_shallow : bool, for a level-scheduled (GPU) solve: among orders
+        within 1.5x the least fill, take the one with the lowest tree
+
+    Returns
+    -------
+    factor : LDLFactor
+    name : str, "mmd", "metis" or "nd"
+    fills : list of OrderFill, every candidate measured
+    """
+    factor = LDLFactor(matrix)
+    mmd_order = np.argsort(factor.position)
+    fills = [symbolic_fill(matrix, mmd_order, "mmd")]
+    orders = {"mmd": None}
+    metis = metis_order(matrix)
+    if metis is not None:
+        orders["metis"] = metis
+        fills.append(symbolic_fill(matrix, metis, "metis"))
+    if points is not None and prefer_shallow:
+        orders["nd"] = nested_dissection(matrix, points)
+        fills.append(symbolic_fill(matrix, orders["nd"], "nd"))
+    least = min(f.nnz for f in fills)
+    if prefer_shallow:
+        best = min((f for f in fills if f.nnz <= 1.5 * least), key=lambda f: (f.height, f.nnz))
+    else:
+        best = min(fills, key=lambda f: f.nnz)
+        if best.name != "mmd" and best.nnz > (1.0 - MIN_GAIN) * fills[0].nnz:
+            best = fills[0]
+    if best.name != "mmd":
+        factor = LDLFactor(matrix, pre_order=orders[best.name])
+    return factor, best.name, fills

@@ -136,23 +136,35 @@ def supernodal_factor(factor, relax=RELAX):
     -------
     SupernodalFactor
     """
-    lower = sp.csc_matrix(factor.lower)
-    lower.sort_indices()
-    counts = np.diff(lower.indptr)
-    order = postorder(elimination_tree(lower), counts)
-    rank = np.empty_like(order)
-    rank[order] = np.arange(order.size)
-    lower = permute_lower(lower, order)
+    position, lower, diag = postordered(factor)
     supernodes = find_supernodes(lower, relax=relax)
     return SupernodalFactor(
-        size=int(lower.shape[0]),
-        position=rank[np.asarray(factor.position)].astype(np.int32),
-        lower=lower,
-        diag=np.asarray(factor.diag, dtype=np.float64)[order],
-        supernodes=supernodes,
-        values=dense_blocks(lower, supernodes),
-        nnz=int(lower.nnz),
+        size=int(lower.shape[0]), position=position, lower=lower, diag=diag, supernodes=supernodes,
+        values=dense_blocks(lower, supernodes), nnz=int(lower.nnz),
     )
+
+
+def postordered(factor):
+    """``factor`` relabelled in a postorder of its elimination tree, the
+    heaviest child last (see the module docstring).
+
+    Parameters
+    ----------
+    factor : LDLFactor (``lower``, ``diag``, ``position``)
+
+    Returns
+    -------
+    position : (m,) int32, row of unknown i in the postordered factor
+    lower : (m, m) CSC, strictly lower part of the postordered L, sorted indices
+    diag : (m,) float64, D in postorder
+    """
+    lower = sp.csc_matrix(factor.lower)
+    lower.sort_indices()
+    order = postorder(elimination_tree(lower), np.diff(lower.indptr))
+    rank = np.empty_like(order)
+    rank[order] = np.arange(order.size)
+    return (rank[np.asarray(factor.position)].astype(np.int32), permute_lower(lower, order),
+            np.asarray(factor.diag, dtype=np.float64)[order])
 
 
 def elimination_tree(lower):

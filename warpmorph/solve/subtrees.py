@@ -1,0 +1,144 @@
+"""``"subtrees"``, the CPU default: the factor in postorder, both passes split over two threads by subtree."""
+
+import ctypes
+import os
+
+import numpy as np
+import warp as wp
+
+from ..kernels import subtree_solve as ks
+from .base import Solver, _csr_of_lower, _float64, _int32
+from .supernodes import find_supernodes, postordered
+
+#: Threads of one solve at most (the kernel splits the tree in two).
+MAX_THREADS = 2
+
+
+def _pthread_addresses():
+    """Addresses of ``pthread_create`` and ``pthread_join`` for the kernel, or (0, 0)."""
+    try:
+        libc = ctypes.CDLL(None)
+        return (ctypes.cast(libc.pthread_create, ctypes.c_void_p).value,
+                ctypes.cast(libc.pthread_join, ctypes.c_void_p).value)
+    except (OSError, AttributeError):
+        return 0, 0
+
+
+def _cpus():
+    return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+class SubtreeLDL(Solver):
+    """An ``L D L^T`` factor in a postorder of its elimination tree, both
+    substitutions in one Warp kernel on the CPU, on two threads: the tree is
+    split into disjoint subtrees for each thread and a top above them
+    (``kernels/subtree_solve.py``). Exact to round-off; deterministic (the
+    split is fixed at set-up, so every call sums in the same order).
+
+    Parameters
+    ----------
+    factor : LDLFactor (``warpmorph.solve.factor``), made by the caller (see
+        ``warpmorph.solve.ordering.choose_factor``)
+    threads : 1 or 2, or None: 2 where this process may use two CPUs
+
+    Attributes
+    ----------
+    threads : int, threads of each solve
+    parallel_share : float, fraction of the factor's entries in the two
+        threads' subtrees (the rest, the top, runs on one thread)
+    order_name : str or None, the order the factor was made in (set by make_solver)
+    """
+
+    name = "subtrees"
+
+    def __init__(self, factor, threads=None):
+        self.device = wp.get_device("cpu")
+        self.order_name = None
+        position, lower, diag = postordered(factor)
+        self.size, self.position, self.factor_nnz = int(lower.shape[0]), position, int(lower.nnz)
+        self.threads = max(1, min(MAX_THREADS if threads is None else int(threads), MAX_THREADS, _cpus()))
+        self._create, self._join = _pthread_addresses() if self.threads == 2 else (0, 0)
+        if self._create == 0:
+            self.threads = 1
+        supernodes = find_supernodes(lower, relax=None)
+        ranges, split, top = split_subtrees(supernodes)
+        columns = np.diff(lower.indptr)
+        top_cols = np.concatenate([np.arange(supernodes.start[k], supernodes.start[k + 1]) for k in top]
+                                  or [np.zeros(0, np.int64)])
+        self.parallel_share = 1.0 - float(columns[top_cols].sum() / max(columns.sum(), 1))
+        by_rows = _csr_of_lower(lower)
+        cpu = self.device
+        self._inputs = [
+            _int32(by_rows.indptr, cpu), _int32(by_rows.indices, cpu), _float64(by_rows.data, cpu),
+            _int32(lower.indptr, cpu), _int32(lower.indices, cpu), _float64(lower.data, cpu),
+            _float64(1.0 / diag, cpu), _int32(supernodes.start[ranges].ravel(), cpu), int(split),
+            _int32(top_cols, cpu),
+        ]
+
+    def solve(self, rhs):
+        m, k = rhs.shape
+        flat = wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * m * k,), device=self.device)
+        wp.launch(ks.split_solve_kernel, dim=1,
+                  inputs=self._inputs + [self.threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, flat],
+                  device=self.device)
+
+
+def split_subtrees(sn, parts=2):
+    """Disjoint subtrees of the supernodal tree for ``parts`` threads, and the top above them.
+
+    Starting from the roots, the heaviest subtree is replaced by its
+    children (its root joins the top) as long as that can lower the cost
+    ``top + the heaviest thread's share``; the subtrees go to the threads
+    heaviest first, each to the lighter one. A supernode weighs its block's
+    entries plus its rows.
+
+    Parameters
+    ----------
+    sn : Supernodes of a postordered factor (every subtree a contiguous range)
+    parts : int
+
+    Returns
+    -------
+    ranges : (q, 2) int64, supernodes ``[lo, hi)`` of each subtree, thread 0's first
+    split : int, ranges ``[0, split)`` are thread 0's (for parts = 2)
+    top : (t,) int64, the supernodes in no subtree, increasing
+    """
+    s = sn.count
+    work = (sn.height * sn.width + sn.height).astype(np.float64).tolist()
+    parent = sn.parent.tolist()
+    subtree_work, size = list(work), [1] * s
+    children = [[] for _ in range(s)]
+    for k in range(s):  # children before parents
+        p = parent[k]
+        if p >= 0:
+            subtree_work[p] += subtree_work[k]
+            size[p] += size[k]
+            children[p].append(k)
+    candidates = [k for k in range(s) if parent[k] < 0]
+    top, top_work, best = [], 0.0, None
+    while True:
+        bins, load = [[] for _ in range(parts)], [0.0] * parts
+        for k in sorted(candidates, key=lambda k: -subtree_work[k]):
+            lighter = load.index(min(load))
+            bins[lighter].append(k)
+            load[lighter] += subtree_work[k]
+        cost = top_work + max(load)
+        if best is None or cost < best[0]:
+            best = (cost, [sorted(b) for b in bins], sorted(top))
+        heaviest = max(candidates, key=lambda k: subtree_work[k], default=None)
+        # splitting moves the heaviest root to the top: worth trying while the top stays below the best cost
+        if heaviest is None or not children[heaviest] or top_work + work[heaviest] >= best[0]:
+            break
+        candidates.remove(heaviest)
+        candidates.extend(children[heaviest])
+        top.append(heaviest)
+        top_work += work[heaviest]
+    _, bins, top = best
+    ranges = np.asarray([(k - size[k] + 1, k + 1) for b in bins for k in b], dtype=np.int64).reshape(-1, 2)
+    covered = np.zeros(s, dtype=np.int64)
+    for lo, hi in ranges:
+        covered[lo:hi] += 1
+    covered[np.asarray(top, dtype=np.int64)] += 1
+    if not (covered == 1).all():
+        raise ValueError("the supernodes are not in postorder: a subtree is not a contiguous range")
+    return ranges, len(bins[0]), np.asarray(top, dtype=np.int64)
