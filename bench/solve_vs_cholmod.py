@@ -1,17 +1,27 @@
-"""The default solve against CHOLMOD on the same matrix, side by side.
+"""The CPU solve and frame against CHOLMOD on the same matrix, side by side.
 
-    python bench/solve_vs_cholmod.py [--meshes bar,face] [--out bench/results/cpu/solve_vs_cholmod.json]
+    python bench/solve_vs_cholmod.py [--meshes bar,face,tube,sphere] [--out bench/results/cpu/solve_vs_cholmod.json]
 
-For each mesh: one ARAPMorph per solver ("sequential", "levels", "cholmod":
-the same H, exact zeros dropped), then, interleaved so that load on the
-machine hits all alike, the median time of a 3-column solve (one frame), a
-192-column solve (64 frames), a whole frame and batch(64) per frame. CHOLMOD
-is timed through cholespy directly on numpy arrays (its own copies only).
-Needs cholespy (pip install "warpmorph[cholmod]").
+For each mesh: one ARAPMorph per solver ("subtrees", the CPU default, on two
+threads and on one; "sequential", 0.2's default; "cholmod": the same H,
+exact zeros dropped), then, interleaved so that load on the machine hits all
+alike, the median wall time of a 3-column solve (one frame), a 192-column
+solve (64 frames), a whole frame and batch(64) per frame (into a new array
+each call, as a caller without ``out`` gets it), and the first batch(64) of a
+fresh morph. CHOLMOD is timed through cholespy directly on numpy arrays (its
+own copies only). Also: the fill of every order candidate, the stages of a
+frame (``time_stages``) and what a frame costs above their sum.
+
+Meshes: "bar" (bent bar, 198k faces), "face" (face scan, pose 3 -> 6),
+"tube" (capped tube, 92k vertices) and "horse" were used while tuning the
+solver; "sphere" (an icosphere of 81920 faces, twisted; a closed surface, on
+which minimum degree fills most) was kept out of all tuning, to show what a
+mesh from elsewhere gets. Needs cholespy (pip install "warpmorph[cholmod]").
 """
 
 import argparse
 import json
+import os
 import pathlib
 import sys
 import time
@@ -25,8 +35,10 @@ import meshes  # noqa: E402
 from run import machine  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
+from warpmorph.solve import ordering  # noqa: E402
 
 FACE_PAIR = pathlib.Path(__file__).resolve().parents[2] / "shared" / "meshes"
+HELD_OUT = ("sphere",)
 
 
 def load_case(name):
@@ -36,13 +48,17 @@ def load_case(name):
         src, faces = wm.load_mesh(FACE_PAIR / "face-poses-3.obj")
         tgt, _ = wm.load_mesh(FACE_PAIR / "face-poses-6.obj")
         return "face-3-6", src, tgt, faces
+    if name == "tube":
+        return meshes.capped_tube(92_000, aspect=60.0)
+    if name == "sphere":
+        return meshes.twisted_icosphere(6)
     if name == "horse":
         return meshes.horse()
     raise SystemExit(f"unknown mesh {name!r}")
 
 
 def interleaved_medians(fns, repeats):
-    """Median seconds of each callable, run in turn ``repeats`` times."""
+    """Median wall seconds of each callable, run in turn ``repeats`` times."""
     runs = {name: [] for name in fns}
     for _ in range(repeats):
         for name, fn in fns.items():
@@ -52,61 +68,135 @@ def interleaved_medians(fns, repeats):
     return {name: float(np.median(r)) for name, r in runs.items()}
 
 
+def capture_matrix(V, T, F):
+    """H_ff of the morph (the matrix every solver gets) and the morph."""
+    seen = {}
+    make = wm.arap.make_solver
+
+    def recording(kind, matrix, device, points=None):
+        seen["matrix"] = matrix
+        return make(kind, matrix, device, points=points)
+
+    wm.arap.make_solver = recording
+    try:
+        morph = wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
+    finally:
+        wm.arap.make_solver = make
+    return morph, seen["matrix"]
+
+
+def first_batch(V, T, F, ts):
+    """batch(ts) of a fresh morph, its first call, seconds per frame."""
+    morph = wm.ARAPMorph(V, T, F, device="cpu")
+    start = time.perf_counter()
+    morph.batch(ts)
+    return (time.perf_counter() - start) / ts.size
+
+
 def bench(case, repeats):
     name, V, T, F = case
-    morphs = {kind: wm.ARAPMorph(V, T, F, solver=kind, device="cpu") for kind in ("sequential", "levels", "cholmod")}
-    m = morphs["sequential"].solver.size
-    rng = np.random.default_rng(1)
+    load_before = os.getloadavg()[0]
+    default, matrix = capture_matrix(V, T, F)
+    one_thread = wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
+    one_thread.solver.threads = 1
+    morphs = {"subtrees": default, "subtrees_1_thread": one_thread,
+              "sequential": wm.ARAPMorph(V, T, F, solver="sequential", device="cpu"),
+              "cholmod": wm.ARAPMorph(V, T, F, solver="cholmod", device="cpu")}
+    m = default.solver.size
+    _, _, fills = ordering.choose_factor(matrix)
     out = {"vertices": int(V.shape[0]), "faces": int(F.shape[0]), "unknowns": int(m),
-           "factor_nnz": {k: morphs[k].solver.factor_nnz for k in ("sequential", "levels")},
-           "levels": morphs["levels"].solver.levels, "launches": morphs["levels"].solver.launches}
+           "held_out": name.split("-")[0] in ("icosphere",),
+           "order": default.solver.order_name, "threads": default.solver.threads,
+           "parallel_share": default.solver.parallel_share,
+           "fill": {f.name: {"nnz": f.nnz, "tree_height": f.height} for f in fills},
+           "factor_nnz": {k: morphs[k].solver.factor_nnz for k in ("subtrees", "sequential")},
+           "setup_s": {k: morphs[k].setup_times for k in ("subtrees", "sequential")}}
+    rng = np.random.default_rng(1)
+    cholmod = morphs["cholmod"].solver.cholesky
     for k in (1, 64):
         b = rng.standard_normal((m, k, 3))
-        rhs = {kind: wp.array(b, dtype=wp.vec3d, device="cpu") for kind in ("sequential", "levels")}
-        cholmod = morphs["cholmod"].solver.cholesky
+        rhs = {kind: wp.array(b, dtype=wp.vec3d, device="cpu") for kind in morphs}
         b_flat = np.ascontiguousarray(b.reshape(m, 3 * k))
         x_flat = np.empty_like(b_flat)
-        fns = {
-            "sequential": lambda: morphs["sequential"].solver.solve(rhs["sequential"]),
-            "cholmod_raw": lambda: cholmod.solve(b_flat, x_flat),
-            "cholmod_wrapped": lambda: morphs["cholmod"].solver.solve(rhs["levels"]),
-        }
-        if k == 1:
-            fns["levels"] = lambda: morphs["levels"].solver.solve(rhs["levels"])
+        fns = {kind: (lambda s=morphs[kind].solver, r=rhs[kind]: s.solve(r)) for kind in morphs if kind != "cholmod"}
+        fns["cholmod_raw"] = lambda: cholmod.solve(b_flat, x_flat)
         out[f"solve_{3 * k}_columns"] = interleaved_medians(fns, repeats if k == 1 else max(3, repeats // 3))
     ts = np.linspace(0.0, 1.0, 64)
     frame_out = np.empty((V.shape[0], 3))
-    batch_out = np.empty((64, V.shape[0], 3))
-    seq = morphs["sequential"]
-    whole = interleaved_medians({"frame": lambda: seq(0.37, out=frame_out),
-                                 "batch64": lambda: seq.batch(ts, out=batch_out)}, max(3, repeats // 3))
+    whole = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
+                                 "frame_1_thread": lambda: one_thread(0.37, out=frame_out),
+                                 "batch64": lambda: default.batch(ts)}, max(3, repeats // 3))
     out["frame"] = whole["frame"]
+    out["frame_1_thread"] = whole["frame_1_thread"]
     out["batch64_per_frame"] = whole["batch64"] / 64
-    out["stages"] = seq.time_stages(repeats=repeats)
+    out["first_batch64_per_frame"] = first_batch(V, T, F, ts)
+    out["stages"] = default.time_stages(repeats=repeats)
+    stage_sum = sum(out["stages"][s] for s in ("face_rhs", "gather", "solve", "scatter"))
     ref = out["solve_3_columns"]["cholmod_raw"]
     out["ratios"] = {
-        "solve_3_vs_cholmod": out["solve_3_columns"]["sequential"] / ref,
-        "solve_192_vs_cholmod": out["solve_192_columns"]["sequential"] / out["solve_192_columns"]["cholmod_raw"],
+        "solve_3_vs_cholmod": out["solve_3_columns"]["subtrees"] / ref,
+        "solve_3_1_thread_vs_cholmod": out["solve_3_columns"]["subtrees_1_thread"] / ref,
+        "solve_3_sequential_vs_cholmod": out["solve_3_columns"]["sequential"] / ref,
+        "solve_192_vs_cholmod": out["solve_192_columns"]["subtrees"] / out["solve_192_columns"]["cholmod_raw"],
         "frame_vs_cholmod_solve": out["frame"] / ref,
+        "frame_1_thread_vs_cholmod_solve": out["frame_1_thread"] / ref,
         "batch64_per_frame_vs_frame": out["batch64_per_frame"] / out["frame"],
+        "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame"],
         "face_rhs_plus_gather_ns_per_face": 1e9 * (out["stages"]["face_rhs"] + out["stages"]["gather"]) / F.shape[0],
+        "whole_minus_stages_ms": 1e3 * (out["stages"]["whole"] - stage_sum),
     }
+    out["load_average"] = [load_before, os.getloadavg()[0]]
     return name, out
+
+
+def markdown(results):
+    """The results as a markdown table, one column per mesh."""
+    names = list(results["meshes"])
+    rows = [
+        ("vertices", lambda e: f"{e['vertices']:,}"),
+        ("kept out of tuning", lambda e: "yes" if e["held_out"] else "no"),
+        ("order chosen (nnz of L)", lambda e: f"{e['order']} ({e['factor_nnz']['subtrees'] / 1e6:.2f}M)"),
+        ("minimum degree's nnz of L", lambda e: f"{e['fill']['mmd']['nnz'] / 1e6:.2f}M"),
+        ("3-column solve, 2 threads", lambda e: f"{1e3 * e['solve_3_columns']['subtrees']:.2f} ms"),
+        ("3-column solve, 1 thread", lambda e: f"{1e3 * e['solve_3_columns']['subtrees_1_thread']:.2f} ms"),
+        ("0.2's solve (sequential)", lambda e: f"{1e3 * e['solve_3_columns']['sequential']:.2f} ms"),
+        ("CHOLMOD 3-column solve", lambda e: f"{1e3 * e['solve_3_columns']['cholmod_raw']:.2f} ms"),
+        ("**solve / CHOLMOD** (target ≤ 0.8)", lambda e: f"**{e['ratios']['solve_3_vs_cholmod']:.2f}**"),
+        ("solve 1 thread / CHOLMOD", lambda e: f"{e['ratios']['solve_3_1_thread_vs_cholmod']:.2f}"),
+        ("192 columns / CHOLMOD's", lambda e: f"{e['ratios']['solve_192_vs_cholmod']:.2f}"),
+        ("whole frame", lambda e: f"{1e3 * e['frame']:.2f} ms"),
+        ("**frame / CHOLMOD solve** (target ≤ 1.5)", lambda e: f"**{e['ratios']['frame_vs_cholmod_solve']:.2f}**"),
+        ("frame 1 thread / CHOLMOD solve", lambda e: f"{e['ratios']['frame_1_thread_vs_cholmod_solve']:.2f}"),
+        ("**batch(64) per frame / frame** (target ≤ 0.3)",
+         lambda e: f"**{e['ratios']['batch64_per_frame_vs_frame']:.2f}**"),
+        ("first batch(64) of a morph / frame", lambda e: f"{e['ratios']['first_batch64_per_frame_vs_frame']:.2f}"),
+        ("per-face shares, ns a face (target ≤ 25)", lambda e: f"{e['ratios']['face_rhs_plus_gather_ns_per_face']:.1f}"),
+        ("frame minus its stages", lambda e: f"{e['ratios']['whole_minus_stages_ms']:.2f} ms"),
+        ("load average (before, after)", lambda e: f"{e['load_average'][0]:.1f}, {e['load_average'][1]:.1f}"),
+    ]
+    lines = [f"Machine: {results['machine']['cpu']}, {results['machine']['cores']} cores, "
+             f"{results['machine']['date']}; wall-clock medians, interleaved in one process.", "",
+             "| | " + " | ".join(names) + " |", "|---|" + "---:|" * len(names)]
+    for label, cell in rows:
+        lines.append(f"| {label} | " + " | ".join(cell(results["meshes"][n]) for n in names) + " |")
+    return "\n".join(lines) + "\n"
 
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--meshes", default="bar,face")
+    parser.add_argument("--meshes", default="bar,face,tube,sphere")
     parser.add_argument("--repeats", type=int, default=21)
     parser.add_argument("--out", default="bench/results/cpu/solve_vs_cholmod.json")
     args = parser.parse_args(argv)
     results = {"machine": machine(wm.runtime.resolve_device("cpu")), "meshes": {}}
+    path = pathlib.Path(args.out)
+    path.parent.mkdir(parents=True, exist_ok=True)
     for mesh in args.meshes.split(","):
         name, entry = bench(load_case(mesh), args.repeats)
         results["meshes"][name] = entry
         print(name, json.dumps(entry["ratios"]), flush=True)
-        pathlib.Path(args.out).parent.mkdir(parents=True, exist_ok=True)
-        pathlib.Path(args.out).write_text(json.dumps(results, indent=1))
+        path.write_text(json.dumps(results, indent=1))
+        path.with_suffix(".md").write_text(markdown(results))
 
 
 if __name__ == "__main__":

@@ -417,3 +417,16 @@ def test_nested_dissection_with_a_bad_leaf_size_ends(leaf_size):
     finally:
         signal.setitimer(signal.ITIMER_REAL, 0)
         signal.signal(signal.SIGALRM, previous)
+
+
+def test_a_two_thread_solver_shared_by_python_threads_solves_each_callers_system():
+    from concurrent.futures import ThreadPoolExecutor
+
+    matrix = block_diagonal_spd()
+    solver = SubtreeLDL(LDLFactor(matrix), threads=2)
+    assert solver.threads == 2 or len(__import__("os").sched_getaffinity(0)) < 2
+    rhs = [np.random.default_rng(s).standard_normal((120, 1 + s % 3, 3)) for s in range(24)]
+    with ThreadPoolExecutor(6) as pool:
+        got = list(pool.map(lambda b: solve_with(solver, b), rhs))
+    for b, x in zip(rhs, got):
+        assert np.array_equal(x, solve_with(SubtreeLDL(LDLFactor(matrix), threads=1), b))

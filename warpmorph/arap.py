@@ -326,7 +326,7 @@ class ARAPMorph:
         (hold ``_device_lock(device)``); on the CPU the stages, written to
         ``points_out`` ((k, n) vec3d)."""
         buffers = self._buffers(times.shape[0])
-        buffers.times_host.numpy()[:] = times
+        buffers.times_view[:] = times
         if not self.device.is_cuda:
             self._stages(buffers, points_out)
             return buffers

@@ -27,6 +27,7 @@ class FrameBuffers:
     Attributes
     ----------
     times_host : (k,) float64 on the CPU (pinned when the kernels run on CUDA)
+    times_view : (k,) float64 numpy view of ``times_host`` (write the times here)
     times : (k,) float64 on the kernels' device (``times_host`` itself on the CPU)
     contrib : (f * rows, k) vec3d, each face's shares ``A_j(t) c_k``; on the
         CPU made on first use (by times outside [0, 1]), None before
@@ -40,6 +41,7 @@ class FrameBuffers:
         on_gpu = device.is_cuda
         self.k = k
         self.times_host = wp.empty(k, dtype=wp.float64, device="cpu", pinned=on_gpu)
+        self.times_view = self.times_host.numpy()  # made once: numpy() costs microseconds a frame
         self.times = wp.empty(k, dtype=wp.float64, device=device) if on_gpu else self.times_host
         self._contrib_shape = (n_faces * rows, k)
         self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=device) if on_gpu else None
@@ -55,12 +57,14 @@ class FrameBuffers:
 
     def times_in_unit_range(self):
         """Whether every time is in [0, 1] (read from the host array)."""
-        return in_unit_range(self.times_host.numpy())
+        return in_unit_range(self.times_view)
 
 
 def in_unit_range(times):
     """Whether every one of ``times`` ((k,) float64) is in [0, 1]: the CPU's
     native path then needs no per-face shares buffer."""
+    if times.shape[0] == 1:  # a frame: no array operations on the way
+        return 0.0 <= float(times[0]) <= 1.0
     return bool(np.all((times >= 0.0) & (times <= 1.0)))
 
 

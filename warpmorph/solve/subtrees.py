@@ -12,6 +12,10 @@ from .supernodes import find_supernodes, postordered
 
 #: Threads of one solve at most (the kernel splits the tree in two).
 MAX_THREADS = 2
+#: Factors with fewer entries below the diagonal are solved on one thread:
+#: starting and joining the second costs more than it saves (the horse, 0.15M:
+#: 0.93 ms on two threads against 0.65 ms on one, measured under load).
+MIN_PARALLEL_NNZ = 500_000
 
 
 def _pthread_addresses():
@@ -39,7 +43,8 @@ class SubtreeLDL(Solver):
     ----------
     factor : LDLFactor (``warpmorph.solve.factor``), made by the caller (see
         ``warpmorph.solve.ordering.choose_factor``)
-    threads : 1 or 2, or None: 2 where this process may use two CPUs
+    threads : 1 or 2, or None: 2 where this process may use two CPUs and the
+        factor has at least ``MIN_PARALLEL_NNZ`` entries
 
     Attributes
     ----------
@@ -56,7 +61,9 @@ class SubtreeLDL(Solver):
         self.order_name = None
         position, lower, diag = postordered(factor)
         self.size, self.position, self.factor_nnz = int(lower.shape[0]), position, int(lower.nnz)
-        self.threads = max(1, min(MAX_THREADS if threads is None else int(threads), MAX_THREADS, _cpus()))
+        if threads is None:
+            threads = MAX_THREADS if self.factor_nnz >= MIN_PARALLEL_NNZ else 1
+        self.threads = max(1, min(int(threads), MAX_THREADS, _cpus()))
         self._create, self._join = _pthread_addresses() if self.threads == 2 else (0, 0)
         if self._create == 0:
             self.threads = 1
