@@ -37,7 +37,9 @@ from run import machine  # noqa: E402
 import warpmorph as wm  # noqa: E402
 from warpmorph.solve import ordering  # noqa: E402
 
-FACE_PAIR = pathlib.Path(__file__).resolve().parents[2] / "shared" / "meshes"
+#: ../shared/meshes beside the checkout (or beside the folder of worktrees that holds it)
+FACE_PAIR = next((p / "shared" / "meshes" for p in pathlib.Path(__file__).resolve().parents[1:4]
+                  if (p / "shared" / "meshes").is_dir()), pathlib.Path("../shared/meshes"))
 HELD_OUT = ("sphere",)
 
 

@@ -49,6 +49,20 @@ def test_batch_writes_into_out_across_chunks(morph):
         np.testing.assert_allclose(frame, morph(t), rtol=0, atol=1e-12)
 
 
+@pytest.mark.parametrize("inside", [True, False])
+def test_batches_of_every_size_share_one_chunk_of_buffers(sphere, inside):
+    morph = ARAPMorph(*sphere, device="cpu")
+    chunk = morph._buffers(morph.BATCH_CHUNK)  # made at set-up on the CPU
+    low, high = (0.0, 1.0) if inside else (-0.5, 1.5)
+    for count in (2, 3, morph.BATCH_CHUNK - 1, morph.BATCH_CHUNK, 2 * morph.BATCH_CHUNK + 3):
+        times = np.linspace(low, high, count)
+        frames = morph.batch(times)
+        for t, frame in zip(times, frames):
+            np.testing.assert_allclose(frame, morph(t), rtol=0, atol=1e-12)
+    assert morph._buffers(morph.BATCH_CHUNK) is chunk
+    assert morph._buffers(3).rhs.ptr == chunk.rhs.ptr  # a smaller batch reuses the chunk's memory
+
+
 def test_batch_in_chunks_bounded_by_bytes(sphere, monkeypatch):
     morph = ARAPMorph(*sphere, device="cpu")
     times = np.linspace(-0.2, 1.2, 7)

@@ -217,6 +217,8 @@ class ARAPMorph:
                 self._check_branches(labels, *short_arcs)
         with self._timed("check_ends"):
             self._check_ends()
+        if d.is_cpu:  # the first batch of this thread finds its chunk's buffers made and paged in
+            self._buffers(self.BATCH_CHUNK).rhs.zero_()
 
     @contextlib.contextmanager
     def _timed(self, stage):
@@ -290,14 +292,20 @@ class ARAPMorph:
     # -- per-frame work ---------------------------------------------------
 
     def _buffers(self, k):
-        """This thread's frame buffers for k frames, made once and reused."""
+        """This thread's frame buffers for k frames, made once and reused; on
+        the CPU a batch of 2 to BATCH_CHUNK frames uses (the start of) the
+        buffers of a whole chunk, so they are sized once."""
         cache = getattr(self._local, "buffers", None)
         if cache is None:
             cache = self._local.buffers = {}
         buffers = cache.get(k)
         if buffers is None:
-            f = self.faces.shape[0]
-            buffers = cache[k] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
+            chunk = self.BATCH_CHUNK
+            if self.device.is_cpu and 1 < k < chunk:
+                buffers = cache[k] = self._buffers(chunk).prefix(k)
+            else:
+                f = self.faces.shape[0]
+                buffers = cache[k] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
         return buffers
 
     def _chunk_size(self, times):

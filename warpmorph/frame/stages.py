@@ -48,12 +48,35 @@ class FrameBuffers:
         self.rhs = wp.empty((n_free, k), dtype=wp.vec3d, device=device)
         self.points = wp.empty((k, n_vertices), dtype=wp.vec3d, device=device) if on_gpu else None
         self.graph = None
+        self._parent = None
 
     def shares(self):
-        """``contrib``, made on first use."""
+        """``contrib``, made on first use (a prefix's: in its parent's memory)."""
         if self.contrib is None:
-            self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=self.rhs.device)
+            if self._parent is not None:
+                whole = self._parent.shares()
+                self.contrib = wp.array(ptr=whole.ptr, dtype=wp.vec3d, shape=self._contrib_shape, device=whole.device)
+            else:
+                self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=self.rhs.device)
         return self.contrib
+
+    def prefix(self, k):
+        """Buffers for ``k <= self.k`` frames in this set's memory (CPU only):
+        its arrays reinterpret the start of this set's arrays, so a batch of
+        any size reuses the buffers of the largest chunk. Keep this set alive
+        while the prefix is used."""
+        if self.rhs.device.is_cuda or not 0 < k <= self.k:
+            raise ValueError(f"a prefix of {k} frames of a CPU buffer set for {self.k}")
+        view = object.__new__(FrameBuffers)
+        view.k = k
+        view.times_host = view.times = wp.array(ptr=self.times_host.ptr, dtype=wp.float64, shape=(k,), device="cpu")
+        view.times_view = self.times_view[:k]
+        view._contrib_shape = (self._contrib_shape[0], k)
+        view.contrib = None
+        view.rhs = wp.array(ptr=self.rhs.ptr, dtype=wp.vec3d, shape=(self.rhs.shape[0], k), device="cpu")
+        view.points = view.graph = None
+        view._parent = self
+        return view
 
     def times_in_unit_range(self):
         """Whether every time is in [0, 1] (read from the host array)."""
