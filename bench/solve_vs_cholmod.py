@@ -5,10 +5,10 @@
 For each mesh: one ARAPMorph per solver ("subtrees", the CPU default, on two
 threads and on one; "sequential", 0.2's default; "cholmod": the same H,
 exact zeros dropped), then, interleaved so that load on the machine hits all
-alike, the median wall time of a 3-column solve (one frame), a 192-column
-solve (64 frames), a whole frame and batch(64) per frame (into a new array
-each call, as a caller without ``out`` gets it), and the first batch(64) of a
-fresh morph. CHOLMOD is timed through cholespy directly on numpy arrays (its
+alike, the median wall time of a 3-column solve (one frame) and a
+192-column solve (64 frames) of each; a whole frame beside CHOLMOD's solve;
+batch(64) per frame (into a new array each call, as a caller without ``out``
+gets it) beside a frame; and the first batch(64) of a fresh morph. CHOLMOD is timed through cholespy directly on numpy arrays (its
 own copies only). Also: the fill of every order candidate, the stages of a
 frame (``time_stages``) and what a frame costs above their sum.
 
@@ -125,12 +125,19 @@ def bench(case, repeats):
         out[f"solve_{3 * k}_columns"] = interleaved_medians(fns, repeats if k == 1 else max(3, repeats // 3))
     ts = np.linspace(0.0, 1.0, 64)
     frame_out = np.empty((V.shape[0], 3))
-    whole = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
-                                 "frame_1_thread": lambda: one_thread(0.37, out=frame_out),
-                                 "batch64": lambda: default.batch(ts)}, max(3, repeats // 3))
-    out["frame"] = whole["frame"]
-    out["frame_1_thread"] = whole["frame_1_thread"]
-    out["batch64_per_frame"] = whole["batch64"] / 64
+    b_flat = np.ascontiguousarray(rng.standard_normal((m, 3)))
+    x_flat = np.empty_like(b_flat)
+    # each ratio from one interleaved loop: frames beside CHOLMOD's solve, batches beside frames
+    frames = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
+                                  "frame_1_thread": lambda: one_thread(0.37, out=frame_out),
+                                  "cholmod_raw": lambda: cholmod.solve(b_flat, x_flat)}, repeats)
+    batches = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
+                                   "batch64": lambda: default.batch(ts)}, max(3, repeats // 3))
+    out["frame"] = frames["frame"]
+    out["frame_1_thread"] = frames["frame_1_thread"]
+    out["cholmod_beside_frames"] = frames["cholmod_raw"]
+    out["frame_beside_batches"] = batches["frame"]
+    out["batch64_per_frame"] = batches["batch64"] / 64
     out["first_batch64_per_frame"] = first_batch(V, T, F, ts)
     out["stages"] = default.time_stages(repeats=repeats)
     stage_sum = sum(out["stages"][s] for s in ("face_rhs", "gather", "solve", "scatter"))
@@ -140,10 +147,10 @@ def bench(case, repeats):
         "solve_3_1_thread_vs_cholmod": out["solve_3_columns"]["subtrees_1_thread"] / ref,
         "solve_3_sequential_vs_cholmod": out["solve_3_columns"]["sequential"] / ref,
         "solve_192_vs_cholmod": out["solve_192_columns"]["subtrees"] / out["solve_192_columns"]["cholmod_raw"],
-        "frame_vs_cholmod_solve": out["frame"] / ref,
-        "frame_1_thread_vs_cholmod_solve": out["frame_1_thread"] / ref,
-        "batch64_per_frame_vs_frame": out["batch64_per_frame"] / out["frame"],
-        "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame"],
+        "frame_vs_cholmod_solve": out["frame"] / out["cholmod_beside_frames"],
+        "frame_1_thread_vs_cholmod_solve": out["frame_1_thread"] / out["cholmod_beside_frames"],
+        "batch64_per_frame_vs_frame": out["batch64_per_frame"] / out["frame_beside_batches"],
+        "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame_beside_batches"],
         "face_rhs_plus_gather_ns_per_face": 1e9 * (out["stages"]["face_rhs"] + out["stages"]["gather"]) / F.shape[0],
         "whole_minus_stages_ms": 1e3 * (out["stages"]["whole"] - stage_sum),
     }
@@ -167,6 +174,7 @@ def markdown(results):
         ("solve 1 thread / CHOLMOD", lambda e: f"{e['ratios']['solve_3_1_thread_vs_cholmod']:.2f}"),
         ("192 columns / CHOLMOD's", lambda e: f"{e['ratios']['solve_192_vs_cholmod']:.2f}"),
         ("whole frame", lambda e: f"{1e3 * e['frame']:.2f} ms"),
+        ("CHOLMOD solve beside the frames", lambda e: f"{1e3 * e['cholmod_beside_frames']:.2f} ms"),
         ("**frame / CHOLMOD solve** (target ≤ 1.5)", lambda e: f"**{e['ratios']['frame_vs_cholmod_solve']:.2f}**"),
         ("frame 1 thread / CHOLMOD solve", lambda e: f"{e['ratios']['frame_1_thread_vs_cholmod_solve']:.2f}"),
         ("**batch(64) per frame / frame** (target ≤ 0.3)",

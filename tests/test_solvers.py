@@ -430,3 +430,11 @@ def test_a_two_thread_solver_shared_by_python_threads_solves_each_callers_system
         got = list(pool.map(lambda b: solve_with(solver, b), rhs))
     for b, x in zip(rhs, got):
         assert np.array_equal(x, solve_with(SubtreeLDL(LDLFactor(matrix), threads=1), b))
+
+
+@pytest.mark.parametrize("matrix", [BAR_H, RANDOM_H, block_diagonal_spd()], ids=["bar", "random", "forest"])
+def test_mmd_order_without_factorising_is_the_factors_order(matrix):
+    order = ordering.mmd_order(matrix)
+    assert np.array_equal(order, np.argsort(LDLFactor(matrix).position))
+    factor, name, fills = ordering.choose_factor(matrix)
+    assert factor.lower.nnz == min(f.nnz for f in fills if f.name == name)

@@ -6,7 +6,8 @@ dissection (when the optional ``pymetis`` is installed) and, for the GPU, the
 geometric nested dissection below (the shallowest tree). The fill of each
 candidate is counted symbolically (``kernels/symbolic.py``: the elimination
 tree and the column counts of ``L``, no numbers), so only the chosen order is
-factorised (and minimum degree, whose order SuperLU only gives by factoring).
+factorised (minimum degree's order comes from SuperLU's incomplete
+factorisation with every entry dropped: the same order, almost no work).
 
 Geometric nested dissection: an elimination order with a shallow, wide
 elimination tree, for the level-scheduled (GPU) substitution.
@@ -24,6 +25,8 @@ from dataclasses import dataclass
 
 import numpy as np
 import scipy.sparse as sp
+import scipy.sparse.linalg as spla
+from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .factor import LDLFactor, symbolic_factor
 
@@ -138,6 +141,30 @@ def _tree_height(parent):
     return max(depth_list, default=0)
 
 
+def mmd_order(matrix):
+    """SuperLU's minimum-degree order on ``H + H^T`` after reverse
+    Cuthill-McKee (``LDLFactor``'s default order), without factorising:
+    SuperLU's incomplete factorisation computes the same column order first
+    and, dropping every entry, then costs almost nothing (0.07 s against
+    0.34 s for the 29k-vertex face scan, measured).
+
+    Returns
+    -------
+    (m,) int64 permutation, unknown ``order[k]`` eliminated k-th, or None
+    where the incomplete factorisation fails (then factorise to learn it)
+    """
+    matrix = sp.csr_matrix(matrix)
+    pre_order = reverse_cuthill_mckee(matrix, symmetric_mode=True)
+    try:
+        ilu = spla.spilu(sp.csc_matrix(matrix[pre_order][:, pre_order]), permc_spec="MMD_AT_PLUS_A",
+                         diag_pivot_thresh=0.0, drop_tol=1e300, fill_factor=1, options={"SymmetricMode": True})
+    except RuntimeError:
+        return None
+    order = np.empty(matrix.shape[0], dtype=np.int64)
+    order[ilu.perm_c] = pre_order
+    return order
+
+
 def metis_order(matrix):
     """METIS's nested dissection of ``matrix``'s graph (``pymetis``), or None
     when pymetis is not installed.
@@ -175,10 +202,13 @@ def choose_factor(matrix, points=None, prefer_shallow=False):
     name : str, "mmd", "metis" or "nd"
     fills : list of OrderFill, every candidate measured
     """
-    factor = LDLFactor(matrix)
-    mmd_order = np.argsort(factor.position)
-    fills = [symbolic_fill(matrix, mmd_order, "mmd")]
-    orders = {"mmd": None}
+    mmd = mmd_order(matrix)
+    factor = None
+    if mmd is None:  # learn minimum degree's order by factorising in it
+        factor = LDLFactor(matrix)
+        mmd = np.argsort(factor.position)
+    fills = [symbolic_fill(matrix, mmd, "mmd")]
+    orders = {"mmd": mmd}
     metis = metis_order(matrix)
     if metis is not None:
         orders["metis"] = metis
@@ -193,6 +223,6 @@ def choose_factor(matrix, points=None, prefer_shallow=False):
         best = min(fills, key=lambda f: f.nnz)
         if best.name != "mmd" and best.nnz > (1.0 - MIN_GAIN) * fills[0].nnz:
             best = fills[0]
-    if best.name != "mmd":
+    if factor is None or best.name != "mmd":
         factor = LDLFactor(matrix, pre_order=orders[best.name])
     return factor, best.name, fills
