@@ -87,12 +87,48 @@ def capture_matrix(V, T, F):
     return morph, seen["matrix"]
 
 
-def first_batch(V, T, F, ts):
-    """batch(ts) of a fresh morph, its first call, seconds per frame."""
-    morph = wm.ARAPMorph(V, T, F, device="cpu")
-    start = time.perf_counter()
-    morph.batch(ts)
-    return (time.perf_counter() - start) / ts.size
+def first_batch(V, T, F, ts, warm, fresh=3):
+    """batch(ts) of a fresh morph, its first call, seconds per frame (median
+    of ``fresh`` morphs), and beside each a frame of the warm morph ``warm``."""
+    firsts, frames = [], []
+    frame_out = np.empty((V.shape[0], 3))
+    for _ in range(fresh):
+        morph = wm.ARAPMorph(V, T, F, device="cpu")
+        start = time.perf_counter()
+        morph.batch(ts)
+        firsts.append((time.perf_counter() - start) / ts.size)
+        del morph
+        start = time.perf_counter()
+        warm(0.37, out=frame_out)
+        frames.append(time.perf_counter() - start)
+    return float(np.median(firsts)), float(np.median(frames))
+
+
+def cpu_time_stages(morph, repeats, t=0.37):
+    """Median thread CPU seconds of each stage of a frame and of the whole
+    frame ``morph(t, out=...)``, interleaved (a one-thread solver: the time
+    is this thread's; CPU time leaves out being descheduled on a busy machine)."""
+    from warpmorph.frame import stages as fs
+
+    out = np.empty((morph.n_vertices, 3))
+    morph(t, out=out)
+    buffers, d = morph._buffers(1), morph.device
+    points = wp.array(out[None], dtype=wp.vec3d, device="cpu", copy=False)
+    fns = {
+        "face_rhs": lambda: fs.face_rhs(morph._faces, morph._plan, buffers, d),
+        "gather": lambda: fs.gather(morph._plan, buffers, d),
+        "solve": lambda: morph.solver.solve(buffers.rhs),
+        "scatter": lambda: fs.scatter(morph._plan, buffers, morph._source_dev, morph._target_dev, morph._scale,
+                                      morph._offset, points, d),
+        "whole": lambda: morph(t, out=out),
+    }
+    runs = {name: [] for name in fns}
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            start = time.thread_time()
+            fn()
+            runs[name].append(time.thread_time() - start)
+    return {name: float(np.median(r)) for name, r in runs.items()}
 
 
 def bench(case, repeats):
@@ -138,9 +174,12 @@ def bench(case, repeats):
     out["cholmod_beside_frames"] = frames["cholmod_raw"]
     out["frame_beside_batches"] = batches["frame"]
     out["batch64_per_frame"] = batches["batch64"] / 64
-    out["first_batch64_per_frame"] = first_batch(V, T, F, ts)
+    out["first_batch64_per_frame"], out["frame_beside_first_batches"] = first_batch(V, T, F, ts, default)
     out["stages"] = default.time_stages(repeats=repeats)
+    out["cpu_stages_1_thread"] = cpu_time_stages(one_thread, repeats)
     stage_sum = sum(out["stages"][s] for s in ("face_rhs", "gather", "solve", "scatter"))
+    cpu = out["cpu_stages_1_thread"]
+    cpu_sum = sum(cpu[s] for s in ("face_rhs", "gather", "solve", "scatter"))
     ref = out["solve_3_columns"]["cholmod_raw"]
     out["ratios"] = {
         "solve_3_vs_cholmod": out["solve_3_columns"]["subtrees"] / ref,
@@ -150,9 +189,11 @@ def bench(case, repeats):
         "frame_vs_cholmod_solve": out["frame"] / out["cholmod_beside_frames"],
         "frame_1_thread_vs_cholmod_solve": out["frame_1_thread"] / out["cholmod_beside_frames"],
         "batch64_per_frame_vs_frame": out["batch64_per_frame"] / out["frame_beside_batches"],
-        "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame_beside_batches"],
+        "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame_beside_first_batches"],
         "face_rhs_plus_gather_ns_per_face": 1e9 * (out["stages"]["face_rhs"] + out["stages"]["gather"]) / F.shape[0],
         "whole_minus_stages_ms": 1e3 * (out["stages"]["whole"] - stage_sum),
+        "cpu_whole_minus_stages_ms": 1e3 * (cpu["whole"] - cpu_sum),
+        "cpu_face_rhs_ns_per_face": 1e9 * (cpu["face_rhs"] + cpu["gather"]) / F.shape[0],
     }
     out["load_average"] = [load_before, os.getloadavg()[0]]
     return name, out
@@ -181,7 +222,9 @@ def markdown(results):
          lambda e: f"**{e['ratios']['batch64_per_frame_vs_frame']:.2f}**"),
         ("first batch(64) of a morph / frame", lambda e: f"{e['ratios']['first_batch64_per_frame_vs_frame']:.2f}"),
         ("per-face shares, ns a face (target ≤ 25)", lambda e: f"{e['ratios']['face_rhs_plus_gather_ns_per_face']:.1f}"),
-        ("frame minus its stages", lambda e: f"{e['ratios']['whole_minus_stages_ms']:.2f} ms"),
+        ("per-face shares, CPU time, ns a face", lambda e: f"{e['ratios']['cpu_face_rhs_ns_per_face']:.1f}"),
+        ("frame minus its stages (target ≤ 0.3 ms)", lambda e: f"{e['ratios']['whole_minus_stages_ms']:.2f} ms"),
+        ("the same in CPU time, one thread", lambda e: f"{e['ratios']['cpu_whole_minus_stages_ms']:.2f} ms"),
         ("load average (before, after)", lambda e: f"{e['load_average'][0]:.1f}, {e['load_average'][1]:.1f}"),
     ]
     lines = [f"Machine: {results['machine']['cpu']}, {results['machine']['cores']} cores, "
