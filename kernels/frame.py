@@ -205,8 +205,10 @@ _RHS_IN_RANGE = r"""
     const double* __restrict__ c = (const double*)coef.data;
     const double* __restrict__ sc = (const double*)stretched_coef.data;
     const int* __restrict__ dest = slot_row.data;
-    const double* __restrict__ src = (const double*)anchor_rhs_source.data;
-    const double* __restrict__ tgt = (const double*)anchor_rhs_target.data;
+    const int n_pulled = anchor_rows.shape[0];
+    const int* __restrict__ pulled = anchor_rows.data;
+    const double* __restrict__ src = (const double*)anchor_row_source.data;
+    const double* __restrict__ tgt = (const double*)anchor_row_target.data;
     double* __restrict__ g = (double*)rhs_out.data;
 
     // Rodrigues, as rotation_about_axis above: R = co I + s [a]x + (1 - co) a a^T
@@ -262,11 +264,13 @@ _RHS_IN_RANGE = r"""
             }
         }
     }
-    for (int i = 0; i < m; ++i) {
+    // the anchors' pull, on the few rows it is not zero (a pass over every row was 17 % of the loop)
+    for (int a = 0; a < n_pulled; ++a) {
+        const int i = pulled[a];
         for (int f = 0; f < k; ++f) {
             const double t = tt[f], u = 1.0 - t;
             double* out = g + 3 * ((long long)i * k + f);
-            for (int e = 0; e < 3; ++e) out[e] = out[e] - u * src[3 * i + e] - t * tgt[3 * i + e];
+            for (int e = 0; e < 3; ++e) out[e] = out[e] - u * src[3 * a + e] - t * tgt[3 * a + e];
         }
     }
 """
@@ -280,8 +284,9 @@ def _rhs_in_range(
     coef: wp.array2d(dtype=wp.vec3d),
     stretched_coef: wp.array2d(dtype=wp.vec3d),
     slot_row: wp.array(dtype=wp.int32),
-    anchor_rhs_source: wp.array(dtype=wp.vec3d),
-    anchor_rhs_target: wp.array(dtype=wp.vec3d),
+    anchor_rows: wp.array(dtype=wp.int32),
+    anchor_row_source: wp.array(dtype=wp.vec3d),
+    anchor_row_target: wp.array(dtype=wp.vec3d),
     rhs_out: wp.array2d(dtype=wp.vec3d),
 ): ...
 
@@ -295,15 +300,17 @@ def cpu_rhs_in_range_kernel(
     coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) c_k, contiguous
     stretched_coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) S_j c_k, contiguous
     slot_row: wp.array(dtype=wp.int32),  # (f * rows,) solver row of each share, -1: a fixed unknown's
-    anchor_rhs_source: wp.array(dtype=wp.vec3d),  # (m,)
-    anchor_rhs_target: wp.array(dtype=wp.vec3d),  # (m,)
+    anchor_rows: wp.array(dtype=wp.int32),  # (a,) the rows the anchors pull on
+    anchor_row_source: wp.array(dtype=wp.vec3d),  # (a,) their H_fa p
+    anchor_row_target: wp.array(dtype=wp.vec3d),  # (a,) their H_fa q
     # outputs
     rhs_out: wp.array2d(dtype=wp.vec3d),  # (m, k), contiguous
 ):
     """face_rhs_kernel's in-range path and gather_rhs_kernel in one pass over
     the faces: each share is added to its row as it is made, so no per-face
     shares are stored. One thread (dim 1, CPU)."""
-    _rhs_in_range(times, axis, angle, coef, stretched_coef, slot_row, anchor_rhs_source, anchor_rhs_target, rhs_out)
+    _rhs_in_range(times, axis, angle, coef, stretched_coef, slot_row, anchor_rows, anchor_row_source,
+                  anchor_row_target, rhs_out)
 
 
 _GATHER = r"""

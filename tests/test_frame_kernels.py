@@ -112,12 +112,14 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle():
     for times in ([1.0], [0.0, 0.25, 0.8, 1.0]):
         k = len(times)
         rhs = wp.empty((f * rows, k), dtype=wp.vec3d, device="cpu")
-        zero = wp.zeros(f * rows, dtype=wp.vec3d, device="cpu")
+        no_rows = wp.zeros(0, dtype=wp.int32, device="cpu")  # no anchor pulls on any row
+        no_pull = wp.zeros(0, dtype=wp.vec3d, device="cpu")
         wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
                   inputs=[wp.array(np.asarray(times), dtype=wp.float64, device="cpu"),
                           wp.array(axis, dtype=wp.vec3d, device="cpu"), wp.array(angle, dtype=wp.float64, device="cpu"),
                           wp.array(coef, dtype=wp.vec3d, device="cpu"), wp.array(stretched, dtype=wp.vec3d, device="cpu"),
-                          wp.array(np.arange(f * rows, dtype=np.int32), dtype=wp.int32, device="cpu"), zero, zero],
+                          wp.array(np.arange(f * rows, dtype=np.int32), dtype=wp.int32, device="cpu"),
+                          no_rows, no_pull, no_pull],
                   outputs=[rhs], device="cpu")
         got = rhs.numpy().reshape(f, rows, k, 3)
         for i, t in enumerate(times):
@@ -132,12 +134,15 @@ def test_a_slot_of_a_fixed_unknown_is_skipped():
     angle = wp.array([0.3], dtype=wp.float64, device="cpu")
     coef = wp.array(np.ones((1, 3, 3)), dtype=wp.vec3d, device="cpu")
     rows = wp.array([1, -1, 0], dtype=wp.int32, device="cpu")
-    anchor = wp.zeros(2, dtype=wp.vec3d, device="cpu")
+    pulled = wp.array([1], dtype=wp.int32, device="cpu")  # the anchors pull on row 1 only
+    source = wp.array([[1.0, 2.0, 3.0]], dtype=wp.vec3d, device="cpu")
+    target = wp.array([[-2.0, 0.5, 4.0]], dtype=wp.vec3d, device="cpu")
     rhs = wp.empty((2, 1), dtype=wp.vec3d, device="cpu")
     wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
-              inputs=[times, axis, angle, coef, coef, rows, anchor, anchor], outputs=[rhs], device="cpu")
+              inputs=[times, axis, angle, coef, coef, rows, pulled, source, target], outputs=[rhs], device="cpu")
     share = rodrigues(np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))[0] @ np.ones(3)
-    np.testing.assert_allclose(rhs.numpy()[:, 0], [share, share], rtol=1e-15)
+    pull = 0.5 * np.array([1.0, 2.0, 3.0]) + 0.5 * np.array([-2.0, 0.5, 4.0])
+    np.testing.assert_allclose(rhs.numpy()[:, 0], [share, share - pull], rtol=1e-15)
 
 
 @pytest.mark.parametrize("system", ["reduced", "full"])

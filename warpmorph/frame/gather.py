@@ -21,6 +21,9 @@ class GatherPlan:
         that adds each share to its row as it is made)
     anchor_rhs_source, anchor_rhs_target : (m,) vec3d, ``H_fa p`` and ``H_fa q``
         of each row (normalised coordinates)
+    anchor_rows : (a,) int32, the rows where either is not zero (the
+        neighbours of the anchors), increasing
+    anchor_row_source, anchor_row_target : (a,) vec3d, their ``H_fa p``, ``H_fa q``
     solution_row : (n,) int32, the solver row of each vertex, -1 for a vertex
         on its linear path
     """
@@ -31,6 +34,9 @@ class GatherPlan:
     anchor_rhs_source: wp.array
     anchor_rhs_target: wp.array
     solution_row: wp.array
+    anchor_rows: wp.array
+    anchor_row_source: wp.array
+    anchor_row_target: wp.array
 
 
 def build_gather_plan(system, unknowns, position, n_vertices, device):
@@ -57,11 +63,17 @@ def build_gather_plan(system, unknowns, position, n_vertices, device):
     solution_row[vertex_rows >= 0] = position[vertex_rows[vertex_rows >= 0]]
     row_of_slot = np.full(unknowns.size, -1, dtype=np.int32)
     row_of_slot[keep] = slot_row
+    pull_source = system.anchor_rhs_source[in_row_order]
+    pull_target = system.anchor_rhs_target[in_row_order]
+    pulled = np.flatnonzero((pull_source != 0.0).any(axis=1) | (pull_target != 0.0).any(axis=1))
     return GatherPlan(
         slot_offsets=wp.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), dtype=wp.int32, device=device),
         slots=wp.array(keep[by_row].astype(np.int32), dtype=wp.int32, device=device),
         slot_row=wp.array(row_of_slot, dtype=wp.int32, device=device),
-        anchor_rhs_source=wp.array(system.anchor_rhs_source[in_row_order], dtype=wp.vec3d, device=device),
-        anchor_rhs_target=wp.array(system.anchor_rhs_target[in_row_order], dtype=wp.vec3d, device=device),
+        anchor_rhs_source=wp.array(pull_source, dtype=wp.vec3d, device=device),
+        anchor_rhs_target=wp.array(pull_target, dtype=wp.vec3d, device=device),
         solution_row=wp.array(solution_row, dtype=wp.int32, device=device),
+        anchor_rows=wp.array(pulled.astype(np.int32), dtype=wp.int32, device=device),
+        anchor_row_source=wp.array(np.ascontiguousarray(pull_source[pulled]), dtype=wp.vec3d, device=device),
+        anchor_row_target=wp.array(np.ascontiguousarray(pull_target[pulled]), dtype=wp.vec3d, device=device),
     )

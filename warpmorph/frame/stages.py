@@ -103,7 +103,7 @@ def face_rhs(faces, plan, buffers, device):
     if device.is_cpu and buffers.times_in_unit_range():
         wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
                   inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef, plan.slot_row,
-                          plan.anchor_rhs_source, plan.anchor_rhs_target],
+                          plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target],
                   outputs=[buffers.rhs], device=device)
         return
     wp.launch(frame_kernels.face_rhs_kernel, dim=(faces.coef.shape[0], buffers.k),
