@@ -1,6 +1,7 @@
 """``"subtrees"``, the CPU default: the factor in postorder, both passes split over two threads by subtree."""
 
 import ctypes
+import heapq
 import os
 
 import numpy as np
@@ -94,10 +95,10 @@ def split_subtrees(sn, parts=2):
     """Disjoint subtrees of the supernodal tree for ``parts`` threads, and the top above them.
 
     Starting from the roots, the heaviest subtree is replaced by its
-    children (its root joins the top) as long as that can lower the cost
-    ``top + the heaviest thread's share``; the subtrees go to the threads
-    heaviest first, each to the lighter one. A supernode weighs its block's
-    entries plus its rows.
+    children (its root joins the top) as long as that can lower the estimated
+    cost ``top + max(heaviest subtree, the rest / parts)``; the subtrees of the
+    best step go to the threads heaviest first, each to the lighter one. A
+    supernode weighs its block's entries plus its rows.
 
     Parameters
     ----------
@@ -121,26 +122,43 @@ def split_subtrees(sn, parts=2):
             subtree_work[p] += subtree_work[k]
             size[p] += size[k]
             children[p].append(k)
-    candidates = [k for k in range(s) if parent[k] < 0]
-    top, top_work, best = [], 0.0, None
-    while True:
-        bins, load = [[] for _ in range(parts)], [0.0] * parts
-        for k in sorted(candidates, key=lambda k: -subtree_work[k]):
-            lighter = load.index(min(load))
-            bins[lighter].append(k)
-            load[lighter] += subtree_work[k]
-        cost = top_work + max(load)
-        if best is None or cost < best[0]:
-            best = (cost, [sorted(b) for b in bins], sorted(top))
-        heaviest = max(candidates, key=lambda k: subtree_work[k], default=None)
-        # splitting moves the heaviest root to the top: worth trying while the top stays below the best cost
-        if heaviest is None or not children[heaviest] or top_work + work[heaviest] >= best[0]:
+    # split the heaviest subtree while the estimate top + max(heaviest, rest / parts) can still fall;
+    # the subtrees of the best step go to the threads heaviest first, each to the lighter
+    heap = [(-subtree_work[k], k) for k in range(s) if parent[k] < 0]
+    heapq.heapify(heap)
+    rest = sum(subtree_work[k] for _, k in heap)
+    top, top_work, best = [], 0.0, (np.inf, 0)
+    while heap:
+        cost = top_work + max(-heap[0][0], rest / parts)
+        if cost < best[0]:
+            best = (cost, len(top))
+        _, heaviest = heap[0]
+        if not children[heaviest] or top_work + work[heaviest] >= best[0]:
             break
-        candidates.remove(heaviest)
-        candidates.extend(children[heaviest])
+        heapq.heappop(heap)
         top.append(heaviest)
         top_work += work[heaviest]
-    _, bins, top = best
+        rest -= subtree_work[heaviest]
+        for c in children[heaviest]:
+            heapq.heappush(heap, (-subtree_work[c], c))
+            rest += subtree_work[c]
+    top = top[:best[1]]
+    in_top = set(top)
+    roots = [k for k in range(s) if parent[k] < 0]
+    candidates, stack = [], list(roots)
+    while stack:  # the subtrees just below the top
+        k = stack.pop()
+        if k in in_top:
+            stack.extend(children[k])
+        else:
+            candidates.append(k)
+    bins, load = [[] for _ in range(parts)], [0.0] * parts
+    for k in sorted(candidates, key=lambda k: -subtree_work[k]):
+        lighter = load.index(min(load))
+        bins[lighter].append(k)
+        load[lighter] += subtree_work[k]
+    bins = [sorted(b) for b in bins]
+    top = sorted(top)
     ranges = np.asarray([(k - size[k] + 1, k + 1) for b in bins for k in b], dtype=np.int64).reshape(-1, 2)
     covered = np.zeros(s, dtype=np.int64)
     for lo, hi in ranges:
