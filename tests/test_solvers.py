@@ -438,3 +438,14 @@ def test_mmd_order_without_factorising_is_the_factors_order(matrix):
     assert np.array_equal(order, np.argsort(LDLFactor(matrix).position))
     factor, name, fills = ordering.choose_factor(matrix)
     assert factor.lower.nnz == min(f.nnz for f in fills if f.name == name)
+
+
+@pytest.mark.parametrize("matrix", [sp.diags([2.0, 3.0, 4.0, 5.0], format="csc"), sp.csc_matrix(np.array([[2.0]])),
+                                    sp.csc_matrix(np.array([[2.0, 1.0], [1.0, 2.0]]))], ids=["diagonal", "one", "two"])
+def test_tiny_and_diagonal_systems_choose_an_order_and_solve(matrix):
+    factor, name, fills = ordering.choose_factor(matrix)
+    assert name in {f.name for f in fills}
+    solver = SubtreeLDL(factor, threads=2)
+    rhs = np.random.default_rng(0).standard_normal((matrix.shape[0], 2, 3))
+    expected = np.linalg.solve(matrix.toarray(), rhs.reshape(matrix.shape[0], 6)).reshape(rhs.shape)
+    np.testing.assert_allclose(solve_with(solver, rhs), expected, rtol=1e-14, atol=0)
