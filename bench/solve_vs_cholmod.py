@@ -2,8 +2,8 @@
 
     python bench/solve_vs_cholmod.py [--meshes bar,face,tube,sphere] [--out bench/results/cpu/solve_vs_cholmod.json]
 
-For each mesh: one ARAPMorph per solver ("subtrees", the CPU default, on two
-threads and on one; "sequential", 0.2's default; "cholmod": the same H,
+For each mesh: one ARAPMorph per solver ("subtrees", the CPU default, on one
+thread and on two; "sequential", 0.2's default; "cholmod": the same H,
 exact zeros dropped), then, interleaved so that load on the machine hits all
 alike, the median wall time of a 3-column solve (one frame) and a
 192-column solve (64 frames) of each; a whole frame beside CHOLMOD's solve;
@@ -135,9 +135,11 @@ def bench(case, repeats):
     name, V, T, F = case
     load_before = os.getloadavg()[0]
     default, matrix = capture_matrix(V, T, F)
-    one_thread = wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
+    two_threads = wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
+    two_threads.solver.threads = 2
+    one_thread = default if default.solver.threads == 1 else wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
     one_thread.solver.threads = 1
-    morphs = {"subtrees": default, "subtrees_1_thread": one_thread,
+    morphs = {"subtrees": default, "subtrees_2_threads": two_threads,
               "sequential": wm.ARAPMorph(V, T, F, solver="sequential", device="cpu"),
               "cholmod": wm.ARAPMorph(V, T, F, solver="cholmod", device="cpu")}
     m = default.solver.size
@@ -157,6 +159,8 @@ def bench(case, repeats):
         b_flat = np.ascontiguousarray(b.reshape(m, 3 * k))
         x_flat = np.empty_like(b_flat)
         fns = {kind: (lambda s=morphs[kind].solver, r=rhs[kind]: s.solve(r)) for kind in morphs if kind != "cholmod"}
+        if one_thread is not default:
+            fns["subtrees_1_thread"] = lambda s=one_thread.solver, r=wp.array(b, dtype=wp.vec3d, device="cpu"): s.solve(r)
         fns["cholmod_raw"] = lambda: cholmod.solve(b_flat, x_flat)
         out[f"solve_{3 * k}_columns"] = interleaved_medians(fns, repeats if k == 1 else max(3, repeats // 3))
     ts = np.linspace(0.0, 1.0, 64)
@@ -165,12 +169,12 @@ def bench(case, repeats):
     x_flat = np.empty_like(b_flat)
     # each ratio from one interleaved loop: frames beside CHOLMOD's solve, batches beside frames
     frames = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
-                                  "frame_1_thread": lambda: one_thread(0.37, out=frame_out),
+                                  "frame_2_threads": lambda: two_threads(0.37, out=frame_out),
                                   "cholmod_raw": lambda: cholmod.solve(b_flat, x_flat)}, repeats)
     batches = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
                                    "batch64": lambda: default.batch(ts)}, max(3, repeats // 3))
     out["frame"] = frames["frame"]
-    out["frame_1_thread"] = frames["frame_1_thread"]
+    out["frame_2_threads"] = frames["frame_2_threads"]
     out["cholmod_beside_frames"] = frames["cholmod_raw"]
     out["frame_beside_batches"] = batches["frame"]
     out["batch64_per_frame"] = batches["batch64"] / 64
@@ -183,11 +187,11 @@ def bench(case, repeats):
     ref = out["solve_3_columns"]["cholmod_raw"]
     out["ratios"] = {
         "solve_3_vs_cholmod": out["solve_3_columns"]["subtrees"] / ref,
-        "solve_3_1_thread_vs_cholmod": out["solve_3_columns"]["subtrees_1_thread"] / ref,
+        "solve_3_2_threads_vs_cholmod": out["solve_3_columns"]["subtrees_2_threads"] / ref,
         "solve_3_sequential_vs_cholmod": out["solve_3_columns"]["sequential"] / ref,
         "solve_192_vs_cholmod": out["solve_192_columns"]["subtrees"] / out["solve_192_columns"]["cholmod_raw"],
         "frame_vs_cholmod_solve": out["frame"] / out["cholmod_beside_frames"],
-        "frame_1_thread_vs_cholmod_solve": out["frame_1_thread"] / out["cholmod_beside_frames"],
+        "frame_2_threads_vs_cholmod_solve": out["frame_2_threads"] / out["cholmod_beside_frames"],
         "batch64_per_frame_vs_frame": out["batch64_per_frame"] / out["frame_beside_batches"],
         "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame_beside_first_batches"],
         "face_rhs_plus_gather_ns_per_face": 1e9 * (out["stages"]["face_rhs"] + out["stages"]["gather"]) / F.shape[0],
@@ -207,17 +211,17 @@ def markdown(results):
         ("kept out of tuning", lambda e: "yes" if e["held_out"] else "no"),
         ("order chosen (nnz of L)", lambda e: f"{e['order']} ({e['factor_nnz']['subtrees'] / 1e6:.2f}M)"),
         ("minimum degree's nnz of L", lambda e: f"{e['fill']['mmd']['nnz'] / 1e6:.2f}M"),
-        ("3-column solve, 2 threads", lambda e: f"{1e3 * e['solve_3_columns']['subtrees']:.2f} ms"),
-        ("3-column solve, 1 thread", lambda e: f"{1e3 * e['solve_3_columns']['subtrees_1_thread']:.2f} ms"),
+        ("3-column solve (default: 1 thread)", lambda e: f"{1e3 * e['solve_3_columns']['subtrees']:.2f} ms"),
+        ("3-column solve, 2 threads", lambda e: f"{1e3 * e['solve_3_columns']['subtrees_2_threads']:.2f} ms"),
         ("0.2's solve (sequential)", lambda e: f"{1e3 * e['solve_3_columns']['sequential']:.2f} ms"),
         ("CHOLMOD 3-column solve", lambda e: f"{1e3 * e['solve_3_columns']['cholmod_raw']:.2f} ms"),
         ("**solve / CHOLMOD** (target ≤ 0.8)", lambda e: f"**{e['ratios']['solve_3_vs_cholmod']:.2f}**"),
-        ("solve 1 thread / CHOLMOD", lambda e: f"{e['ratios']['solve_3_1_thread_vs_cholmod']:.2f}"),
+        ("solve 2 threads / CHOLMOD", lambda e: f"{e['ratios']['solve_3_2_threads_vs_cholmod']:.2f}"),
         ("192 columns / CHOLMOD's", lambda e: f"{e['ratios']['solve_192_vs_cholmod']:.2f}"),
         ("whole frame", lambda e: f"{1e3 * e['frame']:.2f} ms"),
         ("CHOLMOD solve beside the frames", lambda e: f"{1e3 * e['cholmod_beside_frames']:.2f} ms"),
         ("**frame / CHOLMOD solve** (target ≤ 1.5)", lambda e: f"**{e['ratios']['frame_vs_cholmod_solve']:.2f}**"),
-        ("frame 1 thread / CHOLMOD solve", lambda e: f"{e['ratios']['frame_1_thread_vs_cholmod_solve']:.2f}"),
+        ("frame 2 threads / CHOLMOD solve", lambda e: f"{e['ratios']['frame_2_threads_vs_cholmod_solve']:.2f}"),
         ("**batch(64) per frame / frame** (target ≤ 0.3)",
          lambda e: f"**{e['ratios']['batch64_per_frame_vs_frame']:.2f}**"),
         ("first batch(64) of a morph / frame", lambda e: f"{e['ratios']['first_batch64_per_frame_vs_frame']:.2f}"),

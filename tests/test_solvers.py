@@ -449,3 +449,19 @@ def test_tiny_and_diagonal_systems_choose_an_order_and_solve(matrix):
     rhs = np.random.default_rng(0).standard_normal((matrix.shape[0], 2, 3))
     expected = np.linalg.solve(matrix.toarray(), rhs.reshape(matrix.shape[0], 6)).reshape(rhs.shape)
     np.testing.assert_allclose(solve_with(solver, rhs), expected, rtol=1e-14, atol=0)
+
+
+def test_threads_come_from_the_environment_and_bad_values_are_refused(monkeypatch):
+    from warpmorph.solve import subtrees
+
+    factor = LDLFactor(RANDOM_H)
+    monkeypatch.setattr(subtrees, "MIN_PARALLEL_NNZ", 0)
+    monkeypatch.delenv(subtrees.THREADS_VARIABLE, raising=False)
+    assert SubtreeLDL(factor).threads == 1
+    monkeypatch.setenv(subtrees.THREADS_VARIABLE, "2")
+    assert SubtreeLDL(factor).threads == min(2, len(__import__("os").sched_getaffinity(0)))
+    monkeypatch.setenv(subtrees.THREADS_VARIABLE, "4")
+    with pytest.raises(ValueError, match=subtrees.THREADS_VARIABLE):
+        SubtreeLDL(factor)
+    with pytest.raises(ValueError, match="1 or 2"):
+        SubtreeLDL(factor, threads=3)

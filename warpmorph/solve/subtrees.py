@@ -13,10 +13,24 @@ from .supernodes import find_supernodes, postordered
 
 #: Threads of one solve at most (the kernel splits the tree in two).
 MAX_THREADS = 2
-#: Factors with fewer entries below the diagonal are solved on one thread:
-#: starting and joining the second costs more than it saves (the horse, 0.15M:
-#: 0.93 ms on two threads against 0.65 ms on one, measured under load).
+#: Threads when none are asked for: the environment's WARPMORPH_SOLVE_THREADS,
+#: else 1. On the shared 2-core machine this was measured on, the second
+#: thread never paid: this session got about one core (two threads of pure
+#: arithmetic took as long as one), and a solve that waits at the join for a
+#: descheduled thread took up to 4x longer (bench/NOTES.md, issue 18).
+THREADS_VARIABLE = "WARPMORPH_SOLVE_THREADS"
+#: Factors with fewer entries below the diagonal are solved on one thread
+#: unless two are asked for: starting and joining the second costs more than
+#: it can save (the horse, 0.15M: 0.93 ms on two threads against 0.65 ms on one).
 MIN_PARALLEL_NNZ = 500_000
+
+
+def default_threads():
+    """Threads of a solve when none are asked for (``THREADS_VARIABLE``, else 1)."""
+    value = os.environ.get(THREADS_VARIABLE, "1").strip()
+    if value not in ("1", "2"):
+        raise ValueError(f"{THREADS_VARIABLE} must be 1 or 2, got {value!r}")
+    return int(value)
 
 
 def _pthread_addresses():
@@ -44,12 +58,13 @@ class SubtreeLDL(Solver):
     ----------
     factor : LDLFactor (``warpmorph.solve.factor``), made by the caller (see
         ``warpmorph.solve.ordering.choose_factor``)
-    threads : 1 or 2, or None: 2 where this process may use two CPUs and the
-        factor has at least ``MIN_PARALLEL_NNZ`` entries
+    threads : 1 or 2 (at most the CPUs this process may use), or None:
+        ``default_threads()`` for a factor of at least ``MIN_PARALLEL_NNZ``
+        entries, else 1
 
     Attributes
     ----------
-    threads : int, threads of each solve
+    threads : int, threads of each solve (1 or 2; may be set between solves)
     parallel_share : float, fraction of the factor's entries in the two
         threads' subtrees (the rest, the top, runs on one thread)
     order_name : str or None, the order the factor was made in (set by make_solver)
@@ -63,9 +78,11 @@ class SubtreeLDL(Solver):
         position, lower, diag = postordered(factor)
         self.size, self.position, self.factor_nnz = int(lower.shape[0]), position, int(lower.nnz)
         if threads is None:
-            threads = MAX_THREADS if self.factor_nnz >= MIN_PARALLEL_NNZ else 1
-        self.threads = max(1, min(int(threads), MAX_THREADS, _cpus()))
-        self._create, self._join = _pthread_addresses() if self.threads == 2 else (0, 0)
+            threads = default_threads() if self.factor_nnz >= MIN_PARALLEL_NNZ else 1
+        if threads not in (1, 2):
+            raise ValueError(f"threads must be 1 or 2, got {threads!r}")
+        self.threads = min(threads, _cpus())
+        self._create, self._join = _pthread_addresses()
         if self._create == 0:
             self.threads = 1
         supernodes = find_supernodes(lower, relax=None)
