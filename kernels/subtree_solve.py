@@ -8,7 +8,13 @@ rows (CSR): a row of a subtree only reads columns of its own subtree, so the
 two threads never write one row; the top rows, which read everything, run
 after the join. Backward by columns (CSC): the top first, then the subtrees,
 which only read rows above them. Each pass streams its entries in order and
-accumulates in registers, as ``triangular_solve.ldl_sequential_kernel``.
+accumulates in registers. With one thread (no ranges, no top) the kernel
+walks the whole factor in order: 0.2's sequential solve.
+
+The passes are native C++ inside the Warp kernel: Warp's generated array
+access wraps negative indices and multiplies by runtime strides on every
+load, which made the same loops 2.7x slower (46.5 ms against 13.9 ms on the
+99k-vertex bar, bench/NOTES.md).
 
 The second thread is a POSIX thread made inside the kernel: ``pthread_create``
 and ``pthread_join`` are passed in as addresses (a kernel's source cannot

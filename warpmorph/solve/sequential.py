@@ -1,8 +1,8 @@
-"""``"sequential"``, the CPU default: SuperLU's ``L D L^T`` walked by one thread in a Warp kernel."""
+"""``"sequential"`` (0.2's CPU default): SuperLU's ``L D L^T`` walked by one thread in a Warp kernel."""
 
 import warp as wp
 
-from ..kernels import triangular_solve as ts
+from ..kernels import subtree_solve as ks
 from .base import Solver, _csr_of_lower, _float64, _int32
 from .factor import LDLFactor
 
@@ -28,10 +28,11 @@ class SequentialLDL(Solver):
         self._inputs = [
             _int32(rows.indptr, cpu), _int32(rows.indices, cpu), _float64(rows.data, cpu),
             _int32(factor.lower.indptr, cpu), _int32(factor.lower.indices, cpu), _float64(factor.lower.data, cpu),
-            _float64(1.0 / factor.diag, cpu),
+            _float64(1.0 / factor.diag, cpu), _int32([], cpu), 0, _int32([], cpu),  # no split: one thread
         ]
 
     def solve(self, rhs):
         m, k = rhs.shape
         flat = wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * m * k,), device=self.device)
-        wp.launch(ts.ldl_sequential_kernel, dim=1, inputs=self._inputs + [3 * k, flat], device=self.device)
+        wp.launch(ks.split_solve_kernel, dim=1, inputs=self._inputs + [1, wp.uint64(0), wp.uint64(0), 3 * k, flat],
+                  device=self.device)
