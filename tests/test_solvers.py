@@ -62,8 +62,14 @@ def make(name, matrix, points):
         return CholmodSolver(matrix)
     if name.startswith("subtrees"):
         order = ordering.nested_dissection(matrix, points) if name.endswith("nd") else None
-        return SubtreeLDL(LDLFactor(matrix, pre_order=order), threads=int(name[8]))
+        return two_threads_always(SubtreeLDL(LDLFactor(matrix, pre_order=order), threads=int(name[8])))
     raise AssertionError(name)
+
+
+def two_threads_always(solver):
+    """``solver`` taking its threads for any solve, however small (these matrices are)."""
+    solver.parallel_work = 0
+    return solver
 
 
 SOLVER_NAMES = ["sequential", "subtrees1", "subtrees2", "subtrees2-nd", "levels-mmd", "levels-nd", pytest.param("cholmod", marks=needs_cholespy)]
@@ -178,7 +184,7 @@ def test_two_threads_give_the_one_thread_solution_bitwise(k):
     matrix = block_diagonal_spd() + sp.csc_matrix(sp.random(120, 120, 0.01, random_state=4) * 0.01)
     matrix = sp.csc_matrix(matrix + matrix.T)
     rhs = np.random.default_rng(k).standard_normal((120, k, 3))
-    one, two = (SubtreeLDL(LDLFactor(matrix), threads=t) for t in (1, 2))
+    one, two = (two_threads_always(SubtreeLDL(LDLFactor(matrix), threads=t)) for t in (1, 2))
     got_one, got_two = solve_with(one, rhs), solve_with(two, rhs)
     assert np.array_equal(got_one, got_two)
     expected = spla.spsolve(matrix, rhs.reshape(120, 3 * k)).reshape(120, k, 3)
@@ -423,7 +429,7 @@ def test_a_two_thread_solver_shared_by_python_threads_solves_each_callers_system
     from concurrent.futures import ThreadPoolExecutor
 
     matrix = block_diagonal_spd()
-    solver = SubtreeLDL(LDLFactor(matrix), threads=2)
+    solver = two_threads_always(SubtreeLDL(LDLFactor(matrix), threads=2))
     assert solver.threads == 2 or len(__import__("os").sched_getaffinity(0)) < 2
     rhs = [np.random.default_rng(s).standard_normal((120, 1 + s % 3, 3)) for s in range(24)]
     with ThreadPoolExecutor(6) as pool:
@@ -445,7 +451,7 @@ def test_mmd_order_without_factorising_is_the_factors_order(matrix):
 def test_tiny_and_diagonal_systems_choose_an_order_and_solve(matrix):
     factor, name, fills = ordering.choose_factor(matrix)
     assert name in {f.name for f in fills}
-    solver = SubtreeLDL(factor, threads=2)
+    solver = two_threads_always(SubtreeLDL(factor, threads=2))
     rhs = np.random.default_rng(0).standard_normal((matrix.shape[0], 2, 3))
     expected = np.linalg.solve(matrix.toarray(), rhs.reshape(matrix.shape[0], 6)).reshape(rhs.shape)
     np.testing.assert_allclose(solve_with(solver, rhs), expected, rtol=1e-14, atol=0)
@@ -455,11 +461,11 @@ def test_threads_come_from_the_environment_and_bad_values_are_refused(monkeypatc
     from warpmorph.solve import subtrees
 
     factor = LDLFactor(RANDOM_H)
-    monkeypatch.setattr(subtrees, "MIN_PARALLEL_NNZ", 0)
+    cpus = len(__import__("os").sched_getaffinity(0))
     monkeypatch.delenv(subtrees.THREADS_VARIABLE, raising=False)
+    assert SubtreeLDL(factor).threads == min(2, cpus)
+    monkeypatch.setenv(subtrees.THREADS_VARIABLE, "1")
     assert SubtreeLDL(factor).threads == 1
-    monkeypatch.setenv(subtrees.THREADS_VARIABLE, "2")
-    assert SubtreeLDL(factor).threads == min(2, len(__import__("os").sched_getaffinity(0)))
     monkeypatch.setenv(subtrees.THREADS_VARIABLE, "4")
     with pytest.raises(ValueError, match=subtrees.THREADS_VARIABLE):
         SubtreeLDL(factor)

@@ -92,6 +92,14 @@ def test_arap_morph_shared_by_threads(arap_morph, threads):
     assert_bitwise(expected, [[arap_job(arap_morph, i) for i in range(TIMES.size)]])
 
 
+def test_arap_morph_with_a_two_thread_solve_shared_by_threads():
+    source, target, _, faces = sphere_poses()
+    morph = ARAPMorph(source, target, faces, device="cpu")
+    morph.solver.threads, morph.solver.parallel_work = min(2, len(os.sched_getaffinity(0))), 0  # every solve split
+    expected = [arap_job(morph, i) for i in range(TIMES.size)]
+    assert_bitwise(expected, run_concurrently(arap_job, morph, 4, rounds=1))
+
+
 @pytest.mark.skipif(importlib.util.find_spec("cholespy") is None, reason="cholespy is not installed")
 def test_cholmod_morph_shared_by_threads():
     source, target, _, faces = sphere_poses()

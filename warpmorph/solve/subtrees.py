@@ -14,20 +14,20 @@ from .supernodes import find_supernodes, postordered
 #: Threads of one solve at most (the kernel splits the tree in two).
 MAX_THREADS = 2
 #: Threads when none are asked for: the environment's WARPMORPH_SOLVE_THREADS,
-#: else 1. On the shared 2-core machine this was measured on, the second
-#: thread never paid: this session got about one core (two threads of pure
-#: arithmetic took as long as one), and a solve that waits at the join for a
-#: descheduled thread took up to 4x longer (bench/NOTES.md, issue 18).
+#: else 2. With a core free, two threads took 0.57x (tube, 92k vertices) and
+#: 0.65x (bar, 99k) of one thread's time; while this session got only about
+#: one core of the shared machine they cost 0-10 % (bench/NOTES.md, issue 18):
+#: set 1 on a machine that is always busy.
 THREADS_VARIABLE = "WARPMORPH_SOLVE_THREADS"
-#: Factors with fewer entries below the diagonal are solved on one thread
-#: unless two are asked for: starting and joining the second costs more than
-#: it can save (the horse, 0.15M: 0.93 ms on two threads against 0.65 ms on one).
-MIN_PARALLEL_NNZ = 500_000
+#: A solve runs on two threads only when the factor's entries times the frames
+#: solved reach this: below it, starting and joining the second thread costs
+#: what it saves (face scan, 0.94M entries, one frame: 0.98x; 16 frames: 0.63x).
+PARALLEL_WORK = 1_500_000
 
 
 def default_threads():
-    """Threads of a solve when none are asked for (``THREADS_VARIABLE``, else 1)."""
-    value = os.environ.get(THREADS_VARIABLE, "1").strip()
+    """Threads of a solve when none are asked for (``THREADS_VARIABLE``, else 2)."""
+    value = os.environ.get(THREADS_VARIABLE, "2").strip()
     if value not in ("1", "2"):
         raise ValueError(f"{THREADS_VARIABLE} must be 1 or 2, got {value!r}")
     return int(value)
@@ -59,12 +59,14 @@ class SubtreeLDL(Solver):
     factor : LDLFactor (``warpmorph.solve.factor``), made by the caller (see
         ``warpmorph.solve.ordering.choose_factor``)
     threads : 1 or 2 (at most the CPUs this process may use), or None:
-        ``default_threads()`` for a factor of at least ``MIN_PARALLEL_NNZ``
-        entries, else 1
+        ``default_threads()``; a solve uses two only when its work (factor
+        entries times frames) reaches ``PARALLEL_WORK``
 
     Attributes
     ----------
-    threads : int, threads of each solve (1 or 2; may be set between solves)
+    threads : int, threads of a solve large enough (1 or 2; may be set between solves)
+    parallel_work : int, ``PARALLEL_WORK``: a solve of k frames takes
+        ``threads`` threads when ``factor_nnz * k`` reaches it, else one
     parallel_share : float, fraction of the factor's entries in the two
         threads' subtrees (the rest, the top, runs on one thread)
     order_name : str or None, the order the factor was made in (set by make_solver)
@@ -78,10 +80,11 @@ class SubtreeLDL(Solver):
         position, lower, diag = postordered(factor)
         self.size, self.position, self.factor_nnz = int(lower.shape[0]), position, int(lower.nnz)
         if threads is None:
-            threads = default_threads() if self.factor_nnz >= MIN_PARALLEL_NNZ else 1
+            threads = default_threads()
         if threads not in (1, 2):
             raise ValueError(f"threads must be 1 or 2, got {threads!r}")
         self.threads = min(threads, _cpus())
+        self.parallel_work = PARALLEL_WORK
         self._create, self._join = _pthread_addresses()
         if self._create == 0:
             self.threads = 1
@@ -103,8 +106,9 @@ class SubtreeLDL(Solver):
     def solve(self, rhs):
         m, k = rhs.shape
         flat = wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * m * k,), device=self.device)
+        threads = self.threads if self.factor_nnz * k >= self.parallel_work else 1
         wp.launch(ks.split_solve_kernel, dim=1,
-                  inputs=self._inputs + [self.threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, flat],
+                  inputs=self._inputs + [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, flat],
                   device=self.device)
 
 
