@@ -136,7 +136,7 @@ def bench(case, repeats):
     load_before = os.getloadavg()[0]
     default, matrix = capture_matrix(V, T, F)
     two_threads = wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
-    two_threads.solver.threads = 2
+    two_threads.solver.threads, two_threads.solver.parallel_work = 2, 0  # two threads for every solve
     one_thread = default if default.solver.threads == 1 else wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
     one_thread.solver.threads = 1
     morphs = {"subtrees": default, "subtrees_2_threads": two_threads,
@@ -181,6 +181,7 @@ def bench(case, repeats):
     out["first_batch64_per_frame"], out["frame_beside_first_batches"] = first_batch(V, T, F, ts, default)
     out["stages"] = default.time_stages(repeats=repeats)
     out["cpu_stages_1_thread"] = cpu_time_stages(one_thread, repeats)
+    out["threads_of_a_frame"] = default.solver.threads if default.solver.factor_nnz >= default.solver.parallel_work else 1
     stage_sum = sum(out["stages"][s] for s in ("face_rhs", "gather", "solve", "scatter"))
     cpu = out["cpu_stages_1_thread"]
     cpu_sum = sum(cpu[s] for s in ("face_rhs", "gather", "solve", "scatter"))
@@ -209,19 +210,21 @@ def markdown(results):
     rows = [
         ("vertices", lambda e: f"{e['vertices']:,}"),
         ("kept out of tuning", lambda e: "yes" if e["held_out"] else "no"),
+        ("threads of a frame's solve", lambda e: str(e["threads_of_a_frame"])),
         ("order chosen (nnz of L)", lambda e: f"{e['order']} ({e['factor_nnz']['subtrees'] / 1e6:.2f}M)"),
         ("minimum degree's nnz of L", lambda e: f"{e['fill']['mmd']['nnz'] / 1e6:.2f}M"),
-        ("3-column solve (default: 1 thread)", lambda e: f"{1e3 * e['solve_3_columns']['subtrees']:.2f} ms"),
-        ("3-column solve, 2 threads", lambda e: f"{1e3 * e['solve_3_columns']['subtrees_2_threads']:.2f} ms"),
+        ("3-column solve (default)", lambda e: f"{1e3 * e['solve_3_columns']['subtrees']:.2f} ms"),
+        ("3-column solve, 1 thread", lambda e: f"{1e3 * e['solve_3_columns'].get('subtrees_1_thread', e['solve_3_columns']['subtrees']):.2f} ms"),
+        ("3-column solve, always 2 threads", lambda e: f"{1e3 * e['solve_3_columns']['subtrees_2_threads']:.2f} ms"),
         ("0.2's solve (sequential)", lambda e: f"{1e3 * e['solve_3_columns']['sequential']:.2f} ms"),
         ("CHOLMOD 3-column solve", lambda e: f"{1e3 * e['solve_3_columns']['cholmod_raw']:.2f} ms"),
-        ("**solve / CHOLMOD** (target ≤ 0.8)", lambda e: f"**{e['ratios']['solve_3_vs_cholmod']:.2f}**"),
-        ("solve 2 threads / CHOLMOD", lambda e: f"{e['ratios']['solve_3_2_threads_vs_cholmod']:.2f}"),
+        ("**solve (default) / CHOLMOD** (target ≤ 0.8)", lambda e: f"**{e['ratios']['solve_3_vs_cholmod']:.2f}**"),
+        ("solve always 2 threads / CHOLMOD", lambda e: f"{e['ratios']['solve_3_2_threads_vs_cholmod']:.2f}"),
         ("192 columns / CHOLMOD's", lambda e: f"{e['ratios']['solve_192_vs_cholmod']:.2f}"),
         ("whole frame", lambda e: f"{1e3 * e['frame']:.2f} ms"),
         ("CHOLMOD solve beside the frames", lambda e: f"{1e3 * e['cholmod_beside_frames']:.2f} ms"),
         ("**frame / CHOLMOD solve** (target ≤ 1.5)", lambda e: f"**{e['ratios']['frame_vs_cholmod_solve']:.2f}**"),
-        ("frame 2 threads / CHOLMOD solve", lambda e: f"{e['ratios']['frame_2_threads_vs_cholmod_solve']:.2f}"),
+        ("frame always 2 threads / CHOLMOD solve", lambda e: f"{e['ratios']['frame_2_threads_vs_cholmod_solve']:.2f}"),
         ("**batch(64) per frame / frame** (target ≤ 0.3)",
          lambda e: f"**{e['ratios']['batch64_per_frame_vs_frame']:.2f}**"),
         ("first batch(64) of a morph / frame", lambda e: f"{e['ratios']['first_batch64_per_frame_vs_frame']:.2f}"),
