@@ -24,8 +24,10 @@ from .mesh_checks import (
     check_times,
 )
 from .runtime import median_seconds, resolve_device
-from .setup import robust, rotation_branches
+from .setup import edge_springs, rotation_branches
+from .setup import robust as face_robust
 from .setup.face_data import add_coefficient_rows, affine_fits, polar_decompositions
+from .setup.normalise import normalisation
 from .setup.system import AnchoredSystem, assemble_matrix, unknown_indices
 from .setup.topology import component_anchors, face_components
 from .solve.factor import NotPositiveDefinite
@@ -34,7 +36,8 @@ from .solve.solvers import SOLVERS, make_solver
 SYSTEMS = ("reduced", "full")
 
 #: The frames at t = 0 and t = 1 must land on the source and target within
-#: this fraction of the bounding-box diagonal, checked in the constructor.
+#: this fraction of the bounding-box diagonal of each connected piece, checked
+#: in the constructor.
 END_TOLERANCE = 1e-8
 
 
@@ -68,6 +71,14 @@ class ARAPMorph:
         that neighbouring faces agree, per connected component (see
         ``warpmorph.setup.rotation_branches``); False: every face takes the short
         arc, the seed's plain form.
+    robust : bool, default True: faces whose map is no trustworthy rotation
+        and stretch (folded over between the poses, or stretched beyond 12x)
+        take the linear blend ``(1-t) I + t A_j`` of their map, at full weight,
+        and a face too thin for the seed's term (frame condition number beyond
+        1e3) has part of its weight measured on its edges
+        (``warpmorph.setup.robust``, ``warpmorph.setup.edge_springs``); False:
+        every face as the seed has it. ``robust=False, consistent_rotations=False``
+        is the seed's method exactly (``warpmorph.reference.ReferenceARAP``).
     solver : one of ``warpmorph.solve.solvers.SOLVERS``: "auto" (default) takes
         "subtrees" on the CPU (the factor in the order that fills least, its
         substitution split over two threads by subtree; "sequential" is
@@ -83,14 +94,16 @@ class ARAPMorph:
     inverted_faces : (d,) int array, faces whose affine fit has det < 0
     folded_faces : (d,) int64 array, faces that fold over between the poses
         (``warpmorph.setup.robust.folded_faces``)
-    robust_faces : (r,) int64 array, faces the robust path treats (folded,
-        thin or strongly stretched): their transform is the linear blend
-        ``(1-t) I + t A_j`` (``warpmorph.setup.robust.face_trust``)
-    face_weight : (f,) float64, each face's weight factor in the energy
-        (1, or less for folded and thin faces)
+    robust_faces : (r,) int64 array, faces the robust path treats (folded or
+        strongly stretched): their transform is the linear blend
+        ``(1-t) I + t A_j`` (``warpmorph.setup.robust.face_trust``); empty
+        with ``robust=False``
+    face_weight : (f,) float64 in (0, 1], the share of each face's weight in
+        the seed's term; the rest, ``1 - face_weight``, is measured on its edges
+        (below 1 only on frames too thin for the seed's term; 1 with ``robust=False``)
     solver : warpmorph.solve.base.Solver, the factorised system
     setup_times : dict, seconds spent in each setup stage ("fits", "polar",
-        "robust", "rotation_branches", "build_H", "factorize", "branch_check"
+        "robust" unless ``robust=False``, "rotation_branches", "build_H", "factorize", "branch_check"
         when some face is put past 180 degrees, "check_ends")
 
     A morph may be used from several threads at once (each thread gets its
@@ -106,7 +119,7 @@ class ARAPMorph:
     CUDA_BATCH_CHUNK_BYTES = 2**30
 
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
-                 consistent_rotations=True, solver="auto"):
+                 consistent_rotations=True, solver="auto", robust=True):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n = self.source.shape[0]
         self.anchor = check_anchor(anchor, n)
@@ -121,39 +134,47 @@ class ARAPMorph:
         self.device = resolve_device(device)
         self.area_weighted = bool(area_weighted)
         self.consistent_rotations = bool(consistent_rotations)
+        self.robust = bool(robust)
         self._arguments = dict(anchor=self.anchor, device=self.device.alias, system=system,
                                area_weighted=self.area_weighted, consistent_rotations=self.consistent_rotations,
-                               solver=solver)
+                               solver=solver, robust=self.robust)
         self.n_vertices = n
         f = self.faces.shape[0]
         rows = 3 if system == "reduced" else 4
         d = self.device
         # the method is invariant to translation and uniform scale: work in the
         # bounding box's frame, so coordinates of any finite size factorise alike
-        self._offset, self._scale = _normalisation(self.source, self.target)
-        source_n = (self.source - self._offset) / self._scale
-        target_n = (self.target - self._offset) / self._scale
+        # (per piece where pieces lie far apart: setup/normalise.py)
+        self._normal = normalisation(self.source, self.target, self.faces)
+        self._offset, self._scale = self._normal.kernel_offset, self._normal.kernel_scale
+        source_n, target_n = self._normal.apply(self.source), self._normal.apply(self.target)
 
         self.setup_times = {}
         with self._timed("fits"):
             affine, frame_inv = affine_fits(source_n, target_n, self.faces, d)
         with self._timed("polar"):
             self._faces = polar_decompositions(affine)
-        with self._timed("robust"):
-            # faces whose map is no trustworthy rotation and stretch (folded, thin,
-            # extreme stretch) take the linear blend of their map, and folded or
-            # thin ones a low weight, so that their neighbours decide
-            pairs = rotation_branches.face_adjacency(self.faces)
-            trust = robust.face_trust(source_n, target_n, self.faces, self._faces.stretch_values.numpy(), pairs)
-            self.face_weight, self.robust_faces, self.folded_faces = trust.weight, trust.treated, trust.folded
-            if trust.treated.size:
-                angle, stretch = robust.blend_treated(self._faces.angle.numpy(), self._faces.stretch.numpy(),
-                                                      affine.numpy(), trust.treated)
-                self._faces.angle = wp.array(angle, dtype=wp.float64, device=d)
-                self._faces.stretch = wp.array(stretch, dtype=wp.mat33d, device=d)
-                linear = np.zeros(f, dtype=np.int32)
-                linear[trust.treated] = 1
-                self._faces.linear_blend = wp.array(linear, dtype=wp.int32, device=d)
+        pairs = self._pairs = rotation_branches.face_adjacency(self.faces)
+        self.face_weight = np.ones(f)
+        self.robust_faces = self.folded_faces = np.empty(0, dtype=np.int64)
+        if self.robust:
+            with self._timed("robust"):
+                # faces whose map is no trustworthy rotation and stretch (folded,
+                # extreme stretch) take the linear blend of their map at full weight
+                trust = face_robust.face_trust(source_n, target_n, self.faces, self._faces.stretch_values.numpy(),
+                                               pairs)
+                self.face_weight = trust.weight
+                self.robust_faces, self.folded_faces = trust.treated, trust.folded
+                blended = np.zeros(f, dtype=bool)
+                blended[trust.treated] = True
+                if trust.treated.size:
+                    angle, stretch = face_robust.blend_treated(self._faces.angle.numpy(), self._faces.stretch.numpy(),
+                                                          affine.numpy(), trust.treated)
+                    self._faces.angle = wp.array(angle, dtype=wp.float64, device=d)
+                    self._faces.stretch = wp.array(stretch, dtype=wp.mat33d, device=d)
+                    linear = np.zeros(f, dtype=np.int32)
+                    linear[trust.treated] = 1
+                    self._faces.linear_blend = wp.array(linear, dtype=wp.int32, device=d)
         short_arcs = None
         if self.consistent_rotations:
             with self._timed("rotation_branches"):
@@ -179,6 +200,13 @@ class ARAPMorph:
         with self._timed("build_H"):
             weight = self.face_weight * (face_areas(source_n, self.faces) if self.area_weighted else 1.0)
             add_coefficient_rows(self._faces, frame_inv, weight, rows)
+            seed_coef = self._faces.coef.numpy().copy()  # numpy() shares memory on the CPU
+            added = None
+            if self.robust and (self.face_weight < 1.0).any():  # frames too thin for the seed's term alone
+                thin = np.flatnonzero(self.face_weight < 1.0)
+                area = face_areas(source_n, self.faces[thin]) if self.area_weighted else 1.0
+                added = edge_springs.add_edge_rows(self._faces, source_n, target_n, self.faces, thin,
+                                                   (1.0 - self.face_weight[thin]) * area, blended[thin])
             labels, self.n_components = face_components(self.faces, n)
             self.anchors = component_anchors(labels, self.n_components, self.anchor)
             size = n + (f if rows == 4 else 0)
@@ -189,8 +217,7 @@ class ARAPMorph:
             fixed_source = np.zeros((size, 3))
             fixed_target = np.zeros((size, 3))
             fixed_source[:n], fixed_target[:n] = source_n, target_n
-            matrix = assemble_matrix(self._faces.coef.numpy(), unknowns, size,
-                                     None if (weight == 1.0).all() else weight)
+            matrix = assemble_matrix(seed_coef, unknowns, size, None if (weight == 1.0).all() else weight, added)
             anchored = AnchoredSystem(matrix, fixed, fixed_source, fixed_target)
             del matrix
         with self._timed("factorize"):
@@ -207,14 +234,14 @@ class ARAPMorph:
         self._face_rank = np.empty_like(order)
         self._face_rank[order] = np.arange(order.size)
         self._plan = build_gather_plan(anchored, unknowns[order], self.solver.position, n, d)
-        self._source_dev = wp.array(self.source, dtype=wp.vec3d, device=d)
-        self._target_dev = wp.array(self.target, dtype=wp.vec3d, device=d)
+        self._source_dev = wp.array(self._normal.kernel_points(self.source), dtype=wp.vec3d, device=d)
+        self._target_dev = wp.array(self._normal.kernel_points(self.target), dtype=wp.vec3d, device=d)
         self._rows = rows
         self._n_free = anchored.n_free
         self._local = threading.local()
         if short_arcs is not None:
             with self._timed("branch_check"):
-                self._check_branches(labels, *short_arcs)
+                self._check_branches(*short_arcs)
         with self._timed("check_ends"):
             self._check_ends()
         if d.is_cpu:  # the first batch of this thread finds its chunk's buffers made and paged in
@@ -255,31 +282,29 @@ class ARAPMorph:
         self._faces.axis.assign(np.ascontiguousarray(axes[order]))
         self._faces.angle.assign(np.ascontiguousarray(angles[order]))
 
-    def _check_branches(self, labels, short_axis, short_angle, axis, angle):
-        """Keep the chosen rotation branches only in the components whose frame
+    def _check_branches(self, short_axis, short_angle, axis, angle):
+        """Keep the chosen rotation branches only in the regions whose frame
         at ``rotation_branches.CHECK_TIME`` they make better than the short arcs."""
         t = rotation_branches.CHECK_TIME
         frame_chosen = self(t)
         self.set_rotations(short_axis, short_angle)
         frame_short = self(t)
+        off = (angle != short_angle) | (axis != short_axis).any(axis=1)  # a half turn may only flip its axis
         keep = rotation_branches.keep_branches(self.source, self.target, self.faces, frame_short, frame_chosen,
-                                               labels)[labels[self.faces[:, 0]]]
+                                               off, t, self._pairs)
         self.set_rotations(np.where(keep[:, None], axis, short_axis), np.where(keep, angle, short_angle))
 
     def _check_ends(self):
         """The frames at t = 0 and 1 must be the source and the target: a solve
         that misses them is ill-conditioned, and every frame would be wrong."""
         ends = self.batch([0.0, 1.0])
-        # in the normalised frame: squares of caller coordinates may overflow or underflow
-        diagonal = _bounding_diagonal((self.source - self._offset) / self._scale,
-                                      (self.target - self._offset) / self._scale)
         for frame, pose, name in ((ends[0], self.source, "source"), (ends[1], self.target, "target")):
-            miss = np.linalg.norm((frame - pose) / self._scale, axis=1)
+            miss = self._normal.end_misses(frame, pose)  # relative to each piece's own diagonal
             worst = np.argsort(miss)[::-1][:5]
-            if not (miss[worst[0]] <= END_TOLERANCE * diagonal):
+            if not (miss[worst[0]] <= END_TOLERANCE):
                 raise MeshError(
                     f"the morph does not reproduce the {name} (vertex {int(worst[0])} lands "
-                    f"{miss[worst[0]] / diagonal:.2g} of the bounding-box diagonal away; also vertices "
+                    f"{miss[worst[0]]:.2g} of its piece's bounding-box diagonal away; also vertices "
                     f"{worst[1:].tolist()}): the least-squares system is too ill-conditioned, usually "
                     "because of nearly flat faces; area_weighted=True may help"
                 )
@@ -356,6 +381,7 @@ class ARAPMorph:
                 wp.synchronize_device(self.device)
         else:
             self._compute(times, points)
+        self._normal.restore(out)
 
     def __call__(self, t, out=None):
         """The frame at time ``t`` (finite; outside [0, 1] extrapolates).
@@ -426,6 +452,8 @@ class ARAPMorph:
                 wp.copy(out, self._compute(np.array([t])).points, count=n)
         else:
             self._compute(np.array([t]), wp.array(ptr=out.ptr, dtype=wp.vec3d, shape=(1, n), device=self.device))
+        if self._normal.per_piece:  # pieces far apart: back to the caller's coordinates through the host
+            out.assign(self._normal.restore(out.numpy().reshape(1, n, 3))[0])
         return out
 
     def time_stages(self, t=0.37, repeats=7):
@@ -501,23 +529,6 @@ def _device_lock(device):
 
 def _rebuild(source, target, faces, arguments):
     return ARAPMorph(source, target, faces, **arguments)
-
-
-def _bounding_diagonal(*point_sets):
-    stacked = np.concatenate(point_sets)
-    return float(np.linalg.norm(stacked.max(axis=0) - stacked.min(axis=0)))
-
-
-def _normalisation(source, target):
-    """Offset (3,) and scale of the bounding box of both poses: the box's
-    centre and its diagonal (1 where the box is a point)."""
-    stacked = np.concatenate([source, target])
-    low, high = stacked.min(axis=0), stacked.max(axis=0)
-    offset = 0.5 * (low + high)
-    scale = float(np.max(high - low))
-    if not (scale > 0.0) or not np.isfinite(scale):
-        scale = 1.0
-    return offset, scale
 
 
 def _faces_in_row_order(unknowns, free_index, position):

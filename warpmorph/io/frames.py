@@ -3,17 +3,21 @@
 Every file is first written under a temporary name in the destination
 directory (``.<name>.<random>.tmp``), flushed to disk, then renamed over the
 final name, so an interrupted run never leaves a half-written frame: a frame
-file is either complete or absent. Meshes go through trimesh with
-``process=False``, so the vertex order and faces are exactly those given.
+file is either complete or absent. The vertex order and faces are exactly
+those given.
 
-Precision: OBJ keeps 8 decimals; PLY (binary) and GLB store float32
-coordinates, as those formats usually do.
+Precision: every digit of a float64 frame is kept in OBJ (each coordinate
+written as its shortest round-trip decimal, Python's ``repr``: reading the
+file back gives the same float64 bit for bit, at any scale) and in PLY
+(binary little-endian, ``property double``). GLB stores float32 (glTF has no
+float64 vertex type): about 7 significant digits of each coordinate.
 """
 
 import contextlib
+import errno
 import os
 import re
-import tempfile
+import secrets
 
 import numpy as np
 import trimesh
@@ -49,19 +53,36 @@ def encode_mesh(vertices, faces, file_format, comment=None):
     bytes
     """
     fmt = check_format(file_format)
-    mesh = trimesh.Trimesh(
-        vertices=np.asarray(vertices, dtype=np.float64), faces=np.asarray(faces, dtype=np.int64), process=False
-    )
+    vertices = np.asarray(vertices, dtype=np.float64)
+    faces = np.asarray(faces, dtype=np.int64)
     if fmt == "obj":
-        kwargs = {"include_normals": False, "include_color": False, "include_texture": False}
-        if comment is not None:
-            kwargs["header"] = comment.replace("\n", " ")
-        data = trimesh.exchange.obj.export_obj(mesh, **kwargs)
-    elif fmt == "ply":
-        data = trimesh.exchange.ply.export_ply(mesh, encoding="binary", include_attributes=False)
-    else:
-        data = trimesh.exchange.gltf.export_glb(trimesh.Scene(mesh), include_normals=False)
-    return data.encode("utf-8") if isinstance(data, str) else bytes(data)
+        return _encode_obj(vertices, faces, comment)
+    if fmt == "ply":
+        return _encode_ply(vertices, faces, comment)
+    mesh = trimesh.Trimesh(vertices=vertices, faces=faces, process=False)
+    return bytes(trimesh.exchange.gltf.export_glb(trimesh.Scene(mesh), include_normals=False))
+
+
+def _encode_obj(vertices, faces, comment):
+    """OBJ text: ``v`` lines with each coordinate's shortest round-trip decimal (``repr``), 1-based ``f`` lines."""
+    lines = [] if comment is None else ["# " + " ".join(str(comment).split())]
+    lines += ["v %r %r %r" % tuple(row) for row in vertices.tolist()]
+    lines += ["f %d %d %d" % tuple(row) for row in (faces + 1).tolist()]
+    lines.append("")
+    return "\n".join(lines).encode("ascii")
+
+
+def _encode_ply(vertices, faces, comment):
+    """Binary little-endian PLY, float64 (``double``) coordinates and int32 triangle lists."""
+    header = ["ply", "format binary_little_endian 1.0"]
+    if comment is not None:
+        header.append("comment " + " ".join(str(comment).split()))
+    header += [f"element vertex {len(vertices)}", "property double x", "property double y", "property double z",
+               f"element face {len(faces)}", "property list uchar int vertex_indices", "end_header", ""]
+    rows = np.empty(len(faces), dtype=[("count", "u1"), ("corners", "<i4", 3)])
+    rows["count"] = 3
+    rows["corners"] = faces
+    return "\n".join(header).encode("ascii") + vertices.astype("<f8").tobytes() + rows.tobytes()
 
 
 def _umask():
@@ -115,26 +136,50 @@ def atomic_output(path, suffix=".tmp"):
     that could not be written, not the temporary one.
     """
     path = os.fspath(path)
-    directory, name = os.path.split(os.path.abspath(path))
     try:
-        fd, tmp = tempfile.mkstemp(prefix=f".{name}.", suffix=suffix, dir=directory)
+        with scratch_file(path, suffix) as tmp:
+            yield tmp
+            os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
+            with open(tmp, "r+b") as fh:  # r+: Windows fsyncs only descriptors open for writing
+                os.fsync(fh.fileno())
+            os.replace(tmp, path)
     except OSError as exc:
         raise _naming(exc, path) from exc
-    os.close(fd)
+
+
+@contextlib.contextmanager
+def scratch_file(path, suffix=".tmp"):
+    """A temporary file next to ``path`` (``.<name>.<random><suffix>``), removed
+    when the block ends, however it ends (a file renamed away inside the block
+    is simply gone).
+
+    The name is chosen before the file is made, so a stop signal that lands
+    while it is being made (where ``tempfile.mkstemp`` would have made the file
+    but not yet said its name) still finds it and removes it.
+
+    Yields
+    ------
+    str, the temporary path (an empty file, mode 0600)
+    """
+    directory, name = os.path.split(os.path.abspath(os.fspath(path)))
+    flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
+    made = None  # the path this block may have made, from just before it is made
     try:
-        yield tmp
-        os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes 0600; give the file the usual permissions
-        with open(tmp, "r+b") as fh:  # r+: Windows fsyncs only descriptors open for writing
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException as exc:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        if isinstance(exc, OSError):
-            raise _naming(exc, path) from exc
-        raise
+        for _ in range(100):
+            candidate = os.path.join(directory, f".{name}.{secrets.token_hex(6)}{suffix}")
+            made = candidate
+            try:
+                os.close(os.open(candidate, flags, 0o600))
+                break
+            except FileExistsError:  # another file has that name: not ours to remove
+                made = None
+        else:
+            raise FileExistsError(errno.EEXIST, "no free temporary name", os.path.join(directory, f".{name}.*"))
+        yield made
+    finally:
+        if made is not None:
+            with contextlib.suppress(FileNotFoundError):
+                os.unlink(made)
 
 
 def _naming(exc, path):
