@@ -229,18 +229,22 @@ _RHS_IN_RANGE = r"""
     };
 
     for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
-    // Faces in order, a block at a time, angles (face b, frame f) at b * k + f:
-    // each row receives its shares of a frame in increasing slot order, the
-    // order in which gather_rhs_kernel sums them.
     const int E = 256;
+    // Frames [f0, f1) of every face (rows of g are k frames wide). Faces in
+    // order, a block at a time, angles (face b, frame f) at b * kf + f: each
+    // row receives its shares of a frame in increasing slot order, the order
+    // in which gather_rhs_kernel sums them.
+    auto frames = [&](const int f0, const int f1) {
+    const int kf = f1 - f0;
+    const double* __restrict__ tf = tt + f0;
     double th[E], sn[E], cs[E];
     double R[9 * E];  // a block's rotations, entry i of angle e at R[i * E + e]
-    const int per_block = k < E / 32 ? 32 : (k < E ? E / k : 1);  // 32 faces measured best for k = 1
+    const int per_block = kf < E / 32 ? 32 : (kf < E ? E / kf : 1);  // 32 faces measured best for k = 1
     for (int j0 = 0; j0 < n_faces; j0 += per_block) {
         const int faces_here = n_faces - j0 < per_block ? n_faces - j0 : per_block;
-        const int nb = faces_here * k;
+        const int nb = faces_here * kf;
         for (int b = 0; b < faces_here; ++b)
-            for (int f = 0; f < k; ++f) th[b * k + f] = tt[f] * an[j0 + b];
+            for (int f = 0; f < kf; ++f) th[b * kf + f] = tf[f] * an[j0 + b];
 """ + _SIN_COS_BLOCK + r"""
         for (int b = 0; b < faces_here; ++b) {
             const int j = j0 + b;
@@ -254,16 +258,35 @@ _RHS_IN_RANGE = r"""
                 }
                 continue;
             }
-            // k frames: a face's row adds to k consecutive vec3d of the row
-            for (int f = 0; f < k; ++f) rotation(sn[b * k + f], cs[b * k + f], x, y, z, R + b * k + f, E);
+            // kf frames: a face's row adds to kf consecutive vec3d of the row
+            for (int f = 0; f < kf; ++f) rotation(sn[b * kf + f], cs[b * kf + f], x, y, z, R + b * kf + f, E);
             for (int r = 0; r < rows; ++r) {
                 const int q = j * rows + r;
                 if (dest[q] < 0) continue;
-                double* out = g + 3LL * dest[q] * k;
-                for (int f = 0; f < k; ++f) add_share(out + 3 * f, R + b * k + f, E, tt[f], c + 3 * q, sc + 3 * q);
+                double* out = g + 3LL * dest[q] * k + 3 * f0;
+                for (int f = 0; f < kf; ++f) add_share(out + 3 * f, R + b * kf + f, E, tf[f], c + 3 * q, sc + 3 * q);
             }
         }
     }
+    };
+    bool split = false;
+#if !defined(__CUDA_ARCH__)
+    // two threads (CPU, k > 1): the second takes the last half of the frames,
+    // its own columns of every row, so no row is written by both
+    if (threads == 2 && create != 0 && k > 1) {
+        struct Job { decltype(frames)* run; int f0; int f1; };
+        Job half{&frames, k / 2, k};
+        auto run_job = [](void* p) -> void* { const Job* job = (const Job*)p; (*job->run)(job->f0, job->f1); return nullptr; };
+        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
+        typedef int32_t (*join_t)(unsigned long, void**);
+        unsigned long helper = 0;
+        const bool forked = ((create_t)create)(&helper, nullptr, run_job, &half) == 0;
+        frames(0, k / 2);
+        if (forked) ((join_t)join)(helper, nullptr); else run_job(&half);
+        split = true;
+    }
+#endif
+    if (!split) frames(0, k);
     // the anchors' pull, on the few rows it is not zero (a pass over every row was 17 % of the loop)
     for (int a = 0; a < n_pulled; ++a) {
         const int i = pulled[a];
@@ -287,6 +310,9 @@ def _rhs_in_range(
     anchor_rows: wp.array(dtype=wp.int32),
     anchor_row_source: wp.array(dtype=wp.vec3d),
     anchor_row_target: wp.array(dtype=wp.vec3d),
+    threads: int,
+    create: wp.uint64,
+    join: wp.uint64,
     rhs_out: wp.array2d(dtype=wp.vec3d),
 ): ...
 
@@ -303,14 +329,19 @@ def cpu_rhs_in_range_kernel(
     anchor_rows: wp.array(dtype=wp.int32),  # (a,) the rows the anchors pull on
     anchor_row_source: wp.array(dtype=wp.vec3d),  # (a,) their H_fa p
     anchor_row_target: wp.array(dtype=wp.vec3d),  # (a,) their H_fa q
+    threads: int,  # 2 (and k > 1): the last half of the frames on a second POSIX thread
+    create: wp.uint64,  # address of pthread_create (0: one thread)
+    join: wp.uint64,  # address of pthread_join
     # outputs
     rhs_out: wp.array2d(dtype=wp.vec3d),  # (m, k), contiguous
 ):
     """face_rhs_kernel's in-range path and gather_rhs_kernel in one pass over
     the faces: each share is added to its row as it is made, so no per-face
-    shares are stored. One thread (dim 1, CPU)."""
+    shares are stored. Launched with dim 1 on the CPU; with two threads each
+    takes half the frames (as ``kernels/subtree_solve.py``, the thread
+    functions are passed in as addresses)."""
     _rhs_in_range(times, axis, angle, coef, stretched_coef, slot_row, anchor_rows, anchor_row_source,
-                  anchor_row_target, rhs_out)
+                  anchor_row_target, threads, create, join, rhs_out)
 
 
 _GATHER = r"""

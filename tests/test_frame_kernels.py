@@ -12,6 +12,7 @@ import warpmorph as wm
 from warpmorph import shapes
 from warpmorph.frame import stages as frame_stages
 from warpmorph.reference import ReferenceARAP
+from warpmorph.solve.subtrees import pthread_addresses
 
 IN_RANGE = [[0.37], [0.0, 0.2, 0.5, 0.9, 1.0]]
 OUT_OF_RANGE = [[-0.4], [1.6], [0.3, 1.4, -0.2]]
@@ -61,8 +62,12 @@ def cpu_stage_rhs(morph, times):
     return buffers
 
 
+@pytest.mark.parametrize("face_threads", [1, 2])
 @pytest.mark.parametrize("times", IN_RANGE + OUT_OF_RANGE)
-def test_native_rhs_matches_the_per_thread_kernels(morph, times):
+def test_native_rhs_matches_the_per_thread_kernels(morph, times, face_threads, monkeypatch):
+    if face_threads == 2:  # a batch's frames split over two threads whatever the size
+        monkeypatch.setattr(frame_stages, "FACE_PARALLEL_WORK", 0)
+        monkeypatch.setattr(frame_stages, "cpu_threads", lambda: 2)
     buffers = cpu_stage_rhs(morph, times)
     in_range = all(0.0 <= t <= 1.0 for t in times)
     # in [0, 1] the shares are summed as they are made: no share buffer at all
@@ -96,7 +101,8 @@ def rodrigues(axis, angle):
     ], 1)
 
 
-def test_native_face_loop_rotates_like_numpy_at_any_angle():
+@pytest.mark.parametrize("threads", [1, 2])
+def test_native_face_loop_rotates_like_numpy_at_any_angle(threads):
     """Each share a row of its own, no anchors: rhs is R(t angle) ((1-t) c + t S c)
     itself, checked for angles over many turns, both signs, quadrant
     boundaries and angles large enough to go to libm."""
@@ -109,7 +115,8 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle():
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     coef = rng.standard_normal((f, rows, 3))
     stretched = rng.standard_normal((f, rows, 3))
-    for times in ([1.0], [0.0, 0.25, 0.8, 1.0]):
+    create, join = pthread_addresses() if threads == 2 else (0, 0)  # two: each thread half the frames
+    for times in ([1.0], [0.0, 0.25, 0.8, 1.0], [0.1, 0.3, 0.5]):
         k = len(times)
         rhs = wp.empty((f * rows, k), dtype=wp.vec3d, device="cpu")
         no_rows = wp.zeros(0, dtype=wp.int32, device="cpu")  # no anchor pulls on any row
@@ -119,7 +126,7 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle():
                           wp.array(axis, dtype=wp.vec3d, device="cpu"), wp.array(angle, dtype=wp.float64, device="cpu"),
                           wp.array(coef, dtype=wp.vec3d, device="cpu"), wp.array(stretched, dtype=wp.vec3d, device="cpu"),
                           wp.array(np.arange(f * rows, dtype=np.int32), dtype=wp.int32, device="cpu"),
-                          no_rows, no_pull, no_pull],
+                          no_rows, no_pull, no_pull, threads, wp.uint64(create), wp.uint64(join)],
                   outputs=[rhs], device="cpu")
         got = rhs.numpy().reshape(f, rows, k, 3)
         for i, t in enumerate(times):
@@ -139,14 +146,17 @@ def test_a_slot_of_a_fixed_unknown_is_skipped():
     target = wp.array([[-2.0, 0.5, 4.0]], dtype=wp.vec3d, device="cpu")
     rhs = wp.empty((2, 1), dtype=wp.vec3d, device="cpu")
     wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
-              inputs=[times, axis, angle, coef, coef, rows, pulled, source, target], outputs=[rhs], device="cpu")
+              inputs=[times, axis, angle, coef, coef, rows, pulled, source, target, 1, wp.uint64(0), wp.uint64(0)],
+              outputs=[rhs], device="cpu")
     share = rodrigues(np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))[0] @ np.ones(3)
     pull = 0.5 * np.array([1.0, 2.0, 3.0]) + 0.5 * np.array([-2.0, 0.5, 4.0])
     np.testing.assert_allclose(rhs.numpy()[:, 0], [share, share - pull], rtol=1e-15)
 
 
 @pytest.mark.parametrize("system", ["reduced", "full"])
-def test_frames_match_the_reference(bent_bar, system):
+def test_frames_match_the_reference(bent_bar, system, monkeypatch):
+    monkeypatch.setattr(frame_stages, "FACE_PARALLEL_WORK", 0)  # a batch's face loop on two threads
+    monkeypatch.setattr(frame_stages, "cpu_threads", lambda: 2)
     src, tgt, faces = bent_bar
     m = wm.ARAPMorph(src, tgt, faces, anchor=7, system=system, device="cpu", consistent_rotations=False)
     ref = ReferenceARAP(src, tgt, faces, anchor=7, system=system)

@@ -19,6 +19,12 @@ import numpy as np
 import warp as wp
 
 from ..kernels import frame as frame_kernels
+from ..solve.subtrees import cpu_threads, pthread_addresses
+
+#: The CPU face loop of a batch (k > 1 frames) splits its frames over two
+#: threads when faces times frames reach this and two may be used
+#: (``warpmorph.solve.subtrees.cpu_threads``).
+FACE_PARALLEL_WORK = 200_000
 
 
 class FrameBuffers:
@@ -101,9 +107,12 @@ def face_rhs(faces, plan, buffers, device):
     """``A_j(t) c_k`` for each face and frame (on the CPU, for times in
     [0, 1], summed straight into ``buffers.rhs``: see ``gather``)."""
     if device.is_cpu and buffers.times_in_unit_range():
+        two = buffers.k > 1 and faces.coef.shape[0] * buffers.k >= FACE_PARALLEL_WORK and cpu_threads() == 2
+        create, join = pthread_addresses() if two else (0, 0)
         wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
                   inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef, plan.slot_row,
-                          plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target],
+                          plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target, 2 if two else 1,
+                          wp.uint64(create), wp.uint64(join)],
                   outputs=[buffers.rhs], device=device)
         return
     wp.launch(frame_kernels.face_rhs_kernel, dim=(faces.coef.shape[0], buffers.k),

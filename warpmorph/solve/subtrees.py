@@ -1,6 +1,7 @@
 """``"subtrees"``, the CPU default: the factor in postorder, both passes split over two threads by subtree."""
 
 import ctypes
+import functools
 import heapq
 import os
 
@@ -33,8 +34,10 @@ def default_threads():
     return int(value)
 
 
-def _pthread_addresses():
-    """Addresses of ``pthread_create`` and ``pthread_join`` for the kernel, or (0, 0)."""
+@functools.cache
+def pthread_addresses():
+    """Addresses of ``pthread_create`` and ``pthread_join`` for the native
+    kernels that start a second thread, or (0, 0) where there are none."""
     try:
         libc = ctypes.CDLL(None)
         return (ctypes.cast(libc.pthread_create, ctypes.c_void_p).value,
@@ -45,6 +48,12 @@ def _pthread_addresses():
 
 def _cpus():
     return len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
+
+
+def cpu_threads():
+    """Threads a native CPU loop may use: ``default_threads()``, at most the
+    CPUs this process may use, 1 without POSIX threads."""
+    return min(default_threads(), _cpus()) if pthread_addresses()[0] else 1
 
 
 class SubtreeLDL(Solver):
@@ -85,7 +94,7 @@ class SubtreeLDL(Solver):
             raise ValueError(f"threads must be 1 or 2, got {threads!r}")
         self.threads = min(threads, _cpus())
         self.parallel_work = PARALLEL_WORK
-        self._create, self._join = _pthread_addresses()
+        self._create, self._join = pthread_addresses()
         if self._create == 0:
             self.threads = 1
         supernodes = find_supernodes(lower, relax=None)
