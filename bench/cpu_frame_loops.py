@@ -16,7 +16,6 @@ gather on the CPU".
 import argparse
 import pathlib
 import sys
-import time
 
 import numpy as np
 import warp as wp
@@ -24,23 +23,11 @@ import warp as wp
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 from solve_vs_cholmod import load_case  # noqa: E402
+from timing import interleaved_thread_medians  # noqa: E402
 from warpmorph.kernels import frame as frame_kernels  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
 from warpmorph.frame import stages as frame_stages  # noqa: E402
-
-
-def interleaved_thread_medians(fns, repeats):
-    """Median thread CPU seconds of each callable, run in turn ``repeats`` times after one warm-up."""
-    for fn in fns.values():
-        fn()
-    runs = {name: [] for name in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            start = time.thread_time()
-            fn()
-            runs[name].append(time.thread_time() - start)
-    return {name: float(np.median(r)) for name, r in runs.items()}
 
 
 def bench(morph, k, repeats):

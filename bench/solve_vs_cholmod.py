@@ -33,6 +33,7 @@ sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
 import meshes  # noqa: E402
 from run import machine  # noqa: E402
+from timing import interleaved_medians  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
 from warpmorph.solve import ordering  # noqa: E402
@@ -57,17 +58,6 @@ def load_case(name):
     if name == "horse":
         return meshes.horse()
     raise SystemExit(f"unknown mesh {name!r}")
-
-
-def interleaved_medians(fns, repeats):
-    """Median wall seconds of each callable, run in turn ``repeats`` times."""
-    runs = {name: [] for name in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            start = time.perf_counter()
-            fn()
-            runs[name].append(time.perf_counter() - start)
-    return {name: float(np.median(r)) for name, r in runs.items()}
 
 
 def capture_matrix(V, T, F):
@@ -122,13 +112,7 @@ def cpu_time_stages(morph, repeats, t=0.37):
                                       morph._offset, points, d),
         "whole": lambda: morph(t, out=out),
     }
-    runs = {name: [] for name in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
-            start = time.thread_time()
-            fn()
-            runs[name].append(time.thread_time() - start)
-    return {name: float(np.median(r)) for name, r in runs.items()}
+    return interleaved_medians(fns, repeats, clock=time.thread_time)
 
 
 def bench(case, repeats):
