@@ -70,7 +70,7 @@ def cmd_morph(args):
     else:
         check_animation_path(args.out, fmt, args.force)
         check_animation_size(args.out, fmt, len(ts), meshes.n_file_vertices, len(meshes.file_faces), fps)
-    compiled = load_kernels(args) if args.method == "arap" else None
+    compiled = load_kernels(args) if args.method != "linear" else None
     t0 = time.perf_counter()
     morph = build_quietly(args.method, meshes.poses, meshes.faces, args)
     setup = time.perf_counter() - t0
