@@ -119,8 +119,10 @@ def test_kernels_match_numpy_reference(sphere_pair, native):
 def test_dropped_steps_match_reference(sphere_pair, native):
     # a far too small first mu: the first steps overshoot and are dropped, then mu grows
     source, target, faces = sphere_pair
-    plain = ARAPMorph(source, target, faces, device="cpu")
-    refined = ARAPMorph(source, target, faces, device="cpu", refine="shells", refine_iterations=6)
+    # 0.2's solver pinned: with this mu the only step dropped is the last, at round-off level, so whether it
+    # is dropped depends on the solve's rounding (the default "subtrees" solve takes all six)
+    plain = ARAPMorph(source, target, faces, device="cpu", solver="sequential")
+    refined = ARAPMorph(source, target, faces, device="cpu", refine="shells", refine_iterations=6, solver="sequential")
     refined._refiner.native = native
     refined._refiner.damping *= 1e-9
     refined._refiner.cg_iterations = 8
