@@ -22,8 +22,10 @@ MAX_THREADS = 2
 THREADS_VARIABLE = "WARPMORPH_SOLVE_THREADS"
 #: A solve runs on two threads only when the factor's entries times the frames
 #: solved reach this: below it, starting and joining the second thread costs
-#: what it saves (face scan, 0.94M entries, one frame: 0.98x; 16 frames: 0.63x).
-PARALLEL_WORK = 1_500_000
+#: about what it saves. The face scan (0.94M entries), one frame, two threads
+#: against one: 0.72x, 0.87x, 0.98x and 1.11x at load 0.3, 0.9, 1.25 and 2-2.8;
+#: the horse (0.15M): 0.89x at load 0.3, 2.5x at load 1.7.
+PARALLEL_WORK = 500_000
 
 
 def default_threads():
