@@ -386,9 +386,16 @@ class ARAPMorph:
             self._stages(buffers, points_out)
             return buffers
         frame_stages.upload_times(buffers, self.device)
+        # buffers of the refinement and scratch of the solver for k frames: made
+        # here, never inside a graph capture (both are looked up once made)
+        if self._refiner is not None:
+            self._refiner.prepare(buffers.k)
+        if hasattr(self.solver, "prepare"):
+            self.solver.prepare(buffers.k)
+        if not getattr(self.solver, "capturable", True):  # e.g. cuDSS, where its solve cannot be captured
+            self._stages(buffers, buffers.points)
+            return buffers
         if buffers.graph is None:
-            if self._refiner is not None:
-                self._refiner.prepare(times.shape[0])  # its buffers made before the capture
             with wp.ScopedCapture(device=self.device) as capture:
                 self._stages(buffers, buffers.points)
             buffers.graph = capture.graph
@@ -559,7 +566,8 @@ def _faces_in_row_order(unknowns, free_index, position):
     """Faces sorted by the lowest solver row among their unknowns (faces with
     none last), shape (f,)."""
     row = free_index[unknowns]
-    row = np.where(row >= 0, np.asarray(position)[np.maximum(row, 0)], np.iinfo(np.int64).max)
+    # int64 explicitly: numpy >= 2.5 keeps int32 here and the int64 sentinel overflows it
+    row = np.where(row >= 0, np.asarray(position, dtype=np.int64)[np.maximum(row, 0)], np.iinfo(np.int64).max)
     return np.argsort(row.min(axis=1), kind="stable")
 
 
@@ -601,18 +609,19 @@ _TETRAHEDRON_FACES = np.array([[0, 2, 1], [0, 1, 3], [0, 3, 2], [1, 2, 3]])
 _QUARTER_TURN = np.array([[0.0, -1.0, 0.0], [1.0, 0.0, 0.0], [0.0, 0.0, 1.0]])
 
 
-def load_kernels(device=None):
+def load_kernels(device=None, refine=None):
     """Compile (the first time) or load from the cache every kernel a morph runs, now.
 
     Warp compiles a kernel module when it is first launched: seconds on a
     CPU, once, then it loads from the kernel cache (see ``warpmorph.runtime.init_warp``) in
     milliseconds. Call this first to keep that cost out of timings; it morphs
-    a tetrahedron on ``device``, one frame and a batch of two, and one frame
-    with ``refine="shells"``.
+    a tetrahedron on ``device``, one frame and a batch of two, and, with
+    ``refine="shells"``, one refined frame.
 
     Parameters
     ----------
     device : str or None, Warp device ("cpu", "cuda:0", None = Warp's default)
+    refine : None or "shells": also the refinement's kernels
 
     Returns
     -------
@@ -623,5 +632,6 @@ def load_kernels(device=None):
     morph = ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device)
     morph(0.5)
     morph.batch([0.25, 0.75])
-    ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device, refine="shells")(0.5)
+    if refine is not None:
+        ARAPMorph(_TETRAHEDRON, target, _TETRAHEDRON_FACES, device=device, refine=refine)(0.5)
     return time.perf_counter() - start

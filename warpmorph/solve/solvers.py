@@ -12,26 +12,50 @@ captured in a CUDA graph.
   ``L D L^T`` walked by one thread in a Warp kernel (0.2's CPU default).
 - :class:`LevelScheduledLDL` (``"levels"``, the CUDA default): the same factor
   in the nested-dissection order, its rows grouped by dependency level.
+- :class:`SupernodalLDL` (``"supernodal"``): the same kind of factor cut
+  into supernodes, dense triangles per supernode, the supernodal tree level
+  by level; the order (minimum degree or nested dissection) chosen per mesh.
+- :class:`CudssSolver` (``"cudss"``, optional, CUDA only: ``pip install
+  "warpmorph[cudss]"``): NVIDIA cuDSS, factor and solve on the GPU.
+  ``"auto"`` takes it on CUDA where it is installed (``CUDSS_FIRST``): on an
+  H100 (issue 16, 2026-12-15) its 3-column solve took 0.89 ms and 2.75 ms at
+  200k and 1M faces, where the whole ``"levels"`` frame took 43 ms and
+  268 ms. Without it the default stays a Warp substitution over scipy's
+  factor (``CUDA_DEFAULT``).
 - :class:`CholmodSolver` (``"cholmod"``, optional: ``pip install
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
 """
 
 from . import ordering
 from .cholmod import CholmodSolver
+from .cudss import CudssSolver, cudss_available
 from .levels import LevelScheduledLDL
 from .sequential import SequentialLDL
 from .subtrees import SubtreeLDL
+from .supernodal_gpu import SupernodalLDL
 
-SOLVERS = ("auto", "subtrees", "sequential", "levels", "cholmod")
+#: The Warp substitution "auto" takes on CUDA without cuDSS.
+CUDA_DEFAULT = "levels"
+
+SOLVERS = ("auto", "subtrees", "sequential", "levels", "supernodal", "cudss", "cholmod")
+
+#: "auto" on CUDA prefers cuDSS where it is installed (see the module docstring for the measurement).
+CUDSS_FIRST = True
 
 
 def make_solver(kind, matrix, device, points=None):
     """The solver ``kind`` (one of SOLVERS) for ``matrix`` with right-hand
-    sides on ``device``; "auto": subtrees on the CPU, levels on CUDA."""
+    sides on ``device``; "auto": subtrees on the CPU; on CUDA cuDSS where
+    installed (``CUDSS_FIRST``), else ``CUDA_DEFAULT``."""
     if kind not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {kind!r}")
     if kind == "auto":
-        kind = "levels" if device.is_cuda else "subtrees"
+        if not device.is_cuda:
+            kind = "subtrees"
+        elif CUDSS_FIRST and cudss_available():
+            kind = "cudss"
+        else:
+            kind = CUDA_DEFAULT
     if kind in ("subtrees", "sequential", "cholmod") and device.is_cuda:
         raise ValueError(f'solver="{kind}" runs on the CPU only; on {device} use "levels" or "auto"')
     if kind == "subtrees":
@@ -43,4 +67,8 @@ def make_solver(kind, matrix, device, points=None):
         return SequentialLDL(matrix)
     if kind == "cholmod":
         return CholmodSolver(matrix)
+    if kind == "cudss":
+        return CudssSolver(matrix, device)
+    if kind == "supernodal":
+        return SupernodalLDL(matrix, device, points=points)
     return LevelScheduledLDL(matrix, device, points=points)
