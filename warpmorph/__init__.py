@@ -25,7 +25,7 @@ def _kernels_from_source_tree():
 
 _kernels_from_source_tree()
 
-__version__ = "0.2.0"
+__version__ = "0.3.0"
 
 #: Public name -> the module that defines it. They are imported on first use
 #: (PEP 562), so ``import warpmorph`` stays light and the ``warpmorph`` command
