@@ -37,8 +37,8 @@ def test_cudss_without_nvmath_says_how_to_install(monkeypatch):
             cudss_module.CudssSolver(bar_h(), "cuda:0")
 
 
-def test_auto_on_the_cpu_is_sequential():
-    assert solvers.make_solver("auto", bar_h(), resolve_device("cpu")).name == "sequential"
+def test_auto_on_the_cpu_is_subtrees():
+    assert solvers.make_solver("auto", bar_h(), resolve_device("cpu")).name == "subtrees"
 
 
 @pytest.mark.skipif(not (wp.get_cuda_device_count() and cudss_module.cudss_available()),

@@ -81,8 +81,9 @@ class ARAPMorph:
         every face as the seed has it. ``robust=False, consistent_rotations=False``
         is the seed's method exactly (``warpmorph.reference.ReferenceARAP``).
     solver : one of ``warpmorph.solve.solvers.SOLVERS``: "auto" (default) takes
-        "sequential" on the CPU (SuperLU's factor, a single-thread Warp
-        substitution) and "levels" on CUDA (the same factor in
+        "subtrees" on the CPU (the factor in the order that fills least, its
+        substitution split over two threads by subtree; "sequential" is
+        0.2's single-thread one) and "levels" on CUDA (the factor in
         nested-dissection order, substituted level by level on the GPU);
         "cholmod" needs the optional cholespy (CPU). All are exact to round-off.
     refine : None (default) or "shells": each frame is then refined towards
@@ -262,6 +263,8 @@ class ARAPMorph:
                                                     shells.term_weights(self.face_weight, self.folded_faces),
                                                     anchored.free_block, anchored.free, self.solver,
                                                     device=d, **refine_options)
+        if d.is_cpu:  # the first batch of this thread finds its chunk's buffers made and paged in
+            self._buffers(self.BATCH_CHUNK).rhs.zero_()
 
     @contextlib.contextmanager
     def _timed(self, stage):
@@ -333,14 +336,20 @@ class ARAPMorph:
     # -- per-frame work ---------------------------------------------------
 
     def _buffers(self, k):
-        """This thread's frame buffers for k frames, made once and reused."""
+        """This thread's frame buffers for k frames, made once and reused; on
+        the CPU a batch of 2 to BATCH_CHUNK frames uses (the start of) the
+        buffers of a whole chunk, so they are sized once."""
         cache = getattr(self._local, "buffers", None)
         if cache is None:
             cache = self._local.buffers = {}
         buffers = cache.get(k)
         if buffers is None:
-            f = self.faces.shape[0]
-            buffers = cache[k] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
+            chunk = self.BATCH_CHUNK
+            if self.device.is_cpu and 1 < k < chunk:
+                buffers = cache[k] = self._buffers(chunk).prefix(k)
+            else:
+                f = self.faces.shape[0]
+                buffers = cache[k] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
         return buffers
 
     def _chunk_size(self, times):
@@ -372,7 +381,7 @@ class ARAPMorph:
         (hold ``_device_lock(device)``); on the CPU the stages, written to
         ``points_out`` ((k, n) vec3d)."""
         buffers = self._buffers(times.shape[0])
-        buffers.times_host.numpy()[:] = times
+        buffers.times_view[:] = times
         if not self.device.is_cuda:
             self._stages(buffers, points_out)
             return buffers

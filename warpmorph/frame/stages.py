@@ -19,6 +19,12 @@ import numpy as np
 import warp as wp
 
 from ..kernels import frame as frame_kernels
+from ..solve.subtrees import cpu_threads, pthread_addresses
+
+#: The CPU face loop of a batch (k > 1 frames) splits its frames over two
+#: threads when faces times frames reach this and two may be used
+#: (``warpmorph.solve.subtrees.cpu_threads``).
+FACE_PARALLEL_WORK = 200_000
 
 
 class FrameBuffers:
@@ -27,6 +33,7 @@ class FrameBuffers:
     Attributes
     ----------
     times_host : (k,) float64 on the CPU (pinned when the kernels run on CUDA)
+    times_view : (k,) float64 numpy view of ``times_host`` (write the times here)
     times : (k,) float64 on the kernels' device (``times_host`` itself on the CPU)
     contrib : (f * rows, k) vec3d, each face's shares ``A_j(t) c_k``; on the
         CPU made on first use (by times outside [0, 1]), None before
@@ -40,27 +47,53 @@ class FrameBuffers:
         on_gpu = device.is_cuda
         self.k = k
         self.times_host = wp.empty(k, dtype=wp.float64, device="cpu", pinned=on_gpu)
+        self.times_view = self.times_host.numpy()  # made once: numpy() costs microseconds a frame
         self.times = wp.empty(k, dtype=wp.float64, device=device) if on_gpu else self.times_host
         self._contrib_shape = (n_faces * rows, k)
         self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=device) if on_gpu else None
         self.rhs = wp.empty((n_free, k), dtype=wp.vec3d, device=device)
         self.points = wp.empty((k, n_vertices), dtype=wp.vec3d, device=device) if on_gpu else None
         self.graph = None
+        self._parent = None
 
     def shares(self):
-        """``contrib``, made on first use."""
+        """``contrib``, made on first use (a prefix's: in its parent's memory)."""
         if self.contrib is None:
-            self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=self.rhs.device)
+            if self._parent is not None:
+                whole = self._parent.shares()
+                self.contrib = wp.array(ptr=whole.ptr, dtype=wp.vec3d, shape=self._contrib_shape, device=whole.device)
+            else:
+                self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=self.rhs.device)
         return self.contrib
+
+    def prefix(self, k):
+        """Buffers for ``k <= self.k`` frames in this set's memory (CPU only):
+        its arrays reinterpret the start of this set's arrays, so a batch of
+        any size reuses the buffers of the largest chunk. Keep this set alive
+        while the prefix is used."""
+        if self.rhs.device.is_cuda or not 0 < k <= self.k:
+            raise ValueError(f"a prefix of {k} frames of a CPU buffer set for {self.k}")
+        view = object.__new__(FrameBuffers)
+        view.k = k
+        view.times_host = view.times = wp.array(ptr=self.times_host.ptr, dtype=wp.float64, shape=(k,), device="cpu")
+        view.times_view = self.times_view[:k]
+        view._contrib_shape = (self._contrib_shape[0], k)
+        view.contrib = None
+        view.rhs = wp.array(ptr=self.rhs.ptr, dtype=wp.vec3d, shape=(self.rhs.shape[0], k), device="cpu")
+        view.points = view.graph = None
+        view._parent = self
+        return view
 
     def times_in_unit_range(self):
         """Whether every time is in [0, 1] (read from the host array)."""
-        return in_unit_range(self.times_host.numpy())
+        return in_unit_range(self.times_view)
 
 
 def in_unit_range(times):
     """Whether every one of ``times`` ((k,) float64) is in [0, 1]: the CPU's
     native path then needs no per-face shares buffer."""
+    if times.shape[0] == 1:  # a frame: no array operations on the way
+        return 0.0 <= float(times[0]) <= 1.0
     return bool(np.all((times >= 0.0) & (times <= 1.0)))
 
 
@@ -74,9 +107,12 @@ def face_rhs(faces, plan, buffers, device):
     """``A_j(t) c_k`` for each face and frame (on the CPU, for times in
     [0, 1], summed straight into ``buffers.rhs``: see ``gather``)."""
     if device.is_cpu and buffers.times_in_unit_range():
+        two = buffers.k > 1 and faces.coef.shape[0] * buffers.k >= FACE_PARALLEL_WORK and cpu_threads() == 2
+        create, join = pthread_addresses() if two else (0, 0)
         wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
                   inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef, plan.slot_row,
-                          plan.anchor_rhs_source, plan.anchor_rhs_target],
+                          plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target, 2 if two else 1,
+                          wp.uint64(create), wp.uint64(join)],
                   outputs=[buffers.rhs], device=device)
         return
     wp.launch(frame_kernels.face_rhs_kernel, dim=(faces.coef.shape[0], buffers.k),

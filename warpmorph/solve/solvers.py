@@ -5,8 +5,11 @@ unknowns (``position``) and solves ``(m, k)`` ``vec3d`` right-hand sides in
 place, on its device, without synchronising the host, so a frame can be
 captured in a CUDA graph.
 
-- :class:`SequentialLDL` (``"sequential"``, the CPU default): SuperLU's
-  ``L D L^T`` walked by one thread in a Warp kernel.
+- :class:`SubtreeLDL` (``"subtrees"``, the CPU default): the ``L D L^T``
+  factor in the order that fills least (``ordering.choose_factor``), in
+  postorder, both passes split over two threads by subtree.
+- :class:`SequentialLDL` (``"sequential"``): SuperLU's minimum-degree
+  ``L D L^T`` walked by one thread in a Warp kernel (0.2's CPU default).
 - :class:`LevelScheduledLDL` (``"levels"``, the CUDA default): the same factor
   in the nested-dissection order, its rows grouped by dependency level.
 - :class:`SupernodalLDL` (``"supernodal"``): the same kind of factor cut
@@ -23,16 +26,18 @@ captured in a CUDA graph.
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
 """
 
+from . import ordering
 from .cholmod import CholmodSolver
 from .cudss import CudssSolver, cudss_available
 from .levels import LevelScheduledLDL
 from .sequential import SequentialLDL
+from .subtrees import SubtreeLDL
 from .supernodal_gpu import SupernodalLDL
 
 #: The Warp substitution "auto" takes on CUDA without cuDSS.
 CUDA_DEFAULT = "levels"
 
-SOLVERS = ("auto", "sequential", "levels", "supernodal", "cudss", "cholmod")
+SOLVERS = ("auto", "subtrees", "sequential", "levels", "supernodal", "cudss", "cholmod")
 
 #: "auto" on CUDA prefers cuDSS where it is installed (see the module docstring for the measurement).
 CUDSS_FIRST = True
@@ -40,19 +45,24 @@ CUDSS_FIRST = True
 
 def make_solver(kind, matrix, device, points=None):
     """The solver ``kind`` (one of SOLVERS) for ``matrix`` with right-hand
-    sides on ``device``; "auto": sequential on the CPU; on CUDA cuDSS where
+    sides on ``device``; "auto": subtrees on the CPU; on CUDA cuDSS where
     installed (``CUDSS_FIRST``), else ``CUDA_DEFAULT``."""
     if kind not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {kind!r}")
     if kind == "auto":
         if not device.is_cuda:
-            kind = "sequential"
+            kind = "subtrees"
         elif CUDSS_FIRST and cudss_available():
             kind = "cudss"
         else:
             kind = CUDA_DEFAULT
-    if kind in ("sequential", "cholmod") and device.is_cuda:
+    if kind in ("subtrees", "sequential", "cholmod") and device.is_cuda:
         raise ValueError(f'solver="{kind}" runs on the CPU only; on {device} use "levels" or "auto"')
+    if kind == "subtrees":
+        factor, name, _ = ordering.choose_factor(matrix)
+        solver = SubtreeLDL(factor)
+        solver.order_name = name
+        return solver
     if kind == "sequential":
         return SequentialLDL(matrix)
     if kind == "cholmod":
