@@ -442,14 +442,21 @@ def test_a_two_thread_solver_shared_by_python_threads_solves_each_callers_system
 def test_mmd_order_without_factorising_is_the_factors_order(matrix):
     order = ordering.mmd_order(matrix)
     assert np.array_equal(order, np.argsort(LDLFactor(matrix).position))
-    factor, name, fills = ordering.choose_factor(matrix)
+    factor, name, fills = ordering.choose_factor(matrix, compare_from=0)
     assert factor.lower.nnz == min(f.nnz for f in fills if f.name == name)
+
+
+def test_small_systems_take_minimum_degree_with_its_measured_fill():
+    factor, name, fills = ordering.choose_factor(BAR_H)
+    assert BAR_H.shape[0] < ordering.COMPARE_FROM and name == "mmd" and [f.name for f in fills] == ["mmd"]
+    assert fills[0] == ordering.symbolic_fill(BAR_H, ordering.mmd_order(BAR_H), "mmd")
+    assert factor.lower.nnz == fills[0].nnz
 
 
 @pytest.mark.parametrize("matrix", [sp.diags([2.0, 3.0, 4.0, 5.0], format="csc"), sp.csc_matrix(np.array([[2.0]])),
                                     sp.csc_matrix(np.array([[2.0, 1.0], [1.0, 2.0]]))], ids=["diagonal", "one", "two"])
 def test_tiny_and_diagonal_systems_choose_an_order_and_solve(matrix):
-    factor, name, fills = ordering.choose_factor(matrix)
+    factor, name, fills = ordering.choose_factor(matrix, compare_from=0)
     assert name in {f.name for f in fills}
     solver = two_threads_always(SubtreeLDL(factor, threads=2))
     rhs = np.random.default_rng(0).standard_normal((matrix.shape[0], 2, 3))

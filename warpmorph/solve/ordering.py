@@ -91,6 +91,10 @@ def nested_dissection(matrix, points, leaf_size=LEAF_SIZE):
 #: An order replaces minimum degree only when it fills at least this much less
 #: (its factorisation then costs a second one at set-up).
 MIN_GAIN = 0.03
+#: Below this many unknowns the CPU takes minimum degree without counting the
+#: other candidates: their fill hardly matters there, and counting them cost
+#: 2.2 ms of an 8 ms set-up on an 80-face icosphere (measured).
+COMPARE_FROM = 2000
 
 
 @dataclass(frozen=True)
@@ -129,6 +133,15 @@ def symbolic_fill(matrix, order, name=""):
     lower.sort_indices()
     parent, count, _ = symbolic_factor(lower)
     return OrderFill(name, int(count.astype(np.int64).sum()), _tree_height(parent))
+
+
+def _parents(lower):
+    """Parent of each column in the elimination tree of a strictly lower CSC
+    factor with sorted indices (its first entry below the diagonal), -1 at roots."""
+    has_parent = np.diff(lower.indptr) > 0
+    parent = np.full(lower.shape[0], -1, dtype=np.int64)
+    parent[has_parent] = lower.indices[lower.indptr[:-1][has_parent]]
+    return parent
 
 
 def _tree_height(parent):
@@ -185,7 +198,7 @@ def metis_order(matrix):
     return np.asarray(perm, dtype=np.int64)
 
 
-def choose_factor(matrix, points=None, prefer_shallow=False):
+def choose_factor(matrix, points=None, prefer_shallow=False, compare_from=COMPARE_FROM):
     """``L D L^T`` of ``matrix`` in the candidate order that fills least.
 
     Parameters
@@ -195,6 +208,8 @@ def choose_factor(matrix, points=None, prefer_shallow=False):
         nested dissection; None: not a candidate)
     prefer_shallow : bool, for a level-scheduled (GPU) solve: among orders
         within 1.5x the least fill, take the one with the lowest tree
+    compare_from : int, systems of fewer unknowns take minimum degree
+        unless ``prefer_shallow`` (``fills`` then holds only its entry)
 
     Returns
     -------
@@ -202,6 +217,9 @@ def choose_factor(matrix, points=None, prefer_shallow=False):
     name : str, "mmd", "metis" or "nd"
     fills : list of OrderFill, every candidate measured
     """
+    if matrix.shape[0] < compare_from and not prefer_shallow:
+        factor = LDLFactor(matrix)
+        return factor, "mmd", [OrderFill("mmd", factor.nnz, _tree_height(_parents(factor.lower)))]
     mmd = mmd_order(matrix)
     factor = None
     if mmd is None:  # learn minimum degree's order by factorising in it
