@@ -10,6 +10,7 @@ from ..kernels import triangular_solve as ts
 from . import ordering
 from .base import Solver, _csr_of_lower, _float64, _int32
 from .factor import LDLFactor
+from .supernodes import elimination_tree
 
 #: Warp's CPU backend keeps a tile kernel's shared memory in one static
 #: variable, and a CPU launch releases the GIL: two threads running the
@@ -119,9 +120,7 @@ def elimination_chains(lower):
     level : (c,) int64, height of each chain in the contracted tree (0: no chain below it)
     """
     m = lower.shape[0]
-    has_parent = np.diff(lower.indptr) > 0
-    parent = np.full(m, -1, dtype=np.int64)
-    parent[has_parent] = lower.indices[lower.indptr[:-1][has_parent]]
+    parent = elimination_tree(lower)
     children = np.bincount(parent[parent >= 0], minlength=m)
     only_child = np.full(m, -1, dtype=np.int64)
     with_parent = np.flatnonzero(parent >= 0)

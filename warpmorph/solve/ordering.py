@@ -29,6 +29,7 @@ import scipy.sparse.linalg as spla
 from scipy.sparse.csgraph import reverse_cuthill_mckee
 
 from .factor import LDLFactor, symbolic_factor
+from .supernodes import elimination_tree
 
 #: Parts of at most this many unknowns are not split further.
 LEAF_SIZE = 64
@@ -135,15 +136,6 @@ def symbolic_fill(matrix, order, name=""):
     return OrderFill(name, int(count.astype(np.int64).sum()), _tree_height(parent))
 
 
-def _parents(lower):
-    """Parent of each column in the elimination tree of a strictly lower CSC
-    factor with sorted indices (its first entry below the diagonal), -1 at roots."""
-    has_parent = np.diff(lower.indptr) > 0
-    parent = np.full(lower.shape[0], -1, dtype=np.int64)
-    parent[has_parent] = lower.indices[lower.indptr[:-1][has_parent]]
-    return parent
-
-
 def _tree_height(parent):
     """Nodes on the longest leaf-to-root path of a forest (parents after children)."""
     depth = np.ones(parent.size, dtype=np.int64)
@@ -219,7 +211,7 @@ def choose_factor(matrix, points=None, prefer_shallow=False, compare_from=COMPAR
     """
     if matrix.shape[0] < compare_from and not prefer_shallow:
         factor = LDLFactor(matrix)
-        return factor, "mmd", [OrderFill("mmd", factor.nnz, _tree_height(_parents(factor.lower)))]
+        return factor, "mmd", [OrderFill("mmd", factor.nnz, _tree_height(elimination_tree(factor.lower)))]
     mmd = mmd_order(matrix)
     factor = None
     if mmd is None:  # learn minimum degree's order by factorising in it

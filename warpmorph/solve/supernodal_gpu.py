@@ -223,9 +223,7 @@ def supernode_partition(lower, max_size=sk.MAX_SUPERNODE, min_density=MIN_DENSIT
     (S + 1,) int64, the first column of each supernode, then m
     """
     m = lower.shape[0]
-    has_parent = np.diff(lower.indptr) > 0
-    parent = np.full(m, -1, dtype=np.int64)
-    parent[has_parent] = lower.indices[lower.indptr[:-1][has_parent]]
+    parent = elimination_tree(lower)
     breaks = np.flatnonzero(parent[:-1] != np.arange(1, m)) + 1
     run_starts = np.concatenate([[0], breaks])
     run_ends = np.concatenate([breaks, [m]])
