@@ -55,8 +55,10 @@ def bench(morph, k, repeats):
                                            outputs=[rhs_gather], device=cpu),
         "warp_scatter": lambda: wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, k), inputs=scatter_inputs,
                                           outputs=[points_warp], device=cpu),
-        "native_scatter": lambda: wp.launch(frame_kernels.cpu_scatter_solution_kernel, dim=1, inputs=scatter_inputs,
-                                            outputs=[points_native], device=cpu),
+        "native_scatter": lambda: wp.launch(frame_kernels.cpu_scatter_solution_kernel, dim=1,
+                                            inputs=scatter_inputs + [1, wp.uint64(0), wp.uint64(0), buffers.times,
+                                                                     rhs_warp],
+                                            outputs=[points_native, points_native], device=cpu),
     }
     seconds = interleaved_thread_medians(fns, repeats)
     expected = rhs_warp.numpy()

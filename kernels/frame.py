@@ -201,9 +201,6 @@ _SIN_COS_BLOCK = r"""
 _RHS_IN_RANGE = r"""
     const int n_faces = angle.shape[0];
     const int rows = coef.shape[1];
-    const int k = times.shape[0];
-    const int m = rhs_out.shape[0];
-    const double* __restrict__ tt = times.data;
     const double* __restrict__ ax = (const double*)axis.data;
     const double* __restrict__ an = angle.data;
     const double* __restrict__ c = (const double*)coef.data;
@@ -213,7 +210,6 @@ _RHS_IN_RANGE = r"""
     const int* __restrict__ pulled = anchor_rows.data;
     const double* __restrict__ src = (const double*)anchor_row_source.data;
     const double* __restrict__ tgt = (const double*)anchor_row_target.data;
-    double* __restrict__ g = (double*)rhs_out.data;
 
     // Rodrigues, as rotation_about_axis above: R = co I + s [a]x + (1 - co) a a^T
     // about the unit axis a = (x, y, z); entry i of R goes to R[i * stride]
@@ -232,18 +228,20 @@ _RHS_IN_RANGE = r"""
         out[2] += R[6 * stride] * v0 + R[7 * stride] * v1 + R[8 * stride] * v2;
     };
 
-    for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
     const int E = 256;
-    // Frames [f0, f1) of every face (rows of g are k frames wide). Faces in
-    // order, a block at a time, angles (face b, frame f) at b * kf + f: each
-    // row receives its shares of a frame in increasing slot order, the order
-    // in which gather_rhs_kernel sums them.
-    auto frames = [&](const int f0, const int f1) {
-    const int kf = f1 - f0;
-    const double* __restrict__ tf = tt + f0;
+    // g(t) of the k frames at tt into g ((m, k) vec3d, row-major). Faces in
+    // order, a block at a time, frames [f0, f1) at once (at most E), angles
+    // (face b, frame f) at b * kf + f: each row receives its shares of a frame
+    // in increasing slot order, the order in which gather_rhs_kernel sums them.
+    auto one_set = [&](const double* __restrict__ tt, const int k, const int m, double* __restrict__ g) {
+    for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
     double th[E], sn[E], cs[E];
     double R[9 * E];  // a block's rotations, entry i of angle e at R[i * E + e]
-    const int per_block = kf < E / 32 ? 32 : (kf < E ? E / kf : 1);  // 32 faces measured best for k = 1
+    for (int f0 = 0; f0 < k; f0 += E) {
+    const int f1 = k - f0 < E ? k : f0 + E;
+    const int kf = f1 - f0;
+    const double* __restrict__ tf = tt + f0;
+    const int per_block = kf < E / 32 ? 32 : E / kf;  // 32 faces measured best for k = 1
     for (int j0 = 0; j0 < n_faces; j0 += per_block) {
         const int faces_here = n_faces - j0 < per_block ? n_faces - j0 : per_block;
         const int nb = faces_here * kf;
@@ -272,25 +270,7 @@ _RHS_IN_RANGE = r"""
             }
         }
     }
-    };
-    bool split = false;
-#if !defined(__CUDA_ARCH__)
-    // two threads (CPU, k > 1): the second takes the last half of the frames,
-    // its own columns of every row, so no row is written by both
-    if (threads == 2 && create != 0 && k > 1) {
-        struct Job { decltype(frames)* run; int f0; int f1; };
-        Job half{&frames, k / 2, k};
-        auto run_job = [](void* p) -> void* { const Job* job = (const Job*)p; (*job->run)(job->f0, job->f1); return nullptr; };
-        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
-        typedef int32_t (*join_t)(unsigned long, void**);
-        unsigned long helper = 0;
-        const bool forked = ((create_t)create)(&helper, nullptr, run_job, &half) == 0;
-        frames(0, k / 2);
-        if (forked) ((join_t)join)(helper, nullptr); else run_job(&half);
-        split = true;
     }
-#endif
-    if (!split) frames(0, k);
     // the anchors' pull, on the few rows it is not zero (a pass over every row was 17 % of the loop)
     for (int a = 0; a < n_pulled; ++a) {
         const int i = pulled[a];
@@ -300,6 +280,27 @@ _RHS_IN_RANGE = r"""
             for (int e = 0; e < 3; ++e) out[e] = out[e] - u * src[3 * a + e] - t * tgt[3 * a + e];
         }
     }
+    };
+    bool paired = false;
+#if !defined(__CUDA_ARCH__)
+    // two threads (CPU): the second makes the second set of frames, into its
+    // own array, so nothing is shared and each sum is the one-thread sum
+    if (threads == 2 && create != 0) {
+        struct Job { decltype(one_set)* run; const double* tt; int k; int m; double* g; };
+        Job second{&one_set, times_b.data, times_b.shape[0], rhs_b.shape[0], (double*)rhs_b.data};
+        auto run_job = [](void* p) -> void* {
+            const Job* job = (const Job*)p; (*job->run)(job->tt, job->k, job->m, job->g); return nullptr;
+        };
+        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
+        typedef int32_t (*join_t)(unsigned long, void**);
+        unsigned long helper = 0;
+        const bool forked = ((create_t)create)(&helper, nullptr, run_job, &second) == 0;
+        one_set(times.data, times.shape[0], rhs_out.shape[0], (double*)rhs_out.data);
+        if (forked) ((join_t)join)(helper, nullptr); else run_job(&second);
+        paired = true;
+    }
+#endif
+    if (!paired) one_set(times.data, times.shape[0], rhs_out.shape[0], (double*)rhs_out.data);
 """
 
 
@@ -317,7 +318,9 @@ def _rhs_in_range(
     threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    times_b: wp.array(dtype=wp.float64),
     rhs_out: wp.array2d(dtype=wp.vec3d),
+    rhs_b: wp.array2d(dtype=wp.vec3d),
 ): ...
 
 
@@ -333,19 +336,22 @@ def cpu_rhs_in_range_kernel(
     anchor_rows: wp.array(dtype=wp.int32),  # (a,) the rows the anchors pull on
     anchor_row_source: wp.array(dtype=wp.vec3d),  # (a,) their H_fa p
     anchor_row_target: wp.array(dtype=wp.vec3d),  # (a,) their H_fa q
-    threads: int,  # 2 (and k > 1): the last half of the frames on a second POSIX thread
+    threads: int,  # 2: the second set of frames (times_b -> rhs_b) on a second POSIX thread; 1: none
     create: wp.uint64,  # address of pthread_create (0: one thread)
     join: wp.uint64,  # address of pthread_join
+    times_b: wp.array(dtype=wp.float64),  # (kb,) the second set's times, every one in [0, 1]
     # outputs
     rhs_out: wp.array2d(dtype=wp.vec3d),  # (m, k), contiguous
+    rhs_b: wp.array2d(dtype=wp.vec3d),  # (m, kb), contiguous, the second set's (threads 2 only)
 ):
     """face_rhs_kernel's in-range path and gather_rhs_kernel in one pass over
     the faces: each share is added to its row as it is made, so no per-face
-    shares are stored. Launched with dim 1 on the CPU; with two threads each
-    takes half the frames (as ``kernels/subtree_solve.py``, the thread
-    functions are passed in as addresses)."""
+    shares are stored. Launched with dim 1 on the CPU; with two threads a
+    second POSIX thread makes a second set of frames into its own array (as
+    ``kernels/subtree_solve.py``, the thread functions are passed in as
+    addresses); with one, the second set is not touched."""
     _rhs_in_range(times, axis, angle, coef, stretched_coef, slot_row, anchor_rows, anchor_row_source,
-                  anchor_row_target, threads, create, join, rhs_out)
+                  anchor_row_target, threads, create, join, times_b, rhs_out, rhs_b)
 
 
 _GATHER = r"""
@@ -410,15 +416,14 @@ def cpu_gather_rhs_kernel(
 
 _SCATTER = r"""
     const int n = solution_row.shape[0];
-    const int k = times.shape[0];
-    const double* __restrict__ tt = times.data;
-    const double* __restrict__ x = (const double*)solution.data;
     const int* __restrict__ row = solution_row.data;
     const double* __restrict__ p = (const double*)source.data;
     const double* __restrict__ q = (const double*)target.data;
-    double* __restrict__ out = (double*)points_out.data;
     const double o[3] = {offset[0], offset[1], offset[2]};
-    // vertex by vertex: a solved row's k frames are read side by side, once
+    // the k frames at tt from x ((m, k) vec3d) into out ((k, n) vec3d), vertex
+    // by vertex: a solved row's k frames are read side by side, once
+    auto one_set = [&](const double* __restrict__ tt, const int k, const double* __restrict__ x,
+                       double* __restrict__ out) {
     for (int i = 0; i < n; ++i) {
         if (row[i] >= 0) {
             const double* xi = x + 3LL * row[i] * k;
@@ -434,6 +439,27 @@ _SCATTER = r"""
             }
         }
     }
+    };
+    bool paired = false;
+#if !defined(__CUDA_ARCH__)
+    // two threads (CPU): the second writes the second set of frames (its own
+    // solutions, its own frames of the output: a fresh output is paged in by both)
+    if (threads == 2 && create != 0) {
+        struct Job { decltype(one_set)* run; const double* tt; int k; const double* x; double* out; };
+        Job second{&one_set, times_b.data, times_b.shape[0], (const double*)solution_b.data, (double*)points_b.data};
+        auto run_job = [](void* p) -> void* {
+            const Job* job = (const Job*)p; (*job->run)(job->tt, job->k, job->x, job->out); return nullptr;
+        };
+        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
+        typedef int32_t (*join_t)(unsigned long, void**);
+        unsigned long helper = 0;
+        const bool forked = ((create_t)create)(&helper, nullptr, run_job, &second) == 0;
+        one_set(times.data, times.shape[0], (const double*)solution.data, (double*)points_out.data);
+        if (forked) ((join_t)join)(helper, nullptr); else run_job(&second);
+        paired = true;
+    }
+#endif
+    if (!paired) one_set(times.data, times.shape[0], (const double*)solution.data, (double*)points_out.data);
 """
 
 
@@ -446,7 +472,13 @@ def _scatter(
     target: wp.array(dtype=wp.vec3d),
     scale: wp.float64,
     offset: wp.vec3d,
+    threads: int,
+    create: wp.uint64,
+    join: wp.uint64,
+    times_b: wp.array(dtype=wp.float64),
+    solution_b: wp.array2d(dtype=wp.vec3d),
     points_out: wp.array2d(dtype=wp.vec3d),
+    points_b: wp.array2d(dtype=wp.vec3d),
 ): ...
 
 
@@ -460,8 +492,16 @@ def cpu_scatter_solution_kernel(
     target: wp.array(dtype=wp.vec3d),  # (n,)
     scale: wp.float64,
     offset: wp.vec3d,
+    threads: int,  # 2: the second set (times_b, solution_b -> points_b) on a second POSIX thread; 1: none
+    create: wp.uint64,  # address of pthread_create (0: one thread)
+    join: wp.uint64,  # address of pthread_join
+    times_b: wp.array(dtype=wp.float64),  # (kb,)
+    solution_b: wp.array2d(dtype=wp.vec3d),  # (m, kb)
     # outputs
     points_out: wp.array2d(dtype=wp.vec3d),  # (k, n)
+    points_b: wp.array2d(dtype=wp.vec3d),  # (kb, n), the second set's (threads 2 only)
 ):
-    """scatter_solution_kernel as one loop (dim 1, CPU)."""
-    _scatter(times, solution, solution_row, source, target, scale, offset, points_out)
+    """scatter_solution_kernel as one loop (dim 1, CPU); with two threads a
+    second POSIX thread writes a second set of frames."""
+    _scatter(times, solution, solution_row, source, target, scale, offset, threads, create, join, times_b,
+             solution_b, points_out, points_b)

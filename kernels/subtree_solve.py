@@ -31,7 +31,7 @@ _SPLIT_SOLVE = r"""
 #if !defined(__CUDA_ARCH__)
     struct Pass {
         const int* rp; const int* ci; const double* rv; const int* cp; const int* ri; const double* cv;
-        const double* dinv; double* x; int w; const int* ranges; int first; int last;
+        const double* dinv; double* x; int w; const int* ranges; int first; int last; int m;
 
         __attribute__((always_inline)) inline void row(int i, const int W) const {
             double* out = x + (long long)i * W;
@@ -98,8 +98,19 @@ _SPLIT_SOLVE = r"""
     typedef int32_t (*join_t)(unsigned long, void**);
     const int m = diag_inv.shape[0];
     Pass one{rowptr.data, cols.data, row_vals.data, colptr.data, rows.data, col_vals.data, diag_inv.data,
-             b.data, width, ranges.data, 0, 0};
-    if (threads < 2 || create == 0) {
+             b.data, width, ranges.data, 0, 0, m};
+    if (width_b > 0) {  // two right-hand sides: each on a thread of its own, whole (the one-thread order)
+        Pass other = one;
+        other.x = b_b.data; other.w = width_b;
+        auto run_all = [](void* p) -> void* {
+            const Pass* pass = (const Pass*)p; pass->forward_rows(0, pass->m); pass->backward_columns(0, pass->m);
+            return nullptr;
+        };
+        unsigned long helper = 0;
+        const bool forked = threads >= 2 && create != 0 && ((create_t)create)(&helper, nullptr, run_all, &other) == 0;
+        run_all(&one);
+        if (forked) ((join_t)join)(helper, nullptr); else run_all(&other);
+    } else if (threads < 2 || create == 0) {
         one.forward_rows(0, m);
         one.backward_columns(0, m);
     } else {
@@ -139,6 +150,8 @@ def _split_solve(
     join: wp.uint64,
     width: int,
     b: wp.array(dtype=wp.float64),
+    width_b: int,
+    b_b: wp.array(dtype=wp.float64),
 ): ...
 
 
@@ -162,8 +175,11 @@ def split_solve_kernel(
     width: int,  # 3 k
     # in: right-hand sides, contiguous (m * width,); out: solutions
     b: wp.array(dtype=wp.float64),
+    width_b: int,  # > 0: a second right-hand side b_b of 3 kb columns, solved whole on the second thread
+    b_b: wp.array(dtype=wp.float64),  # (m * width_b,), in and out as b
 ):
     """Both passes for k frames with the simplicial factor, split over two
-    threads by subtree. Launched with dim 1 on the CPU."""
+    threads by subtree, or two right-hand sides each on a thread of its own.
+    Launched with dim 1 on the CPU."""
     _split_solve(rowptr, cols, row_vals, colptr, rows, col_vals, diag_inv, ranges, split, top, threads, create,
-                 join, width, b)
+                 join, width, b, width_b, b_b)

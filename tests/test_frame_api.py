@@ -63,6 +63,24 @@ def test_batches_of_every_size_share_one_chunk_of_buffers(sphere, inside):
     assert morph._buffers(3).rhs.ptr == chunk.rhs.ptr  # a smaller batch reuses the chunk's memory
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_batch_in_two_sets_of_frames_gives_each_frame_bitwise(sphere, threads, monkeypatch):
+    """On two CPU threads a batch in [0, 1] runs as two sets of frames, each
+    through every stage on a thread of its own: every frame is the single
+    frame's, bitwise, for any count (odd, one chunk, several)."""
+    from warpmorph.frame import stages
+
+    monkeypatch.setattr(stages, "FACE_PARALLEL_WORK", 0)  # two sets however small the mesh
+    monkeypatch.setattr(stages, "cpu_threads", lambda: threads)
+    morph = ARAPMorph(*sphere, device="cpu")
+    for count in (2, 3, 2 * morph.BATCH_CHUNK, 2 * morph.BATCH_CHUNK + 5):
+        times = np.linspace(0.0, 1.0, count)
+        assert stages.pair_pays(morph.faces.shape[0], times) == (threads == 2)
+        frames = morph.batch(times)
+        for t, frame in zip(times, frames):
+            np.testing.assert_array_equal(frame, morph(t))
+
+
 def test_batch_in_chunks_bounded_by_bytes(sphere, monkeypatch):
     morph = ARAPMorph(*sphere, device="cpu")
     times = np.linspace(-0.2, 1.2, 7)

@@ -52,22 +52,23 @@ def per_thread_rhs(morph, times):
     return rhs.numpy()
 
 
-def cpu_stage_rhs(morph, times):
-    """g(t) by the stages ARAPMorph runs on the CPU (native loops)."""
-    buffers = frame_stages.FrameBuffers(len(times), morph.faces.shape[0], morph._rows, morph._n_free,
-                                        morph.n_vertices, morph.device)
-    buffers.times_host.numpy()[:] = times
-    frame_stages.face_rhs(morph._faces, morph._plan, buffers, morph.device)
+def cpu_stage_rhs(morph, times, second_times=None):
+    """g(t) by the stages ARAPMorph runs on the CPU (native loops); with
+    ``second_times``, a second set of frames made on a second thread too."""
+    def buffers_for(ts):
+        buffers = frame_stages.FrameBuffers(len(ts), morph.faces.shape[0], morph._rows, morph._n_free,
+                                            morph.n_vertices, morph.device)
+        buffers.times_host.numpy()[:] = ts
+        return buffers
+    buffers = buffers_for(times)
+    second = None if second_times is None else buffers_for(second_times)
+    frame_stages.face_rhs(morph._faces, morph._plan, buffers, morph.device, second=second)
     frame_stages.gather(morph._plan, buffers, morph.device)
-    return buffers
+    return buffers if second is None else (buffers, second)
 
 
-@pytest.mark.parametrize("face_threads", [1, 2])
 @pytest.mark.parametrize("times", IN_RANGE + OUT_OF_RANGE)
-def test_native_rhs_matches_the_per_thread_kernels(morph, times, face_threads, monkeypatch):
-    if face_threads == 2:  # a batch's frames split over two threads whatever the size
-        monkeypatch.setattr(frame_stages, "FACE_PARALLEL_WORK", 0)
-        monkeypatch.setattr(frame_stages, "cpu_threads", lambda: 2)
+def test_native_rhs_matches_the_per_thread_kernels(morph, times):
     buffers = cpu_stage_rhs(morph, times)
     in_range = all(0.0 <= t <= 1.0 for t in times)
     # in [0, 1] the shares are summed as they are made: no share buffer at all
@@ -75,18 +76,38 @@ def test_native_rhs_matches_the_per_thread_kernels(morph, times, face_threads, m
     assert relative_error(buffers.rhs.numpy(), per_thread_rhs(morph, times)) <= 1e-14
 
 
+@pytest.mark.parametrize("times", IN_RANGE)
+def test_a_second_set_of_frames_on_a_second_thread(morph, times):
+    """face_rhs with a second set: each set's g is the one it gets alone, bitwise."""
+    second_times = [0.9, 0.05, 0.5][:max(1, len(times) - 1)]
+    first, second = cpu_stage_rhs(morph, times, second_times)
+    np.testing.assert_array_equal(first.rhs.numpy(), cpu_stage_rhs(morph, times).rhs.numpy())
+    np.testing.assert_array_equal(second.rhs.numpy(), cpu_stage_rhs(morph, second_times).rhs.numpy())
+    assert relative_error(second.rhs.numpy(), per_thread_rhs(morph, second_times)) <= 1e-14
+
+
 @pytest.mark.parametrize("times", IN_RANGE + OUT_OF_RANGE)
 def test_native_scatter_matches_the_per_thread_kernel(morph, times):
+    def per_thread(buffers, k):
+        args = [buffers.times, buffers.rhs, plan.solution_row, morph._source_dev, morph._target_dev,
+                wp.float64(morph._scale), wp.vec3d(*morph._offset)]
+        expected = wp.empty((k, n), dtype=wp.vec3d, device="cpu")
+        wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, k), inputs=args, outputs=[expected], device="cpu")
+        return expected.numpy()
+
     buffers = cpu_stage_rhs(morph, times)
     plan, k, n = morph._plan, len(times), morph.n_vertices
-    args = [buffers.times, buffers.rhs, plan.solution_row, morph._source_dev, morph._target_dev,
-            wp.float64(morph._scale), wp.vec3d(*morph._offset)]
-    expected = wp.empty((k, n), dtype=wp.vec3d, device="cpu")
-    wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, k), inputs=args, outputs=[expected], device="cpu")
     actual = wp.empty((k, n), dtype=wp.vec3d, device="cpu")
     frame_stages.scatter(plan, buffers, morph._source_dev, morph._target_dev, morph._scale, morph._offset,
                          actual, morph.device)
-    np.testing.assert_array_equal(actual.numpy(), expected.numpy())
+    np.testing.assert_array_equal(actual.numpy(), per_thread(buffers, k))
+    # a second set of frames on a second thread, into its own output
+    second = cpu_stage_rhs(morph, [0.6, 0.2])
+    actual, actual_b = wp.empty((k, n), dtype=wp.vec3d, device="cpu"), wp.empty((2, n), dtype=wp.vec3d, device="cpu")
+    frame_stages.scatter(plan, buffers, morph._source_dev, morph._target_dev, morph._scale, morph._offset,
+                         actual, morph.device, second=second, points_b=actual_b)
+    np.testing.assert_array_equal(actual.numpy(), per_thread(buffers, k))
+    np.testing.assert_array_equal(actual_b.numpy(), per_thread(second, 2))
 
 
 def rodrigues(axis, angle):
@@ -115,23 +136,28 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle(threads):
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     coef = rng.standard_normal((f, rows, 3))
     stretched = rng.standard_normal((f, rows, 3))
-    create, join = pthread_addresses() if threads == 2 else (0, 0)  # two: each thread half the frames
-    for times in ([1.0], [0.0, 0.25, 0.8, 1.0], [0.1, 0.3, 0.5]):
-        k = len(times)
-        rhs = wp.empty((f * rows, k), dtype=wp.vec3d, device="cpu")
-        no_rows = wp.zeros(0, dtype=wp.int32, device="cpu")  # no anchor pulls on any row
-        no_pull = wp.zeros(0, dtype=wp.vec3d, device="cpu")
+    create, join = pthread_addresses() if threads == 2 else (0, 0)  # two: the second set on a second thread
+    no_rows = wp.zeros(0, dtype=wp.int32, device="cpu")  # no anchor pulls on any row
+    no_pull = wp.zeros(0, dtype=wp.vec3d, device="cpu")
+    for times, times_b in (([1.0], [0.5]), ([0.0, 0.25, 0.8, 1.0], [0.1, 0.3, 0.5]), ([0.1, 0.3, 0.5], [0.9])):
+        sets = [(times, wp.empty((f * rows, len(times)), dtype=wp.vec3d, device="cpu")),
+                (times_b, wp.full((f * rows, len(times_b)), wp.vec3d(7.0, 7.0, 7.0), dtype=wp.vec3d, device="cpu"))]
         wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
                   inputs=[wp.array(np.asarray(times), dtype=wp.float64, device="cpu"),
                           wp.array(axis, dtype=wp.vec3d, device="cpu"), wp.array(angle, dtype=wp.float64, device="cpu"),
                           wp.array(coef, dtype=wp.vec3d, device="cpu"), wp.array(stretched, dtype=wp.vec3d, device="cpu"),
                           wp.array(np.arange(f * rows, dtype=np.int32), dtype=wp.int32, device="cpu"),
-                          no_rows, no_pull, no_pull, threads, wp.uint64(create), wp.uint64(join)],
-                  outputs=[rhs], device="cpu")
-        got = rhs.numpy().reshape(f, rows, k, 3)
-        for i, t in enumerate(times):
-            expected = np.einsum("fab,frb->fra", rodrigues(axis, t * angle), (1 - t) * coef + t * stretched)
-            assert relative_error(got[:, :, i], expected) <= 1e-14
+                          no_rows, no_pull, no_pull, threads, wp.uint64(create), wp.uint64(join),
+                          wp.array(np.asarray(times_b), dtype=wp.float64, device="cpu")],
+                  outputs=[sets[0][1], sets[1][1]], device="cpu")
+        if threads == 1:  # the second set is not touched
+            assert (sets[1][1].numpy() == 7.0).all()
+            sets = sets[:1]
+        for ts, rhs in sets:
+            got = rhs.numpy().reshape(f, rows, len(ts), 3)
+            for i, t in enumerate(ts):
+                expected = np.einsum("fab,frb->fra", rodrigues(axis, t * angle), (1 - t) * coef + t * stretched)
+                assert relative_error(got[:, :, i], expected) <= 1e-14
 
 
 def test_a_slot_of_a_fixed_unknown_is_skipped():
@@ -146,8 +172,9 @@ def test_a_slot_of_a_fixed_unknown_is_skipped():
     target = wp.array([[-2.0, 0.5, 4.0]], dtype=wp.vec3d, device="cpu")
     rhs = wp.empty((2, 1), dtype=wp.vec3d, device="cpu")
     wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
-              inputs=[times, axis, angle, coef, coef, rows, pulled, source, target, 1, wp.uint64(0), wp.uint64(0)],
-              outputs=[rhs], device="cpu")
+              inputs=[times, axis, angle, coef, coef, rows, pulled, source, target, 1, wp.uint64(0), wp.uint64(0),
+                      times],
+              outputs=[rhs, rhs], device="cpu")
     share = rodrigues(np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))[0] @ np.ones(3)
     pull = 0.5 * np.array([1.0, 2.0, 3.0]) + 0.5 * np.array([-2.0, 0.5, 4.0])
     np.testing.assert_allclose(rhs.numpy()[:, 0], [share, share - pull], rtol=1e-15)

@@ -192,6 +192,28 @@ def test_two_threads_give_the_one_thread_solution_bitwise(k):
     assert 0.0 < two.parallel_share <= 1.0
 
 
+@pytest.mark.parametrize("threads", [1, 2])
+def test_a_pair_of_right_hand_sides_gets_each_its_own_solve_bitwise(threads):
+    """solve_pair(a, b), each on a thread of its own: a and b as solve() gives
+    them alone (one thread, bitwise), whatever their widths."""
+    rng = np.random.default_rng(7)
+    solver = two_threads_always(SubtreeLDL(LDLFactor(BAR_H), threads=threads))
+    one = SubtreeLDL(LDLFactor(BAR_H), threads=1)
+    m = BAR_H.shape[0]
+    for k, kb in ((1, 1), (4, 3), (2, 5)):
+        a, b = rng.standard_normal((m, k, 3)), rng.standard_normal((m, kb, 3))
+        rhs, rhs_b = wp.array(a, dtype=wp.vec3d, device="cpu"), wp.array(b, dtype=wp.vec3d, device="cpu")
+        alone, alone_b = wp.array(a, dtype=wp.vec3d, device="cpu"), wp.array(b, dtype=wp.vec3d, device="cpu")
+        solver.solve_pair(rhs, rhs_b)
+        one.solve(alone)
+        one.solve(alone_b)
+        assert np.array_equal(rhs.numpy(), alone.numpy())
+        assert np.array_equal(rhs_b.numpy(), alone_b.numpy())
+        position = np.asarray(solver.position)  # row of each unknown
+        expected = spla.spsolve(BAR_H, b[position].reshape(m, 3 * kb)).reshape(m, kb, 3)
+        assert np.linalg.norm(rhs_b.numpy()[position] - expected) <= 1e-10 * np.linalg.norm(expected)
+
+
 # -- choosing the order by fill ------------------------------------------------
 
 

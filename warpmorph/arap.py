@@ -265,6 +265,8 @@ class ARAPMorph:
                                                     device=d, **refine_options)
         if d.is_cpu:  # the first batch of this thread finds its chunk's buffers made and paged in
             self._buffers(self.BATCH_CHUNK).rhs.zero_()
+            if frame_stages.cpu_threads() == 2:  # and those of the second thread's set
+                self._buffers(self.BATCH_CHUNK, second=True).rhs.zero_()
 
     @contextlib.contextmanager
     def _timed(self, stage):
@@ -335,21 +337,23 @@ class ARAPMorph:
 
     # -- per-frame work ---------------------------------------------------
 
-    def _buffers(self, k):
+    def _buffers(self, k, second=False):
         """This thread's frame buffers for k frames, made once and reused; on
         the CPU a batch of 2 to BATCH_CHUNK frames uses (the start of) the
-        buffers of a whole chunk, so they are sized once."""
+        buffers of a whole chunk, so they are sized once. ``second``: the set
+        of the second CPU thread of a batch (``_frame_pair``), memory of its own."""
         cache = getattr(self._local, "buffers", None)
         if cache is None:
             cache = self._local.buffers = {}
-        buffers = cache.get(k)
+        key = (k, second) if second else k
+        buffers = cache.get(key)
         if buffers is None:
             chunk = self.BATCH_CHUNK
             if self.device.is_cpu and 1 < k < chunk:
-                buffers = cache[k] = self._buffers(chunk).prefix(k)
+                buffers = cache[key] = self._buffers(chunk, second).prefix(k)
             else:
                 f = self.faces.shape[0]
-                buffers = cache[k] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
+                buffers = cache[key] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
         return buffers
 
     def _chunk_size(self, times):
@@ -448,9 +452,39 @@ class ARAPMorph:
         times = check_times(ts)
         out = check_out(out, (times.size, self.n_vertices, 3))
         step = self._chunk_size(times)
+        if self.device.is_cpu and self._refiner is None and frame_stages.pair_pays(self.faces.shape[0], times):
+            step *= 2  # two chunks at once, one a thread
+            for start in range(0, times.size, step):
+                self._frame_pair(times[start:start + step], out[start:start + step])
+            return out
         for start in range(0, times.size, step):
             self._frames(times[start:start + step], out[start:start + step])
         return out
+
+    def _frame_pair(self, times, out):
+        """CPU frames for ``times`` ((k,) float64 in [0, 1], 2 <= k <= two
+        chunks) into ``out`` ((k, n, 3) float64 numpy, C-contiguous) as two
+        sets of frames, the first half and the rest, each through every stage
+        on a thread of its own: nothing shared, so each frame is the one its
+        own set alone would give (the thread-split solve's only where the
+        solver has no ``solve_pair``)."""
+        half = (times.shape[0] + 1) // 2
+        first, second = self._buffers(half), self._buffers(times.shape[0] - half, second=True)
+        first.times_view[:] = times[:half]
+        second.times_view[:] = times[half:]
+        points = wp.array(out[:half], dtype=wp.vec3d, device="cpu", copy=False)
+        points_b = wp.array(out[half:], dtype=wp.vec3d, device="cpu", copy=False)
+        d = self.device
+        frame_stages.face_rhs(self._faces, self._plan, first, d, second=second)
+        solve_pair = getattr(self.solver, "solve_pair", None)
+        if solve_pair is not None:
+            solve_pair(first.rhs, second.rhs)
+        else:
+            self.solver.solve(first.rhs)
+            self.solver.solve(second.rhs)
+        frame_stages.scatter(self._plan, first, self._source_dev, self._target_dev, self._scale, self._offset,
+                             points, d, second=second, points_b=points_b)
+        self._normal.restore(out)
 
     def frame_on_device(self, t, out=None):
         """The frame at ``t`` as a Warp array on the morph's device, computed

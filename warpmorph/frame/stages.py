@@ -21,9 +21,9 @@ import warp as wp
 from ..kernels import frame as frame_kernels
 from ..solve.subtrees import cpu_threads, pthread_addresses
 
-#: The CPU face loop of a batch (k > 1 frames) splits its frames over two
-#: threads when faces times frames reach this and two may be used
-#: (``warpmorph.solve.subtrees.cpu_threads``).
+#: A CPU batch of k > 1 frames runs as two sets of frames, each on a thread
+#: of its own through every stage (``pair_pays``), when faces times frames
+#: reach this and two threads may be used (``warpmorph.solve.subtrees.cpu_threads``).
 FACE_PARALLEL_WORK = 200_000
 
 
@@ -103,18 +103,29 @@ def upload_times(buffers, device):
         wp.copy(buffers.times, buffers.times_host)
 
 
-def face_rhs(faces, plan, buffers, device):
+def pair_pays(n_faces, times):
+    """Whether the CPU frames of ``times`` ((k,) float64) run as two sets, one
+    a thread: k > 1, every time in [0, 1], two threads allowed and faces
+    times frames at least ``FACE_PARALLEL_WORK``."""
+    k = times.shape[0]
+    return k > 1 and n_faces * k >= FACE_PARALLEL_WORK and cpu_threads() == 2 and in_unit_range(times)
+
+
+def face_rhs(faces, plan, buffers, device, second=None):
     """``A_j(t) c_k`` for each face and frame (on the CPU, for times in
-    [0, 1], summed straight into ``buffers.rhs``: see ``gather``)."""
+    [0, 1], summed straight into ``buffers.rhs``: see ``gather``). ``second``:
+    a second FrameBuffers (CPU, times in [0, 1]) made on a second thread."""
     if device.is_cpu and buffers.times_in_unit_range():
-        two = buffers.k > 1 and faces.coef.shape[0] * buffers.k >= FACE_PARALLEL_WORK and cpu_threads() == 2
-        create, join = pthread_addresses() if two else (0, 0)
+        create, join = pthread_addresses() if second is not None else (0, 0)
+        other = buffers if second is None else second
         wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
                   inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef, plan.slot_row,
-                          plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target, 2 if two else 1,
-                          wp.uint64(create), wp.uint64(join)],
-                  outputs=[buffers.rhs], device=device)
+                          plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target, 1 if second is None else 2,
+                          wp.uint64(create), wp.uint64(join), other.times],
+                  outputs=[buffers.rhs, other.rhs], device=device)
         return
+    if second is not None:
+        raise ValueError("two sets of frames only on the CPU, for times in [0, 1]")
     wp.launch(frame_kernels.face_rhs_kernel, dim=(faces.coef.shape[0], buffers.k),
               inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
                       faces.stretch_basis, faces.stretch_values, faces.linear_blend],
@@ -137,12 +148,23 @@ def gather(plan, buffers, device):
               outputs=[buffers.rhs], device=device)
 
 
-def scatter(plan, buffers, source, target, scale, offset, points_out, device):
+def scatter(plan, buffers, source, target, scale, offset, points_out, device, second=None, points_b=None):
     """Solutions into vertex order and the caller's coordinates, fixed
     vertices on their linear paths; ``points_out`` (k, n) vec3d on ``device``,
-    contiguous on the CPU."""
-    kernel = frame_kernels.cpu_scatter_solution_kernel if device.is_cpu else frame_kernels.scatter_solution_kernel
-    wp.launch(kernel, dim=1 if device.is_cpu else (points_out.shape[1], buffers.k),
+    contiguous on the CPU. ``second``, ``points_b``: a second set of frames
+    and its (kb, n) output, written on a second thread (CPU only)."""
+    if device.is_cpu:
+        create, join = pthread_addresses() if second is not None else (0, 0)
+        other, other_points = (buffers, points_out) if second is None else (second, points_b)
+        wp.launch(frame_kernels.cpu_scatter_solution_kernel, dim=1,
+                  inputs=[buffers.times, buffers.rhs, plan.solution_row, source, target, wp.float64(scale),
+                          wp.vec3d(*offset), 1 if second is None else 2, wp.uint64(create), wp.uint64(join),
+                          other.times, other.rhs],
+                  outputs=[points_out, other_points], device=device)
+        return
+    if second is not None:
+        raise ValueError("two sets of frames only on the CPU")
+    wp.launch(frame_kernels.scatter_solution_kernel, dim=(points_out.shape[1], buffers.k),
               inputs=[buffers.times, buffers.rhs, plan.solution_row, source, target,
                       wp.float64(scale), wp.vec3d(*offset)],
               outputs=[points_out], device=device)

@@ -116,11 +116,28 @@ class SubtreeLDL(Solver):
 
     def solve(self, rhs):
         m, k = rhs.shape
-        flat = wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * m * k,), device=self.device)
+        flat = _flat(rhs)
         threads = self.threads if self.factor_nnz * k >= self.parallel_work else 1
         wp.launch(ks.split_solve_kernel, dim=1,
-                  inputs=self._inputs + [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, flat],
+                  inputs=self._inputs + [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, flat, 0, flat],
                   device=self.device)
+
+    def solve_pair(self, rhs, rhs_b):
+        """``solve(rhs)`` and ``solve(rhs_b)`` ((m, k) and (m, kb) vec3d), each
+        whole on a thread of its own where ``threads`` is 2 and the work
+        reaches ``parallel_work``: no split, no join inside a pass, and each
+        solution bitwise the one-thread solve's."""
+        k, kb = rhs.shape[1], rhs_b.shape[1]
+        threads = self.threads if self.factor_nnz * (k + kb) >= self.parallel_work else 1
+        wp.launch(ks.split_solve_kernel, dim=1,
+                  inputs=self._inputs + [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, _flat(rhs),
+                                         3 * kb, _flat(rhs_b)],
+                  device=self.device)
+
+
+def _flat(rhs):
+    """(m, k) vec3d on the CPU as its (3 m k,) float64, the same memory."""
+    return wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * rhs.shape[0] * rhs.shape[1],), device="cpu")
 
 
 def split_subtrees(sn, parts=2):
