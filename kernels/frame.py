@@ -199,18 +199,6 @@ _SIN_COS_BLOCK = r"""
 """
 
 _RHS_IN_RANGE = r"""
-    const int n_faces = angle.shape[0];
-    const int rows = coef.shape[1];
-    const double* __restrict__ ax = (const double*)axis.data;
-    const double* __restrict__ an = angle.data;
-    const double* __restrict__ c = (const double*)coef.data;
-    const double* __restrict__ sc = (const double*)stretched_coef.data;
-    const int* __restrict__ dest = slot_row.data;
-    const int n_pulled = anchor_rows.shape[0];
-    const int* __restrict__ pulled = anchor_rows.data;
-    const double* __restrict__ src = (const double*)anchor_row_source.data;
-    const double* __restrict__ tgt = (const double*)anchor_row_target.data;
-
     // Rodrigues, as rotation_about_axis above: R = co I + s [a]x + (1 - co) a a^T
     // about the unit axis a = (x, y, z); entry i of R goes to R[i * stride]
     auto rotation = [](double s, double co, double x, double y, double z, double* R, int stride) {
@@ -234,6 +222,18 @@ _RHS_IN_RANGE = r"""
     // (face b, frame f) at b * kf + f: each row receives its shares of a frame
     // in increasing slot order, the order in which gather_rhs_kernel sums them.
     auto one_set = [&](const double* __restrict__ tt, const int k, const int m, double* __restrict__ g) {
+    // locals, not captures: the compiler then knows no store to g changes them
+    const int n_faces = angle.shape[0];
+    const int rows = coef.shape[1];
+    const double* __restrict__ ax = (const double*)axis.data;
+    const double* __restrict__ an = angle.data;
+    const double* __restrict__ c = (const double*)coef.data;
+    const double* __restrict__ sc = (const double*)stretched_coef.data;
+    const int* __restrict__ dest = slot_row.data;
+    const int n_pulled = anchor_rows.shape[0];
+    const int* __restrict__ pulled = anchor_rows.data;
+    const double* __restrict__ src = (const double*)anchor_row_source.data;
+    const double* __restrict__ tgt = (const double*)anchor_row_target.data;
     for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
     double th[E], sn[E], cs[E];
     double R[9 * E];  // a block's rotations, entry i of angle e at R[i * E + e]
@@ -415,21 +415,23 @@ def cpu_gather_rhs_kernel(
 
 
 _SCATTER = r"""
+    // the k frames at tt from x ((m, k) vec3d) into out ((k, n) vec3d), vertex
+    // by vertex: a solved row's k frames are read side by side, once
+    auto one_set = [&](const double* __restrict__ tt, const int k, const double* __restrict__ x,
+                       double* __restrict__ out) {
+    // locals, not captures: the compiler then knows no store to out changes them
     const int n = solution_row.shape[0];
     const int* __restrict__ row = solution_row.data;
     const double* __restrict__ p = (const double*)source.data;
     const double* __restrict__ q = (const double*)target.data;
     const double o[3] = {offset[0], offset[1], offset[2]};
-    // the k frames at tt from x ((m, k) vec3d) into out ((k, n) vec3d), vertex
-    // by vertex: a solved row's k frames are read side by side, once
-    auto one_set = [&](const double* __restrict__ tt, const int k, const double* __restrict__ x,
-                       double* __restrict__ out) {
+    const double scale_ = scale;
     for (int i = 0; i < n; ++i) {
         if (row[i] >= 0) {
             const double* xi = x + 3LL * row[i] * k;
             for (int f = 0; f < k; ++f) {
                 double* point = out + 3LL * n * f + 3LL * i;
-                for (int e = 0; e < 3; ++e) point[e] = scale * xi[3 * f + e] + o[e];
+                for (int e = 0; e < 3; ++e) point[e] = scale_ * xi[3 * f + e] + o[e];
             }
         } else {
             for (int f = 0; f < k; ++f) {

@@ -409,13 +409,13 @@ class ARAPMorph:
     def _frames(self, times, out):
         """Frames for ``times`` ((k,) float64, k at most a chunk) into ``out``
         ((k, n, 3) float64 numpy, C-contiguous)."""
-        points = wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
         if self.device.is_cuda:
+            points = wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
             with _device_lock(self.device):
                 wp.copy(points, self._compute(times).points)
                 wp.synchronize_device(self.device)
         else:
-            self._compute(times, points)
+            self._compute(times, self._buffers(times.shape[0]).points_of(out))
         self._normal.restore(out)
 
     def __call__(self, t, out=None):
@@ -472,8 +472,7 @@ class ARAPMorph:
         first, second = self._buffers(half), self._buffers(times.shape[0] - half, second=True)
         first.times_view[:] = times[:half]
         second.times_view[:] = times[half:]
-        points = wp.array(out[:half], dtype=wp.vec3d, device="cpu", copy=False)
-        points_b = wp.array(out[half:], dtype=wp.vec3d, device="cpu", copy=False)
+        points, points_b = first.points_of(out[:half]), second.points_of(out[half:])
         d = self.device
         frame_stages.face_rhs(self._faces, self._plan, first, d, second=second)
         solve_pair = getattr(self.solver, "solve_pair", None)

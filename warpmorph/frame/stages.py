@@ -41,6 +41,8 @@ class FrameBuffers:
     points : (k, n) vec3d on the device, the frames (CUDA only; on the CPU
         the scatter writes into the caller's array)
     graph : the captured CUDA graph of all stages, or None
+    launches : dict, the CPU stages' launches recorded for this set (a replay
+        packs no arguments: 20-30 us a launch less)
     """
 
     def __init__(self, k, n_faces, rows, n_free, n_vertices, device):
@@ -54,7 +56,9 @@ class FrameBuffers:
         self.rhs = wp.empty((n_free, k), dtype=wp.vec3d, device=device)
         self.points = wp.empty((k, n_vertices), dtype=wp.vec3d, device=device) if on_gpu else None
         self.graph = None
+        self.launches = {}
         self._parent = None
+        self._points = (None, None)
 
     def shares(self):
         """``contrib``, made on first use (a prefix's: in its parent's memory)."""
@@ -81,8 +85,21 @@ class FrameBuffers:
         view.contrib = None
         view.rhs = wp.array(ptr=self.rhs.ptr, dtype=wp.vec3d, shape=(self.rhs.shape[0], k), device="cpu")
         view.points = view.graph = None
+        view.launches = {}
         view._parent = self
+        view._points = (None, None)
         return view
+
+    def points_of(self, out):
+        """``out`` ((k, n, 3) float64 numpy, C-contiguous) as a (k, n) vec3d
+        Warp array on the CPU, the same memory; the last one is kept, so a
+        caller writing frames into one array again gets the same view (and
+        the scatter's recorded launch needs no new arguments). The view does
+        not own or hold ``out``."""
+        key = (out.__array_interface__["data"][0], out.shape[:2])
+        if self._points[0] != key:
+            self._points = (key, wp.array(ptr=key[0], dtype=wp.vec3d, shape=key[1], device="cpu"))
+        return self._points[1]
 
     def times_in_unit_range(self):
         """Whether every time is in [0, 1] (read from the host array)."""
@@ -95,6 +112,11 @@ def in_unit_range(times):
     if times.shape[0] == 1:  # a frame: no array operations on the way
         return 0.0 <= float(times[0]) <= 1.0
     return bool(np.all((times >= 0.0) & (times <= 1.0)))
+
+
+def _same(recorded, now):
+    """Whether the objects a launch was recorded with are those of this call."""
+    return all(a is b for a, b in zip(recorded, now))
 
 
 def upload_times(buffers, device):
@@ -116,13 +138,17 @@ def face_rhs(faces, plan, buffers, device, second=None):
     [0, 1], summed straight into ``buffers.rhs``: see ``gather``). ``second``:
     a second FrameBuffers (CPU, times in [0, 1]) made on a second thread."""
     if device.is_cpu and buffers.times_in_unit_range():
-        create, join = pthread_addresses() if second is not None else (0, 0)
-        other = buffers if second is None else second
-        wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
-                  inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef, plan.slot_row,
-                          plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target, 1 if second is None else 2,
-                          wp.uint64(create), wp.uint64(join), other.times],
-                  outputs=[buffers.rhs, other.rhs], device=device)
+        recorded = buffers.launches.get("face_rhs")
+        if recorded is None or not _same(recorded[2], (second, faces, plan)):  # a set's arrays are made once
+            create, join = pthread_addresses() if second is not None else (0, 0)
+            other = buffers if second is None else second
+            launch = wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
+                               inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
+                                       plan.slot_row, plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target,
+                                       1 if second is None else 2, wp.uint64(create), wp.uint64(join), other.times],
+                               outputs=[buffers.rhs, other.rhs], device=device, record_cmd=True)
+            recorded = buffers.launches["face_rhs"] = (None, launch, (second, faces, plan))
+        recorded[1].launch()
         return
     if second is not None:
         raise ValueError("two sets of frames only on the CPU, for times in [0, 1]")
@@ -154,13 +180,26 @@ def scatter(plan, buffers, source, target, scale, offset, points_out, device, se
     contiguous on the CPU. ``second``, ``points_b``: a second set of frames
     and its (kb, n) output, written on a second thread (CPU only)."""
     if device.is_cpu:
-        create, join = pthread_addresses() if second is not None else (0, 0)
-        other, other_points = (buffers, points_out) if second is None else (second, points_b)
-        wp.launch(frame_kernels.cpu_scatter_solution_kernel, dim=1,
-                  inputs=[buffers.times, buffers.rhs, plan.solution_row, source, target, wp.float64(scale),
-                          wp.vec3d(*offset), 1 if second is None else 2, wp.uint64(create), wp.uint64(join),
-                          other.times, other.rhs],
-                  outputs=[points_out, other_points], device=device)
+        other_points = points_out if second is None else points_b
+        recorded = buffers.launches.get("scatter")
+        if recorded is None or not _same(recorded[2], (second, plan, source, target, scale, offset)):
+            create, join = pthread_addresses() if second is not None else (0, 0)
+            other = buffers if second is None else second
+            launch = wp.launch(frame_kernels.cpu_scatter_solution_kernel, dim=1,
+                               inputs=[buffers.times, buffers.rhs, plan.solution_row, source, target, wp.float64(scale),
+                                       wp.vec3d(*offset), 1 if second is None else 2, wp.uint64(create),
+                                       wp.uint64(join), other.times, other.rhs],
+                               outputs=[points_out, other_points], device=device, record_cmd=True)
+            recorded = buffers.launches["scatter"] = [None, launch, (second, plan, source, target, scale, offset),
+                                                      points_out, other_points]
+        launch = recorded[1]
+        if recorded[3] is not points_out:  # the output of this call (index 12 of the kernel's arguments)
+            launch.set_param_at_index(12, points_out)
+            recorded[3] = points_out
+        if recorded[4] is not other_points:
+            launch.set_param_at_index(13, other_points)
+            recorded[4] = other_points
+        launch.launch()
         return
     if second is not None:
         raise ValueError("two sets of frames only on the CPU")

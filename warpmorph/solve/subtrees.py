@@ -97,6 +97,7 @@ class SubtreeLDL(Solver):
         self.threads = min(threads, _cpus())
         self.parallel_work = PARALLEL_WORK
         self._create, self._join = pthread_addresses()
+        self._launches = {}
         if self._create == 0:
             self.threads = 1
         supernodes = find_supernodes(lower, relax=None)
@@ -115,12 +116,10 @@ class SubtreeLDL(Solver):
         ]
 
     def solve(self, rhs):
-        m, k = rhs.shape
-        flat = _flat(rhs)
+        k = rhs.shape[1]
         threads = self.threads if self.factor_nnz * k >= self.parallel_work else 1
-        wp.launch(ks.split_solve_kernel, dim=1,
-                  inputs=self._inputs + [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, flat, 0, flat],
-                  device=self.device)
+        self._launch((rhs.ptr, rhs.shape, threads), lambda: [threads, wp.uint64(self._create), wp.uint64(self._join),
+                                                              3 * k, _flat(rhs), 0, _flat(rhs)])
 
     def solve_pair(self, rhs, rhs_b):
         """``solve(rhs)`` and ``solve(rhs_b)`` ((m, k) and (m, kb) vec3d), each
@@ -129,10 +128,24 @@ class SubtreeLDL(Solver):
         solution bitwise the one-thread solve's."""
         k, kb = rhs.shape[1], rhs_b.shape[1]
         threads = self.threads if self.factor_nnz * (k + kb) >= self.parallel_work else 1
-        wp.launch(ks.split_solve_kernel, dim=1,
-                  inputs=self._inputs + [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, _flat(rhs),
-                                         3 * kb, _flat(rhs_b)],
-                  device=self.device)
+        self._launch((rhs.ptr, rhs.shape, rhs_b.ptr, rhs_b.shape, threads),
+                     lambda: [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, _flat(rhs), 3 * kb,
+                              _flat(rhs_b)])
+
+    def _launch(self, key, arguments):
+        """The kernel on the arrays and threads of ``key``; its launch is
+        recorded once per key (a replay packs no arguments: the frame buffers
+        are solved again and again). The key holds the arrays' addresses and
+        shapes, all the launch depends on: a later array at the same address
+        and shape is the same launch."""
+        launch = self._launches.get(key)
+        if launch is None:
+            if len(self._launches) >= 32:  # callers with ever new arrays: start over
+                self._launches.clear()
+            launch = self._launches[key] = wp.launch(ks.split_solve_kernel, dim=1,
+                                                     inputs=self._inputs + arguments(), device=self.device,
+                                                     record_cmd=True)
+        launch.launch()
 
 
 def _flat(rhs):
