@@ -221,20 +221,20 @@ _RHS_IN_RANGE = r"""
     // order, a block at a time, frames [f0, f1) at once (at most E), angles
     // (face b, frame f) at b * kf + f: each row receives its shares of a frame
     // in increasing slot order, the order in which gather_rhs_kernel sums them.
-    auto one_set = [&](const double* __restrict__ tt, const int k, const int m, double* __restrict__ g) {
+    // Faces [j_begin, j_end) only; with defer (one frame), the share of slot q
+    // goes to deferred + 3 defer[q - rows j_begin] where that is >= 0 (zeroed
+    // there first), to its row of g otherwise.
+    auto faces_of = [&](const double* __restrict__ tt, const int k, double* __restrict__ g, const int j_begin,
+                        const int j_end, const int* __restrict__ defer, double* __restrict__ deferred) {
     // locals, not captures: the compiler then knows no store to g changes them
-    const int n_faces = angle.shape[0];
+    const int n_faces = j_end;
     const int rows = coef.shape[1];
     const double* __restrict__ ax = (const double*)axis.data;
     const double* __restrict__ an = angle.data;
     const double* __restrict__ c = (const double*)coef.data;
     const double* __restrict__ sc = (const double*)stretched_coef.data;
     const int* __restrict__ dest = slot_row.data;
-    const int n_pulled = anchor_rows.shape[0];
-    const int* __restrict__ pulled = anchor_rows.data;
-    const double* __restrict__ src = (const double*)anchor_row_source.data;
-    const double* __restrict__ tgt = (const double*)anchor_row_target.data;
-    for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
+    const int q_begin = j_begin * rows;
     double th[E], sn[E], cs[E];
     double R[9 * E];  // a block's rotations, entry i of angle e at R[i * E + e]
     for (int f0 = 0; f0 < k; f0 += E) {
@@ -242,7 +242,7 @@ _RHS_IN_RANGE = r"""
     const int kf = f1 - f0;
     const double* __restrict__ tf = tt + f0;
     const int per_block = kf < E / 32 ? 32 : E / kf;  // 32 faces measured best for k = 1
-    for (int j0 = 0; j0 < n_faces; j0 += per_block) {
+    for (int j0 = j_begin; j0 < n_faces; j0 += per_block) {
         const int faces_here = n_faces - j0 < per_block ? n_faces - j0 : per_block;
         const int nb = faces_here * kf;
         for (int b = 0; b < faces_here; ++b)
@@ -256,7 +256,13 @@ _RHS_IN_RANGE = r"""
                 rotation(sn[b], cs[b], x, y, z, R1, 1);
                 for (int r = 0; r < rows; ++r) {
                     const int q = j * rows + r;
-                    if (dest[q] >= 0) add_share(g + 3LL * dest[q], R1, 1, tt[0], c + 3 * q, sc + 3 * q);
+                    if (dest[q] < 0) continue;
+                    double* out = g + 3LL * dest[q];
+                    if (defer != nullptr && defer[q - q_begin] >= 0) {
+                        out = deferred + 3LL * defer[q - q_begin];
+                        out[0] = 0.0; out[1] = 0.0; out[2] = 0.0;
+                    }
+                    add_share(out, R1, 1, tt[0], c + 3 * q, sc + 3 * q);
                 }
                 continue;
             }
@@ -271,7 +277,13 @@ _RHS_IN_RANGE = r"""
         }
     }
     }
+    };
     // the anchors' pull, on the few rows it is not zero (a pass over every row was 17 % of the loop)
+    auto pull = [&](const double* __restrict__ tt, const int k, double* __restrict__ g) {
+    const int n_pulled = anchor_rows.shape[0];
+    const int* __restrict__ pulled = anchor_rows.data;
+    const double* __restrict__ src = (const double*)anchor_row_source.data;
+    const double* __restrict__ tgt = (const double*)anchor_row_target.data;
     for (int a = 0; a < n_pulled; ++a) {
         const int i = pulled[a];
         for (int f = 0; f < k; ++f) {
@@ -281,11 +293,41 @@ _RHS_IN_RANGE = r"""
         }
     }
     };
+    auto one_set = [&](const double* __restrict__ tt, const int k, const int m, double* __restrict__ g) {
+        for (long long e = 0; e < 3LL * m * k; ++e) g[e] = 0.0;
+        faces_of(tt, k, g, 0, angle.shape[0], nullptr, nullptr);
+        pull(tt, k, g);
+    };
     bool paired = false;
 #if !defined(__CUDA_ARCH__)
     // two threads (CPU): the second makes the second set of frames, into its
     // own array, so nothing is shared and each sum is the one-thread sum
-    if (threads == 2 && create != 0) {
+    if (threads == 2 && create != 0 && split_face > 0 && times.shape[0] == 1) {
+        // one frame: the faces from split_face on go to a second thread; a share
+        // whose row also gets the first thread's waits in deferred until the join
+        struct Half { decltype(faces_of)* run; const double* tt; double* g; int j0; int j1; const int* defer;
+                      double* deferred; };
+        double* g = (double*)rhs_out.data;
+        const long long m = rhs_out.shape[0];
+        for (long long e = 0; e < 3 * m; ++e) g[e] = 0.0;
+        Half second{&faces_of, times.data, g, split_face, angle.shape[0], defer_slot.data, (double*)deferred.data};
+        auto run_half = [](void* p) -> void* {
+            const Half* h = (const Half*)p; (*h->run)(h->tt, 1, h->g, h->j0, h->j1, h->defer, h->deferred);
+            return nullptr;
+        };
+        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
+        typedef int32_t (*join_t)(unsigned long, void**);
+        unsigned long helper = 0;
+        const bool forked = ((create_t)create)(&helper, nullptr, run_half, &second) == 0;
+        faces_of(times.data, 1, g, 0, split_face, nullptr, nullptr);
+        if (forked) ((join_t)join)(helper, nullptr); else run_half(&second);
+        const int* __restrict__ row = defer_row.data;
+        const double* __restrict__ late = (const double*)deferred.data;
+        for (int d = 0; d < defer_row.shape[0]; ++d)  // in slot order, after the first thread's: one thread's sums
+            for (int e = 0; e < 3; ++e) g[3LL * row[d] + e] += late[3 * d + e];
+        pull(times.data, 1, g);
+        paired = true;
+    } else if (threads == 2 && create != 0) {
         struct Job { decltype(one_set)* run; const double* tt; int k; int m; double* g; };
         Job second{&one_set, times_b.data, times_b.shape[0], rhs_b.shape[0], (double*)rhs_b.data};
         auto run_job = [](void* p) -> void* {
@@ -319,8 +361,12 @@ def _rhs_in_range(
     create: wp.uint64,
     join: wp.uint64,
     times_b: wp.array(dtype=wp.float64),
+    split_face: int,
+    defer_slot: wp.array(dtype=wp.int32),
+    defer_row: wp.array(dtype=wp.int32),
     rhs_out: wp.array2d(dtype=wp.vec3d),
     rhs_b: wp.array2d(dtype=wp.vec3d),
+    deferred: wp.array(dtype=wp.vec3d),
 ): ...
 
 
@@ -340,18 +386,25 @@ def cpu_rhs_in_range_kernel(
     create: wp.uint64,  # address of pthread_create (0: one thread)
     join: wp.uint64,  # address of pthread_join
     times_b: wp.array(dtype=wp.float64),  # (kb,) the second set's times, every one in [0, 1]
+    split_face: int,  # > 0, threads 2 and one frame: faces [split_face, f) on the second thread, no second set
+    defer_slot: wp.array(dtype=wp.int32),  # (f * rows - split_face * rows,) GatherPlan.defer_slot
+    defer_row: wp.array(dtype=wp.int32),  # (d,) GatherPlan.defer_row
     # outputs
     rhs_out: wp.array2d(dtype=wp.vec3d),  # (m, k), contiguous
     rhs_b: wp.array2d(dtype=wp.vec3d),  # (m, kb), contiguous, the second set's (threads 2 only)
+    deferred: wp.array(dtype=wp.vec3d),  # (d,) scratch of the split frame
 ):
     """face_rhs_kernel's in-range path and gather_rhs_kernel in one pass over
     the faces: each share is added to its row as it is made, so no per-face
     shares are stored. Launched with dim 1 on the CPU; with two threads a
     second POSIX thread makes a second set of frames into its own array (as
     ``kernels/subtree_solve.py``, the thread functions are passed in as
-    addresses); with one, the second set is not touched."""
+    addresses), or one frame's faces are split at ``split_face``, each row
+    still summed in the one-thread order; with one thread, the second set is
+    not touched."""
     _rhs_in_range(times, axis, angle, coef, stretched_coef, slot_row, anchor_rows, anchor_row_source,
-                  anchor_row_target, threads, create, join, times_b, rhs_out, rhs_b)
+                  anchor_row_target, threads, create, join, times_b, split_face, defer_slot, defer_row, rhs_out, rhs_b,
+                  deferred)
 
 
 _GATHER = r"""

@@ -11,6 +11,7 @@ from warpmorph.kernels import frame as frame_kernels
 import warpmorph as wm
 from warpmorph import shapes
 from warpmorph.frame import stages as frame_stages
+from warpmorph.frame.gather import face_split
 from warpmorph.reference import ReferenceARAP
 from warpmorph.solve.subtrees import pthread_addresses
 
@@ -86,6 +87,37 @@ def test_a_second_set_of_frames_on_a_second_thread(morph, times):
     assert relative_error(second.rhs.numpy(), per_thread_rhs(morph, second_times)) <= 1e-14
 
 
+@pytest.mark.parametrize("t", [0.37, 1.0])
+def test_one_frame_split_over_two_threads_sums_each_row_in_the_one_thread_order(morph, t, monkeypatch):
+    """The faces of one frame on two threads, the second's shares of rows the
+    first also adds to deferred to after the join: g bitwise the one-thread g."""
+    monkeypatch.setattr(frame_stages, "cpu_threads", lambda: 1)
+    alone = cpu_stage_rhs(morph, [t]).rhs.numpy()
+    monkeypatch.setattr(frame_stages, "FACE_SPLIT_FACES", 0)
+    monkeypatch.setattr(frame_stages, "cpu_threads", lambda: 2)
+    plan = morph._plan
+    assert 0 < plan.split_face < morph.faces.shape[0] and plan.defer_row.shape[0] > 0
+    buffers = cpu_stage_rhs(morph, [t])
+    assert buffers.deferred is not None  # it was split
+    np.testing.assert_array_equal(buffers.rhs.numpy(), alone)
+    assert relative_error(buffers.rhs.numpy(), per_thread_rhs(morph, [t])) <= 1e-14
+
+
+def test_the_split_defers_exactly_the_shares_of_rows_both_halves_add_to():
+    """face_split against a direct count: the second half's share is deferred
+    if and only if some share of the first half has its row."""
+    rng = np.random.default_rng(2)
+    slot_row = rng.integers(-1, 40, size=3 * 51)
+    split, defer_slot, defer_row = face_split(slot_row, 3)
+    assert split == 25
+    first = set(slot_row[:3 * split][slot_row[:3 * split] >= 0].tolist())
+    later = slot_row[3 * split:]
+    expected = [q for q, row in enumerate(later) if row >= 0 and row in first]
+    assert np.flatnonzero(defer_slot >= 0).tolist() == expected
+    assert defer_slot[expected].tolist() == list(range(len(expected)))
+    assert defer_row.tolist() == later[expected].tolist()
+
+
 @pytest.mark.parametrize("times", IN_RANGE + OUT_OF_RANGE)
 def test_native_scatter_matches_the_per_thread_kernel(morph, times):
     def per_thread(buffers, k):
@@ -148,8 +180,8 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle(threads):
                           wp.array(coef, dtype=wp.vec3d, device="cpu"), wp.array(stretched, dtype=wp.vec3d, device="cpu"),
                           wp.array(np.arange(f * rows, dtype=np.int32), dtype=wp.int32, device="cpu"),
                           no_rows, no_pull, no_pull, threads, wp.uint64(create), wp.uint64(join),
-                          wp.array(np.asarray(times_b), dtype=wp.float64, device="cpu")],
-                  outputs=[sets[0][1], sets[1][1]], device="cpu")
+                          wp.array(np.asarray(times_b), dtype=wp.float64, device="cpu"), 0, no_rows, no_rows],
+                  outputs=[sets[0][1], sets[1][1], no_pull], device="cpu")
         if threads == 1:  # the second set is not touched
             assert (sets[1][1].numpy() == 7.0).all()
             sets = sets[:1]
@@ -173,8 +205,8 @@ def test_a_slot_of_a_fixed_unknown_is_skipped():
     rhs = wp.empty((2, 1), dtype=wp.vec3d, device="cpu")
     wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
               inputs=[times, axis, angle, coef, coef, rows, pulled, source, target, 1, wp.uint64(0), wp.uint64(0),
-                      times],
-              outputs=[rhs, rhs], device="cpu")
+                      times, 0, rows, rows],
+              outputs=[rhs, rhs, source], device="cpu")
     share = rodrigues(np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))[0] @ np.ones(3)
     pull = 0.5 * np.array([1.0, 2.0, 3.0]) + 0.5 * np.array([-2.0, 0.5, 4.0])
     np.testing.assert_allclose(rhs.numpy()[:, 0], [share, share - pull], rtol=1e-15)

@@ -26,6 +26,13 @@ class GatherPlan:
     anchor_row_source, anchor_row_target : (a,) vec3d, their ``H_fa p``, ``H_fa q``
     solution_row : (n,) int32, the solver row of each vertex, -1 for a vertex
         on its linear path
+    split_face : int, the CPU face loop of one frame on two threads: faces
+        ``[0, split_face)`` on one, the rest on the other (0: one thread)
+    defer_slot : (f * rows - split_face * rows,) int32, for each share of the
+        second thread's faces its place in the deferred list, -1 where its row
+        gets no share of the first thread's faces (the second adds it straight)
+    defer_row : (d,) int32, the row of each deferred share, in slot order:
+        added after the join, after the first thread's, as one thread sums them
     """
 
     slot_offsets: wp.array
@@ -37,6 +44,38 @@ class GatherPlan:
     anchor_rows: wp.array
     anchor_row_source: wp.array
     anchor_row_target: wp.array
+    split_face: int = 0
+    defer_slot: wp.array = None
+    defer_row: wp.array = None
+
+
+def face_split(slot_row, rows):
+    """Faces of one frame for two threads, each share summed in the order of
+    one thread: faces ``[0, split)`` on the first; of the second's shares, those
+    whose row the first also adds to are deferred (kept aside, added after the
+    join in slot order), the others added straight (no row is written by both).
+
+    Parameters
+    ----------
+    slot_row : (f * rows,) int, the solver row of each share, -1 for none
+    rows : int, shares a face
+
+    Returns
+    -------
+    split : int, the first face of the second thread (half the faces)
+    defer_slot : (f * rows - split * rows,) int32, the deferred index of each
+        of the second thread's shares, -1 if added straight
+    defer_row : (d,) int32, the row of each deferred share
+    """
+    slot_row = np.asarray(slot_row)
+    split = slot_row.size // rows // 2
+    first, second = slot_row[:split * rows], slot_row[split * rows:]
+    touched = np.zeros(max(int(slot_row.max(initial=-1)) + 1, 1), dtype=bool)
+    touched[first[first >= 0]] = True
+    deferred = (second >= 0) & touched[np.maximum(second, 0)]
+    defer_slot = np.full(second.size, -1, dtype=np.int32)
+    defer_slot[deferred] = np.arange(int(deferred.sum()), dtype=np.int32)
+    return split, defer_slot, second[deferred].astype(np.int32)
 
 
 def build_gather_plan(system, unknowns, position, n_vertices, device):
@@ -66,6 +105,7 @@ def build_gather_plan(system, unknowns, position, n_vertices, device):
     pull_source = system.anchor_rhs_source[in_row_order]
     pull_target = system.anchor_rhs_target[in_row_order]
     pulled = np.flatnonzero((pull_source != 0.0).any(axis=1) | (pull_target != 0.0).any(axis=1))
+    split, defer_slot, defer_row = face_split(row_of_slot, unknowns.shape[1])
     return GatherPlan(
         slot_offsets=wp.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), dtype=wp.int32, device=device),
         slots=wp.array(keep[by_row].astype(np.int32), dtype=wp.int32, device=device),
@@ -76,4 +116,7 @@ def build_gather_plan(system, unknowns, position, n_vertices, device):
         anchor_rows=wp.array(pulled.astype(np.int32), dtype=wp.int32, device=device),
         anchor_row_source=wp.array(np.ascontiguousarray(pull_source[pulled]), dtype=wp.vec3d, device=device),
         anchor_row_target=wp.array(np.ascontiguousarray(pull_target[pulled]), dtype=wp.vec3d, device=device),
+        split_face=split,
+        defer_slot=wp.array(defer_slot, dtype=wp.int32, device=device),
+        defer_row=wp.array(defer_row, dtype=wp.int32, device=device),
     )

@@ -20,11 +20,16 @@ import warp as wp
 
 from ..kernels import frame as frame_kernels
 from ..solve.subtrees import cpu_threads, pthread_addresses
+from ..solve.timed_choice import TimedChoice
 
 #: A CPU batch of k > 1 frames runs as two sets of frames, each on a thread
 #: of its own through every stage (``pair_pays``), when faces times frames
 #: reach this and two threads may be used (``warpmorph.solve.subtrees.cpu_threads``).
 FACE_PARALLEL_WORK = 200_000
+#: One CPU frame's face loop splits its faces over two threads (each row still
+#: summed in the one-thread order: ``warpmorph.frame.gather.face_split``) from
+#: this many faces on, when two threads may be used.
+FACE_SPLIT_FACES = 8_000
 
 
 class FrameBuffers:
@@ -43,6 +48,9 @@ class FrameBuffers:
     graph : the captured CUDA graph of all stages, or None
     launches : dict, the CPU stages' launches recorded for this set (a replay
         packs no arguments: 20-30 us a launch less)
+    deferred : (d,) vec3d, scratch of a one-frame face loop split over two
+        CPU threads (``GatherPlan.defer_row``), made on first use, or None
+    split_choice : TimedChoice, one or two threads for that face loop
     """
 
     def __init__(self, k, n_faces, rows, n_free, n_vertices, device):
@@ -57,6 +65,8 @@ class FrameBuffers:
         self.points = wp.empty((k, n_vertices), dtype=wp.vec3d, device=device) if on_gpu else None
         self.graph = None
         self.launches = {}
+        self.deferred = None
+        self.split_choice = TimedChoice()
         self._parent = None
         self._points = (None, None)
 
@@ -86,6 +96,8 @@ class FrameBuffers:
         view.rhs = wp.array(ptr=self.rhs.ptr, dtype=wp.vec3d, shape=(self.rhs.shape[0], k), device="cpu")
         view.points = view.graph = None
         view.launches = {}
+        view.deferred = None
+        view.split_choice = TimedChoice()
         view._parent = self
         view._points = (None, None)
         return view
@@ -138,17 +150,11 @@ def face_rhs(faces, plan, buffers, device, second=None):
     [0, 1], summed straight into ``buffers.rhs``: see ``gather``). ``second``:
     a second FrameBuffers (CPU, times in [0, 1]) made on a second thread."""
     if device.is_cpu and buffers.times_in_unit_range():
-        recorded = buffers.launches.get("face_rhs")
-        if recorded is None or not _same(recorded[2], (second, faces, plan)):  # a set's arrays are made once
-            create, join = pthread_addresses() if second is not None else (0, 0)
-            other = buffers if second is None else second
-            launch = wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
-                               inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
-                                       plan.slot_row, plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target,
-                                       1 if second is None else 2, wp.uint64(create), wp.uint64(join), other.times],
-                               outputs=[buffers.rhs, other.rhs], device=device, record_cmd=True)
-            recorded = buffers.launches["face_rhs"] = (None, launch, (second, faces, plan))
-        recorded[1].launch()
+        if (second is None and buffers.k == 1 and plan.split_face > 0 and faces.coef.shape[0] >= FACE_SPLIT_FACES
+                and cpu_threads() == 2):  # one frame's faces on one or two threads, whichever was faster lately
+            buffers.split_choice.timed(lambda threads: _face_launch(faces, plan, buffers, None, threads == 2).launch())
+            return
+        _face_launch(faces, plan, buffers, second, False).launch()
         return
     if second is not None:
         raise ValueError("two sets of frames only on the CPU, for times in [0, 1]")
@@ -156,6 +162,28 @@ def face_rhs(faces, plan, buffers, device, second=None):
               inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
                       faces.stretch_basis, faces.stretch_values, faces.linear_blend],
               outputs=[buffers.shares()], device=device)
+
+
+def _face_launch(faces, plan, buffers, second, split):
+    """The CPU face loop's launch for ``buffers`` (and ``second``, or one
+    frame's faces split over two threads), recorded on first use: a set's
+    arrays are made once."""
+    key = "face_rhs_split" if split else "face_rhs"
+    recorded = buffers.launches.get(key)
+    if recorded is None or not _same(recorded[1], (second, faces, plan)):
+        create, join = pthread_addresses() if second is not None or split else (0, 0)
+        other = buffers if second is None else second
+        if split and buffers.deferred is None:
+            buffers.deferred = wp.empty(max(plan.defer_row.shape[0], 1), dtype=wp.vec3d, device="cpu")
+        launch = wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
+                           inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
+                                   plan.slot_row, plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target,
+                                   2 if second is not None or split else 1, wp.uint64(create), wp.uint64(join),
+                                   other.times, plan.split_face if split else 0, plan.defer_slot, plan.defer_row],
+                           outputs=[buffers.rhs, other.rhs, buffers.deferred if split else plan.anchor_row_source],
+                           device="cpu", record_cmd=True)  # (the last output is not touched without a split)
+        recorded = buffers.launches[key] = (launch, (second, faces, plan))
+    return recorded[0]
 
 
 def gather(plan, buffers, device):

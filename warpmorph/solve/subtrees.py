@@ -11,6 +11,7 @@ import warp as wp
 from ..kernels import subtree_solve as ks
 from .base import Solver, _csr_of_lower, _float64, _int32
 from .supernodes import find_supernodes, postordered
+from .timed_choice import TimedChoice
 
 #: Threads of one solve at most (the kernel splits the tree in two).
 MAX_THREADS = 2
@@ -76,8 +77,11 @@ class SubtreeLDL(Solver):
     Attributes
     ----------
     threads : int, threads of a solve large enough (1 or 2; may be set between solves)
-    parallel_work : int, ``PARALLEL_WORK``: a solve of k frames takes
+    parallel_work : int, ``PARALLEL_WORK``: a solve of k frames may take
         ``threads`` threads when ``factor_nnz * k`` reaches it, else one
+    adaptive : bool, default True: such a solve takes one or two threads,
+        whichever was measured faster lately (``warpmorph.solve.timed_choice``;
+        both give the same solution bitwise); False: always ``threads``
     parallel_share : float, fraction of the factor's entries in the two
         threads' subtrees (the rest, the top, runs on one thread)
     order_name : str or None, the order the factor was made in (set by make_solver)
@@ -98,6 +102,8 @@ class SubtreeLDL(Solver):
         self.parallel_work = PARALLEL_WORK
         self._create, self._join = pthread_addresses()
         self._launches = {}
+        self.adaptive = True
+        self._choices = {}
         if self._create == 0:
             self.threads = 1
         supernodes = find_supernodes(lower, relax=None)
@@ -117,7 +123,16 @@ class SubtreeLDL(Solver):
 
     def solve(self, rhs):
         k = rhs.shape[1]
-        threads = self.threads if self.factor_nnz * k >= self.parallel_work else 1
+        if self.threads == 2 and self.factor_nnz * k >= self.parallel_work:
+            if self.adaptive:  # one or two threads, whichever was faster lately: the same solution bitwise
+                self._choice(("solve", k)).timed(lambda threads: self._solve(rhs, threads))
+                return
+            self._solve(rhs, 2)
+            return
+        self._solve(rhs, 1)
+
+    def _solve(self, rhs, threads):
+        k = rhs.shape[1]
         self._launch((rhs.ptr, rhs.shape, threads), lambda: [threads, wp.uint64(self._create), wp.uint64(self._join),
                                                               3 * k, _flat(rhs), 0, _flat(rhs)])
 
@@ -127,10 +142,26 @@ class SubtreeLDL(Solver):
         reaches ``parallel_work``: no split, no join inside a pass, and each
         solution bitwise the one-thread solve's."""
         k, kb = rhs.shape[1], rhs_b.shape[1]
-        threads = self.threads if self.factor_nnz * (k + kb) >= self.parallel_work else 1
-        self._launch((rhs.ptr, rhs.shape, rhs_b.ptr, rhs_b.shape, threads),
-                     lambda: [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, _flat(rhs), 3 * kb,
-                              _flat(rhs_b)])
+
+        def run(threads):
+            self._launch((rhs.ptr, rhs.shape, rhs_b.ptr, rhs_b.shape, threads),
+                         lambda: [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, _flat(rhs), 3 * kb,
+                                  _flat(rhs_b)])
+
+        if self.threads == 2 and self.factor_nnz * (k + kb) >= self.parallel_work:
+            if self.adaptive:
+                self._choice(("pair", k, kb)).timed(run)
+                return
+            run(2)
+            return
+        run(1)
+
+    def _choice(self, key):
+        """The TimedChoice of solves of one shape (made on first use)."""
+        choice = self._choices.get(key)
+        if choice is None:
+            choice = self._choices.setdefault(key, TimedChoice())
+        return choice
 
     def _launch(self, key, arguments):
         """The kernel on the arrays and threads of ``key``; its launch is
