@@ -77,6 +77,16 @@ def capture_matrix(V, T, F):
     return morph, seen["matrix"]
 
 
+def fix_threads(morph, threads):
+    """Every CPU loop of ``morph`` on ``threads`` threads (1 or 2) whatever it
+    measures (for frames and batches from this thread)."""
+    morph.solver.threads, morph.solver.adaptive = threads, False
+    if threads == 2:
+        morph.solver.parallel_work = 0
+    morph._pair_choice.fixed = threads
+    morph._buffers(1).split_choice.fixed = threads
+
+
 def first_batch(V, T, F, ts, warm, fresh=3):
     """batch(ts) of a fresh morph, its first call, seconds per frame (median
     of ``fresh`` morphs), and beside each a frame of the warm morph ``warm``."""
@@ -120,9 +130,9 @@ def bench(case, repeats):
     load_before = os.getloadavg()[0]
     default, matrix = capture_matrix(V, T, F)
     two_threads = wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
-    two_threads.solver.threads, two_threads.solver.parallel_work = 2, 0  # two threads for every solve
-    one_thread = default if default.solver.threads == 1 else wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
-    one_thread.solver.threads = 1
+    fix_threads(two_threads, 2)  # two threads for every solve, face loop and batch, never one by measurement
+    one_thread = wm.ARAPMorph(V, T, F, solver="subtrees", device="cpu")
+    fix_threads(one_thread, 1)
     morphs = {"subtrees": default, "subtrees_2_threads": two_threads,
               "sequential": wm.ARAPMorph(V, T, F, solver="sequential", device="cpu"),
               "cholmod": wm.ARAPMorph(V, T, F, solver="cholmod", device="cpu")}
@@ -154,18 +164,26 @@ def bench(case, repeats):
     # each ratio from one interleaved loop: frames beside CHOLMOD's solve, batches beside frames
     frames = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
                                   "frame_2_threads": lambda: two_threads(0.37, out=frame_out),
+                                  "frame_1_thread": lambda: one_thread(0.37, out=frame_out),
                                   "cholmod_raw": lambda: cholmod.solve(b_flat, x_flat)}, repeats)
     batches = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
                                    "batch64": lambda: default.batch(ts)}, max(3, repeats // 3))
     out["frame"] = frames["frame"]
     out["frame_2_threads"] = frames["frame_2_threads"]
+    out["frame_1_thread"] = frames["frame_1_thread"]
     out["cholmod_beside_frames"] = frames["cholmod_raw"]
     out["frame_beside_batches"] = batches["frame"]
     out["batch64_per_frame"] = batches["batch64"] / 64
     out["first_batch64_per_frame"], out["frame_beside_first_batches"] = first_batch(V, T, F, ts, default)
     out["stages"] = default.time_stages(repeats=repeats)
     out["cpu_stages_1_thread"] = cpu_time_stages(one_thread, repeats)
-    out["threads_of_a_frame"] = default.solver.threads if default.solver.factor_nnz >= default.solver.parallel_work else 1
+    chosen = default.solver._choices.get(("solve", 1))  # the adaptive choice's running means, ms
+    out["solve_choice_ms"] = None if chosen is None else {t: None if v is None else 1e3 * v
+                                                          for t, v in chosen.seconds.items()}
+    split = default._buffers(1).split_choice.seconds
+    out["face_split_choice_ms"] = {t: None if v is None else 1e3 * v for t, v in split.items()}
+    out["batch_pair_choice_ms_per_frame"] = {t: None if v is None else 1e3 * v
+                                             for t, v in default._pair_choice.seconds.items()}
     stage_sum = sum(out["stages"][s] for s in ("face_rhs", "gather", "solve", "scatter"))
     cpu = out["cpu_stages_1_thread"]
     cpu_sum = sum(cpu[s] for s in ("face_rhs", "gather", "solve", "scatter"))
@@ -177,6 +195,7 @@ def bench(case, repeats):
         "solve_192_vs_cholmod": out["solve_192_columns"]["subtrees"] / out["solve_192_columns"]["cholmod_raw"],
         "frame_vs_cholmod_solve": out["frame"] / out["cholmod_beside_frames"],
         "frame_2_threads_vs_cholmod_solve": out["frame_2_threads"] / out["cholmod_beside_frames"],
+        "frame_1_thread_vs_cholmod_solve": out["frame_1_thread"] / out["cholmod_beside_frames"],
         "batch64_per_frame_vs_frame": out["batch64_per_frame"] / out["frame_beside_batches"],
         "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame_beside_first_batches"],
         "face_rhs_plus_gather_ns_per_face": 1e9 * (out["stages"]["face_rhs"] + out["stages"]["gather"]) / F.shape[0],
@@ -188,13 +207,26 @@ def bench(case, repeats):
     return name, out
 
 
+def _choice(ms):
+    """'a / b ms' of a TimedChoice's running means, the faster in bold; '1 thread' if never split."""
+    if ms is None or ms.get(2) is None and ms.get("2") is None:
+        return "1 thread"
+    one, two = (ms.get(t, ms.get(str(t))) for t in (1, 2))
+    if one is None:
+        return f"– / {two:.2f} ms"
+    cells = [f"{one:.2f}", f"{two:.2f}"]
+    cells[0 if one <= two else 1] = f"**{cells[0 if one <= two else 1]}**"
+    return " / ".join(cells) + " ms"
+
+
 def markdown(results):
     """The results as a markdown table, one column per mesh."""
     names = list(results["meshes"])
     rows = [
         ("vertices", lambda e: f"{e['vertices']:,}"),
         ("kept out of tuning", lambda e: "yes" if e["held_out"] else "no"),
-        ("threads of a frame's solve", lambda e: str(e["threads_of_a_frame"])),
+        ("frame's solve: 1 / 2 threads, running means", lambda e: _choice(e["solve_choice_ms"])),
+        ("frame's face loop: 1 / 2 threads, running means", lambda e: _choice(e["face_split_choice_ms"])),
         ("order chosen (nnz of L)", lambda e: f"{e['order']} ({e['factor_nnz']['subtrees'] / 1e6:.2f}M)"),
         ("minimum degree's nnz of L", lambda e: f"{e['fill']['mmd']['nnz'] / 1e6:.2f}M"),
         ("3-column solve (default)", lambda e: f"{1e3 * e['solve_3_columns']['subtrees']:.2f} ms"),
@@ -209,6 +241,7 @@ def markdown(results):
         ("CHOLMOD solve beside the frames", lambda e: f"{1e3 * e['cholmod_beside_frames']:.2f} ms"),
         ("**frame / CHOLMOD solve** (target ≤ 1.5)", lambda e: f"**{e['ratios']['frame_vs_cholmod_solve']:.2f}**"),
         ("frame always 2 threads / CHOLMOD solve", lambda e: f"{e['ratios']['frame_2_threads_vs_cholmod_solve']:.2f}"),
+        ("frame always 1 thread / CHOLMOD solve", lambda e: f"{e['ratios']['frame_1_thread_vs_cholmod_solve']:.2f}"),
         ("**batch(64) per frame / frame** (target ≤ 0.3)",
          lambda e: f"**{e['ratios']['batch64_per_frame_vs_frame']:.2f}**"),
         ("first batch(64) of a morph / frame", lambda e: f"{e['ratios']['first_batch64_per_frame_vs_frame']:.2f}"),
@@ -228,7 +261,7 @@ def markdown(results):
 
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--meshes", default="bar,face,tube,sphere")
+    parser.add_argument("--meshes", default="horse,face,bar,tube,sphere")
     parser.add_argument("--repeats", type=int, default=21)
     parser.add_argument("--out", default="bench/results/cpu/solve_vs_cholmod.json")
     args = parser.parse_args(argv)

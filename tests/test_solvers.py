@@ -67,8 +67,9 @@ def make(name, matrix, points):
 
 
 def two_threads_always(solver):
-    """``solver`` taking its threads for any solve, however small (these matrices are)."""
-    solver.parallel_work = 0
+    """``solver`` taking its threads for any solve, however small (these matrices
+    are), never one by measurement."""
+    solver.parallel_work, solver.adaptive = 0, False
     return solver
 
 

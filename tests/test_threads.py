@@ -96,6 +96,7 @@ def test_arap_morph_with_a_two_thread_solve_shared_by_threads():
     source, target, _, faces = sphere_poses()
     morph = ARAPMorph(source, target, faces, device="cpu")
     morph.solver.threads, morph.solver.parallel_work = min(2, len(os.sched_getaffinity(0))), 0  # every solve split
+    morph.solver.adaptive = False
     expected = [arap_job(morph, i) for i in range(TIMES.size)]
     assert_bitwise(expected, run_concurrently(arap_job, morph, 4, rounds=1))
 

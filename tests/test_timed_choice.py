@@ -1,5 +1,7 @@
 """TimedChoice: one or two threads by measured time (synthetic times, no clocks)."""
 
+import pytest
+
 from warpmorph.solve import timed_choice
 from warpmorph.solve.timed_choice import TimedChoice
 
@@ -14,13 +16,19 @@ def run(choice, cost, calls):
     return picks
 
 
-def test_both_sides_tried_first_then_the_faster_with_one_try_of_the_other_every_explore_calls():
+@pytest.mark.parametrize("slower", [1.5, 4.0, 8.0])
+def test_both_sides_tried_first_then_the_faster_and_the_other_seldom_the_slower_it_is(slower):
+    """The other side is tried every EXPLORE calls times how much slower it is
+    (at most MAX_SPACING times): what trying costs stays below 1 / EXPLORE."""
     choice = TimedChoice()
-    picks = run(choice, {1: 1.0, 2: 0.6}, 4 * timed_choice.EXPLORE)
+    picks = run(choice, {1: slower, 2: 1.0}, 2000)
     assert picks[:2] == [2, 1]
     ones = [i + 1 for i, p in enumerate(picks) if p == 1]  # call numbers (from 1) that took one thread
-    assert ones == [2] + [n * timed_choice.EXPLORE for n in range(1, 5)]
-    assert choice.seconds == {1: 1.0, 2: 0.6}
+    spacing = int(timed_choice.EXPLORE * min(slower, timed_choice.MAX_SPACING))
+    assert ones == [2] + list(range(timed_choice.EXPLORE, 2001, spacing))
+    extra = (len(ones) - 1) * (slower - 1.0) / 2000  # the time lost to trying, per call, against 1.0
+    assert extra < 1.0 / timed_choice.EXPLORE
+    assert choice.seconds == {1: slower, 2: 1.0}
 
 
 def test_it_follows_a_change_of_load():
@@ -30,7 +38,7 @@ def test_it_follows_a_change_of_load():
     run(choice, {1: 1.0, 2: 0.6}, 20)
     busy = run(choice, {1: 1.0, 2: 1.8}, 40)
     assert busy[-20:].count(1) >= 19
-    free = run(choice, {1: 1.0, 2: 0.6}, 60)
+    free = run(choice, {1: 1.0, 2: 0.6}, 2 * timed_choice.EXPLORE * 2)  # within one spacing of 1.8x
     assert free[-20:].count(2) >= 19
 
 
@@ -57,3 +65,9 @@ def test_timed_runs_the_picked_side_and_records_it():
     assert choice.timed(ran.append, units=4) == 1
     assert ran == [2, 1]
     assert choice.seconds[1] is not None and choice.seconds[2] is not None
+
+
+def test_a_fixed_side_is_always_picked():
+    choice = TimedChoice()
+    choice.fixed = 1
+    assert run(choice, {1: 5.0, 2: 0.1}, 40) == [1] * 40

@@ -21,12 +21,13 @@ MAX_THREADS = 2
 #: one core of the shared machine they cost 0-10 % (bench/NOTES.md, issue 18):
 #: set 1 on a machine that is always busy.
 THREADS_VARIABLE = "WARPMORPH_SOLVE_THREADS"
-#: A solve runs on two threads only when the factor's entries times the frames
-#: solved reach this: below it, starting and joining the second thread costs
-#: about what it saves. The face scan (0.94M entries), one frame, two threads
-#: against one: 0.72x, 0.87x, 0.98x and 1.11x at load 0.3, 0.9, 1.25 and 2-2.8;
-#: the horse (0.15M): 0.89x at load 0.3, 2.5x at load 1.7.
-PARALLEL_WORK = 500_000
+#: A solve may run on two threads only when the factor's entries times the
+#: frames solved reach this; above it one or two threads, whichever was faster
+#: lately (``adaptive``). Below it, starting and joining the second thread
+#: costs about what it saves. Two threads against one, one frame: the face scan
+#: (0.94M entries) 0.72x, 0.87x, 0.98x and 1.11x at load 0.3, 0.9, 1.25 and
+#: 2-2.8; the horse (0.15M) 0.89x at load 0.3, 2.5x at load 1.7.
+PARALLEL_WORK = 100_000
 
 
 def default_threads():

@@ -6,15 +6,20 @@ while the second core is free. On a shared machine that changes from minute to
 minute (bench/NOTES.md, issue 18: the face scan's solve on two threads took
 0.72x of one thread's time at load 0.3 and 1.11x at load 2-2.8), so the choice
 is not fixed at set-up: each task keeps a running mean of its wall time per
-unit of work on each side, takes the faster, and tries the other side every
-``EXPLORE``-th call, so it notices when the load changes.
+unit of work on each side, takes the faster, and tries the other side once
+in a while (``EXPLORE``), so it notices when the load changes.
 """
 
 import time
 
-#: Every this many calls the side not chosen is tried once (costs at most
-#: 1 / EXPLORE of the difference while one side is clearly faster).
-EXPLORE = 16
+#: The side not chosen is tried once every EXPLORE calls, times how much
+#: slower it was (at most ``MAX_SPACING`` times): so trying costs less than
+#: 1 / EXPLORE of the time while that side is at most MAX_SPACING times slower
+#: (the horse's split solve took 2.5x, and 7x, one thread's time at load 1.7).
+#: A try that beats the chosen side's mean is taken at its word: the choice
+#: turns at once, and the next calls measure it.
+EXPLORE = 32
+MAX_SPACING = 8.0
 #: Weight of a new sample in the running mean.
 WEIGHT = 0.25
 #: A sample counts at most this many times the running mean (one descheduled
@@ -33,15 +38,20 @@ class TimedChoice:
     ----------
     seconds : dict {1: float or None, 2: float or None}, running mean wall
         seconds per unit of work of each side (None: not tried yet)
+    fixed : None, 1 or 2: set, ``pick`` always gives it (for measurements)
     """
 
     def __init__(self):
         self.seconds = {1: None, 2: None}
+        self.fixed = None
         self._calls = 0
+        self._next_try = EXPLORE
 
     def pick(self):
         """The side to run now: an untried one first (two threads first), then
-        the faster, the other every ``EXPLORE``-th call."""
+        the faster, the other once in a while (``EXPLORE``; ``fixed`` if set)."""
+        if self.fixed is not None:
+            return self.fixed
         self._calls += 1
         one, two = self.seconds[1], self.seconds[2]
         if two is None:
@@ -49,14 +59,18 @@ class TimedChoice:
         if one is None:
             return 1
         best = 1 if one <= two else 2
-        return 3 - best if self._calls % EXPLORE == 0 else best
+        if self._calls < self._next_try:
+            return best
+        slower = max(one, two) / max(min(one, two), 1e-300)
+        self._next_try = self._calls + int(EXPLORE * min(slower, MAX_SPACING))
+        return 3 - best
 
     def record(self, threads, seconds, units=1):
         """Add a run of ``threads`` that took ``seconds`` for ``units`` of work."""
         sample = seconds / max(units, 1)
-        mean = self.seconds[threads]
-        if mean is None:
-            self.seconds[threads] = sample
+        mean, other = self.seconds[threads], self.seconds[3 - threads]
+        if mean is None or (other is not None and sample < other < mean):
+            self.seconds[threads] = sample  # a try of the slower side beat the faster: take it at its word
         else:
             self.seconds[threads] = mean + WEIGHT * (min(sample, CLIP * mean) - mean)
 
