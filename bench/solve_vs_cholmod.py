@@ -265,15 +265,21 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=21)
     parser.add_argument("--out", default="bench/results/cpu/solve_vs_cholmod.json")
     args = parser.parse_args(argv)
+    run_meshes(bench, markdown, args.meshes.split(","), args.repeats, args.out, lambda entry: entry["ratios"])
+
+
+def run_meshes(bench_case, table, meshes, repeats, out, summary):
+    """``bench_case(load_case(mesh), repeats)`` for each mesh, the results
+    written to ``out`` (.json) and its .md (``table(results)``) after each."""
     results = {"machine": machine(wm.runtime.resolve_device("cpu")), "meshes": {}}
-    path = pathlib.Path(args.out)
+    path = pathlib.Path(out)
     path.parent.mkdir(parents=True, exist_ok=True)
-    for mesh in args.meshes.split(","):
-        name, entry = bench(load_case(mesh), args.repeats)
+    for mesh in meshes:
+        name, entry = bench_case(load_case(mesh), repeats)
         results["meshes"][name] = entry
-        print(name, json.dumps(entry["ratios"]), flush=True)
+        print(name, json.dumps(summary(entry)), flush=True)
         path.write_text(json.dumps(results, indent=1))
-        path.with_suffix(".md").write_text(markdown(results))
+        path.with_suffix(".md").write_text(table(results))
 
 
 if __name__ == "__main__":

@@ -13,7 +13,6 @@ again (the default must come back to two threads). Medians of wall time.
 """
 
 import argparse
-import json
 import os
 import pathlib
 import subprocess
@@ -23,8 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from run import machine  # noqa: E402
-from solve_vs_cholmod import fix_threads, load_case  # noqa: E402
+from solve_vs_cholmod import fix_threads, run_meshes  # noqa: E402
 from timing import interleaved_medians  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
@@ -63,7 +61,8 @@ def bench(case, repeats):
 
 
 def markdown(results):
-    lines = [f"Machine: {results['machine']['cpu']}, {results['machine']['cores']} cores, {results['machine']['date']}; "
+    m = results["machine"]
+    lines = [f"Machine: {m['cpu']}, {m['cores']} cores, {m['date']}; "
              "wall-clock medians, interleaved in one process; 'busy': a spinning process on the other core.", "",
              "| mesh | phase | load | frame: chosen / always 2 / always 1 | batch(64) per frame: chosen / 2 / 1 |",
              "|---|---|---:|---|---|"]
@@ -82,15 +81,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=21)
     parser.add_argument("--out", default="bench/results/cpu/threads_under_load.json")
     args = parser.parse_args(argv)
-    results = {"machine": machine(wm.runtime.resolve_device("cpu")), "meshes": {}}
-    path = pathlib.Path(args.out)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    for mesh in args.meshes.split(","):
-        name, entry = bench(load_case(mesh), args.repeats)
-        results["meshes"][name] = entry
-        print(name, json.dumps(entry), flush=True)
-        path.write_text(json.dumps(results, indent=1))
-        path.with_suffix(".md").write_text(markdown(results))
+    run_meshes(bench, markdown, args.meshes.split(","), args.repeats, args.out, lambda entry: entry)
 
 
 if __name__ == "__main__":

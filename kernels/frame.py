@@ -198,6 +198,21 @@ _SIN_COS_BLOCK = r"""
             }
 """
 
+# job(arg) on a second POSIX thread while here() runs on this one (on this one
+# after here() if the thread cannot start); pthread_create and pthread_join are
+# passed in as addresses (create, join), since a kernel cannot include system
+# headers. CPU only: inside #if !defined(__CUDA_ARCH__).
+_ON_TWO_THREADS = r"""
+    auto on_two_threads = [&](void* (*job)(void*), void* arg, auto&& here) {
+        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
+        typedef int32_t (*join_t)(unsigned long, void**);
+        unsigned long helper = 0;
+        const bool forked = ((create_t)create)(&helper, nullptr, job, arg) == 0;
+        here();
+        if (forked) ((join_t)join)(helper, nullptr); else job(arg);
+    };
+"""
+
 _RHS_IN_RANGE = r"""
     // Rodrigues, as rotation_about_axis above: R = co I + s [a]x + (1 - co) a a^T
     // about the unit axis a = (x, y, z); entry i of R goes to R[i * stride]
@@ -300,6 +315,7 @@ _RHS_IN_RANGE = r"""
     };
     bool paired = false;
 #if !defined(__CUDA_ARCH__)
+""" + _ON_TWO_THREADS + r"""
     // two threads (CPU): the second makes the second set of frames, into its
     // own array, so nothing is shared and each sum is the one-thread sum
     if (threads == 2 && create != 0 && split_face > 0 && times.shape[0] == 1) {
@@ -315,12 +331,7 @@ _RHS_IN_RANGE = r"""
             const Half* h = (const Half*)p; (*h->run)(h->tt, 1, h->g, h->j0, h->j1, h->defer, h->deferred);
             return nullptr;
         };
-        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
-        typedef int32_t (*join_t)(unsigned long, void**);
-        unsigned long helper = 0;
-        const bool forked = ((create_t)create)(&helper, nullptr, run_half, &second) == 0;
-        faces_of(times.data, 1, g, 0, split_face, nullptr, nullptr);
-        if (forked) ((join_t)join)(helper, nullptr); else run_half(&second);
+        on_two_threads(run_half, &second, [&] { faces_of(times.data, 1, g, 0, split_face, nullptr, nullptr); });
         const int* __restrict__ row = defer_row.data;
         const double* __restrict__ late = (const double*)deferred.data;
         for (int d = 0; d < defer_row.shape[0]; ++d)  // in slot order, after the first thread's: one thread's sums
@@ -333,12 +344,8 @@ _RHS_IN_RANGE = r"""
         auto run_job = [](void* p) -> void* {
             const Job* job = (const Job*)p; (*job->run)(job->tt, job->k, job->m, job->g); return nullptr;
         };
-        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
-        typedef int32_t (*join_t)(unsigned long, void**);
-        unsigned long helper = 0;
-        const bool forked = ((create_t)create)(&helper, nullptr, run_job, &second) == 0;
-        one_set(times.data, times.shape[0], rhs_out.shape[0], (double*)rhs_out.data);
-        if (forked) ((join_t)join)(helper, nullptr); else run_job(&second);
+        on_two_threads(run_job, &second,
+                       [&] { one_set(times.data, times.shape[0], rhs_out.shape[0], (double*)rhs_out.data); });
         paired = true;
     }
 #endif
@@ -497,6 +504,7 @@ _SCATTER = r"""
     };
     bool paired = false;
 #if !defined(__CUDA_ARCH__)
+""" + _ON_TWO_THREADS + r"""
     // two threads (CPU): the second writes the second set of frames (its own
     // solutions, its own frames of the output: a fresh output is paged in by both)
     if (threads == 2 && create != 0) {
@@ -505,12 +513,9 @@ _SCATTER = r"""
         auto run_job = [](void* p) -> void* {
             const Job* job = (const Job*)p; (*job->run)(job->tt, job->k, job->x, job->out); return nullptr;
         };
-        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
-        typedef int32_t (*join_t)(unsigned long, void**);
-        unsigned long helper = 0;
-        const bool forked = ((create_t)create)(&helper, nullptr, run_job, &second) == 0;
-        one_set(times.data, times.shape[0], (const double*)solution.data, (double*)points_out.data);
-        if (forked) ((join_t)join)(helper, nullptr); else run_job(&second);
+        on_two_threads(run_job, &second, [&] {
+            one_set(times.data, times.shape[0], (const double*)solution.data, (double*)points_out.data);
+        });
         paired = true;
     }
 #endif

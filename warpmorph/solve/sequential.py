@@ -34,5 +34,6 @@ class SequentialLDL(Solver):
     def solve(self, rhs):
         m, k = rhs.shape
         flat = wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * m * k,), device=self.device)
-        wp.launch(ks.split_solve_kernel, dim=1, inputs=self._inputs + [1, wp.uint64(0), wp.uint64(0), 3 * k, flat, 0, flat],
+        wp.launch(ks.split_solve_kernel, dim=1,
+                  inputs=self._inputs + [1, wp.uint64(0), wp.uint64(0), 3 * k, flat, 0, flat],
                   device=self.device)
