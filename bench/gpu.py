@@ -176,10 +176,11 @@ def bench(name, build, device, repeats, seen, args, log):
     log(name, f"{args.solver} frame", out[args.solver])
     solves = out["solve_3_columns"] = {args.solver: solve_3(s, device, repeats)}
     if device.is_cuda and hasattr(s, "block_dim"):
-        for block in (64, 256):
+        default_block = s.block_dim
+        for block in (64, 128, 512):
             s.block_dim = block
             solves[f"{args.solver}_block{block}"] = solve_3(s, device, repeats)
-        s.block_dim = 128
+        s.block_dim = default_block
     # 2. the other order of the supernodal solve (its own factorisation)
     if ("orders" in parts and args.solver == "supernodal" and points is not None and elapsed() < args.budget
             and not big):
@@ -203,6 +204,8 @@ def bench(name, build, device, repeats, seen, args, log):
         cm, t_c = timed(lambda: wm.ARAPMorph(V, T, F, device=device, solver="cudss"))
         cs = cm.solver
         out["cudss"] = {"setup_total": t_c, "setup": dict(cm.setup_times), "capturable": cs.capturable}
+        cs.prepare(16)
+        out["cudss"]["captures_16_frames"] = cs.captures(16)
         x_ref = s.factor.solve_superlu
         b = np.random.default_rng(0).standard_normal((cs.size, 3))
         rhs = wp.array(b[:, None, :], dtype=wp.vec3d, device=device)
@@ -215,9 +218,9 @@ def bench(name, build, device, repeats, seen, args, log):
             solves["cudss"] = solve_3(cs, device, repeats)
         out["cudss"]["frame"] = frame_numbers(cm, V, device, repeats)
         if cs.capturable:
-            cs.capturable = False  # the frame's stages launched one by one, no graph
+            cs.captures = lambda k: False  # the frame's stages launched one by one, no graph
             out["cudss"]["frame_no_graph"] = frame_numbers(cm, V, device, repeats, batch=False)
-            cs.capturable = True
+            del cs.captures
         log(name, "cudss", out["cudss"])
         del cm, cs
     else:
@@ -227,7 +230,21 @@ def bench(name, build, device, repeats, seen, args, log):
                            else {"skipped": "no CUDA device or not asked for"})
     if "solve_3_columns" in out["cholespy_gpu"]:
         solves["cholespy_gpu"] = out["cholespy_gpu"]["solve_3_columns"]
-    # 6. the CPU frame on this host, default CPU solver
+    # 6. the shell-space refinement (refine="shells", its defaults) on the device, beside the ARAP frame
+    if "shells" in parts and elapsed() < args.budget:
+        sm, t_s = timed(lambda: wm.ARAPMorph(V, T, F, device=device, solver=args.solver, refine="shells"))
+        frame_dev = wp.empty(V.shape[0], dtype=wp.vec3d, device=device)
+        shells = {"setup_total": t_s,
+                  "frame_on_device": median(lambda: sm.frame_on_device(T_FRAME, out=frame_dev), repeats, device)}
+        shells["vs_arap_frame_on_device"] = shells["frame_on_device"] / out[args.solver]["frame_on_device"]
+        if device.is_cuda and "cpu" in parts and not big:
+            cpu_s = wm.ARAPMorph(V, T, F, device="cpu", refine="shells")
+            shells["max_abs_diff_gpu_vs_cpu"] = float(np.abs(sm(T_FRAME) - cpu_s(T_FRAME)).max())
+            del cpu_s
+        out["shells"] = shells
+        log(name, "shells", shells)
+        del sm
+    # 7. the CPU frame on this host, default CPU solver
     if "cpu" in parts and device.is_cuda and (elapsed() < args.budget or not big):
         cpu, t_cpu = timed(lambda: wm.ARAPMorph(V, T, F, device="cpu"))
         host = np.empty((V.shape[0], 3))
@@ -265,6 +282,14 @@ def markdown(results, solver):
               "|" + "---|" * (len(keys) + 1)]
     for mesh, e in results["meshes"].items():
         lines.append(f"| {mesh} | " + " | ".join(_ms(e["solve_3_columns"].get(k)) for k in keys) + " |")
+    shells = {mesh: e["shells"] for mesh, e in results["meshes"].items() if "shells" in e}
+    if shells:
+        lines += ["", '`refine="shells"` (defaults) on the device:', "",
+                  "| mesh | frame on device, ms | / ARAP frame on device | max abs diff vs CPU |", "|---|---|---|---|"]
+        for mesh, e in shells.items():
+            diff = e.get("max_abs_diff_gpu_vs_cpu")
+            lines.append(f"| {mesh} | {_ms(e['frame_on_device'])} | {e['vs_arap_frame_on_device']:.1f} | "
+                         f"{'—' if diff is None else f'{diff:.1e}'} |")
     return "\n".join(lines) + "\n"
 
 
@@ -276,7 +301,7 @@ def main(argv=None):
     parser.add_argument("--repeats", type=int, default=9)
     parser.add_argument("--budget", type=float, default=360.0, help="seconds after which optional variants are skipped")
     parser.add_argument("--out", default="bench/results/gpu")
-    parser.add_argument("--parts", default="orders,levels,cudss,cholespy,cpu",
+    parser.add_argument("--parts", default="orders,levels,cudss,cholespy,shells,cpu",
                         help="what to measure beside the default solver's frame")
     args = parser.parse_args(argv)
     device = wm.runtime.resolve_device(args.device)

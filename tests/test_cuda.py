@@ -99,3 +99,26 @@ def test_supernodal_solve_on_cuda_matches_spsolve(block_dim, max_size):
             got = x.numpy()[solver.position]
             expected = spla.spsolve(matrix, rhs.reshape(m, 12)).reshape(m, 4, 3)
             assert np.linalg.norm(got - expected) <= 1e-10 * np.linalg.norm(expected), (order, block_dim, max_size)
+
+
+def test_shell_refinement_on_cuda_matches_cpu(bent_bar):
+    # the refinement's per-thread CUDA kernels and its device-side step rule, inside the frame's graph
+    cpu = wm.ARAPMorph(*bent_bar, device="cpu", refine="shells")
+    gpu = wm.ARAPMorph(*bent_bar, device="cuda:0", refine="shells")
+    scale = np.abs(bent_bar[0]).max()
+    ts = [0.0, 0.25, 0.5, 1.0]
+    np.testing.assert_allclose(gpu.batch(ts), cpu.batch(ts), rtol=0, atol=1e-9 * scale)
+    np.testing.assert_array_equal(gpu(0.0), bent_bar[0])
+    np.testing.assert_array_equal(gpu(1.0), bent_bar[1])
+    frame = gpu.frame_on_device(0.5)
+    np.testing.assert_allclose(frame.numpy(), cpu(0.5), rtol=0, atol=1e-9 * scale)
+
+
+def test_keyframes_on_cuda_match_cpu(bent_bar):
+    V, W, F = bent_bar
+    poses = [V, W, shapes.bend(V, -0.5 * np.pi)]
+    cpu = wm.KeyframeMorph(poses, F, device="cpu")
+    gpu = wm.KeyframeMorph(poses, F, device="cuda:0")
+    scale = np.abs(V).max()
+    for t in (0.1, 0.5, 1.0, 1.6, 2.0):
+        np.testing.assert_allclose(gpu(t), cpu(t), rtol=0, atol=1e-9 * scale)

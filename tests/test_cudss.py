@@ -52,3 +52,21 @@ def test_cudss_matches_spsolve_on_the_gpu():
     solver.solve(array)
     expected = spla.spsolve(matrix, rhs.reshape(m, 9)).reshape(m, 3, 3)
     assert np.linalg.norm(array.numpy() - expected) <= 1e-10 * np.linalg.norm(expected)
+
+
+@pytest.mark.skipif(not (wp.get_cuda_device_count() and cudss_module.cudss_available()),
+                    reason="needs a CUDA device and nvmath-python with cuDSS")
+def test_cudss_frames_and_batches_match_the_cpu():
+    # a batch's chunks solve many frames at once: cuDSS's workspace for them is
+    # made before any graph capture (it failed with ALLOC_FAILED inside one)
+    import warpmorph as wm
+
+    V, F = shapes.bar(12, 3, 3)
+    W = shapes.bend(V, 0.9 * np.pi)
+    cpu = wm.ARAPMorph(V, W, F, device="cpu")
+    gpu = wm.ARAPMorph(V, W, F, device="cuda:0", solver="cudss")
+    ts = np.linspace(-0.2, 1.2, 40)
+    scale = np.abs(V).max()
+    for _ in range(2):  # the second time through the captured graphs
+        np.testing.assert_allclose(gpu.batch(ts), cpu.batch(ts), rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(gpu(0.3), cpu(0.3), rtol=0, atol=1e-9 * scale)

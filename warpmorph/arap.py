@@ -392,7 +392,9 @@ class ARAPMorph:
             self._refiner.prepare(buffers.k)
         if hasattr(self.solver, "prepare"):
             self.solver.prepare(buffers.k)
-        if not getattr(self.solver, "capturable", True):  # e.g. cuDSS, where its solve cannot be captured
+        # e.g. cuDSS, where a solve of k frames may not be capturable
+        captures = getattr(self.solver, "captures", None)
+        if captures is not None and not captures(buffers.k):
             self._stages(buffers, buffers.points)
             return buffers
         if buffers.graph is None:

@@ -5,8 +5,11 @@ upper triangle given) and solves each frame on Warp's stream, reading and
 writing Warp arrays by pointer: the frame's right-hand sides are copied on
 the device into a column-major scratch matrix and back (two small kernels),
 nothing goes through the host. Whether cuDSS's solve can be captured in the
-frame's CUDA graph is tried once at set-up (``capturable``); if not, the frame
-runs its stages without a graph.
+frame's CUDA graph is tried for each number of frames when its scratch is
+made (``captures(k)``): cuDSS sizes its solve workspace by the number of
+right-hand sides and cannot allocate inside a capture, so each new ``k`` is
+solved once outside a graph first; where a capture still fails, frames of that
+size run their stages without a graph.
 
 Install: ``pip install "warpmorph[cudss]"`` (nvmath-python and
 nvidia-cudss-cu13; nvmath loads ``libcudss.so.0`` from the library path).
@@ -54,7 +57,8 @@ class CudssSolver(Solver):
 
     Attributes
     ----------
-    capturable : bool, whether a solve can go inside a CUDA graph (tried at set-up)
+    capturable : bool, whether a one-frame solve can go inside a CUDA graph (tried at set-up);
+        ``captures(k)`` says it for ``k`` frames
     """
 
     name = "cudss"
@@ -75,6 +79,7 @@ class CudssSolver(Solver):
         self._csr = (_int32(upper.indptr, d), _int32(upper.indices, d), _float64(upper.data, d))
         self._lock = threading.Lock()
         self._scratch = {}
+        self._captures = {}
         try:
             self._handle = cudss.create()
         except Exception as exc:
@@ -86,24 +91,38 @@ class CudssSolver(Solver):
         self._matrix = cudss.matrix_create_csr(
             m, m, int(upper.nnz), rowptr.ptr, 0, cols.ptr, vals.ptr, cudss.DataType.R_32I, cudss.DataType.R_32I,
             cudss.DataType.R_64F, cudss.MatrixType.SPD, cudss.MatrixViewType.UPPER, cudss.IndexBase.ZERO)
-        x, b = self.prepare(1)
+        x, b = self._make_scratch(1)
         for phase in (cudss.Phase.ANALYSIS, cudss.Phase.FACTORIZATION):
             cudss.execute(self._handle, phase, self._config, self._data, self._matrix, x, b)
         wp.synchronize_device(d)
-        self.capturable = self._try_capture()
+        self._captures[1] = self._try_capture(1)
+
+    @property
+    def capturable(self):
+        return self._captures[1]
+
+    def captures(self, k):
+        """Whether a solve of ``k`` frames can go inside a CUDA graph (False until ``prepare(k)``)."""
+        return self._captures.get(k, False)
 
     def prepare(self, k):
-        """Scratch matrices for ``k`` frames (made outside any graph capture);
-        returns cuDSS's (solution, right-hand side) matrix handles."""
+        """Scratch matrices for ``k`` frames, and whether their solve can be
+        captured (both outside any graph capture); returns cuDSS's (solution,
+        right-hand side) matrix handles."""
         with self._lock:
-            found = self._scratch.get(k)
-            if found is None:
-                cudss = self._cudss
-                b_cols, x_cols = (wp.zeros(3 * k * self.size, dtype=wp.float64, device=self.device) for _ in range(2))
-                b, x = (cudss.matrix_create_dn(self.size, 3 * k, self.size, a.ptr, cudss.DataType.R_64F,
-                                               cudss.Layout.COL_MAJOR) for a in (b_cols, x_cols))
-                found = self._scratch[k] = (b_cols, x_cols, x, b)
+            if k not in self._scratch:
+                self._make_scratch(k)
+                self._captures[k] = self._try_capture(k)
+            found = self._scratch[k]
         return found[2], found[3]
+
+    def _make_scratch(self, k):
+        cudss = self._cudss
+        b_cols, x_cols = (wp.zeros(3 * k * self.size, dtype=wp.float64, device=self.device) for _ in range(2))
+        b, x = (cudss.matrix_create_dn(self.size, 3 * k, self.size, a.ptr, cudss.DataType.R_64F,
+                                       cudss.Layout.COL_MAJOR) for a in (b_cols, x_cols))
+        self._scratch[k] = (b_cols, x_cols, x, b)
+        return x, b
 
     def solve(self, rhs):
         m, k = rhs.shape
@@ -111,6 +130,8 @@ class CudssSolver(Solver):
             if self.device.is_capturing:
                 raise RuntimeError("CudssSolver.prepare(k) must run before a solve of k frames is captured")
             self.prepare(k)
+        elif self.device.is_capturing and not self._captures.get(k, False):
+            raise RuntimeError(f"cuDSS's solve of {k} frames cannot be captured in a CUDA graph (captures({k}) is False)")
         b_cols, x_cols, x, b = self._scratch[k]
         d = self.device
         wp.launch(dense_columns.rows_to_columns_kernel, dim=(m, k), inputs=[rhs], outputs=[b_cols], device=d)
@@ -118,9 +139,12 @@ class CudssSolver(Solver):
         self._cudss.execute(self._handle, self._cudss.Phase.SOLVE, self._config, self._data, self._matrix, x, b)
         wp.launch(dense_columns.columns_to_rows_kernel, dim=(m, k), inputs=[x_cols], outputs=[rhs], device=d)
 
-    def _try_capture(self):
-        """Capture one solve in a graph and replay it; False if cuDSS refuses."""
-        probe = wp.zeros((self.size, 1), dtype=wp.vec3d, device=self.device)
+    def _try_capture(self, k):
+        """Solve ``k`` frames once directly (cuDSS grows its workspace), then
+        capture a solve in a graph and replay it; False if cuDSS refuses."""
+        probe = wp.zeros((self.size, k), dtype=wp.vec3d, device=self.device)
+        self.solve(probe)
+        wp.synchronize_device(self.device)
         try:
             with wp.ScopedCapture(device=self.device) as capture:
                 self.solve(probe)

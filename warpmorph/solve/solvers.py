@@ -35,7 +35,7 @@ from .subtrees import SubtreeLDL
 from .supernodal_gpu import SupernodalLDL
 
 #: The Warp substitution "auto" takes on CUDA without cuDSS.
-CUDA_DEFAULT = "levels"
+CUDA_DEFAULT = "supernodal"
 
 SOLVERS = ("auto", "subtrees", "sequential", "levels", "supernodal", "cudss", "cholmod")
 
@@ -57,7 +57,7 @@ def make_solver(kind, matrix, device, points=None):
         else:
             kind = CUDA_DEFAULT
     if kind in ("subtrees", "sequential", "cholmod") and device.is_cuda:
-        raise ValueError(f'solver="{kind}" runs on the CPU only; on {device} use "levels" or "auto"')
+        raise ValueError(f'solver="{kind}" runs on the CPU only; on {device} use "supernodal" or "auto"')
     if kind == "subtrees":
         factor, name, _ = ordering.choose_factor(matrix)
         solver = SubtreeLDL(factor)

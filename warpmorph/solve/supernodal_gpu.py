@@ -40,7 +40,7 @@ from .supernodes import elimination_tree, permute_lower, postorder
 #: Explicit zeros allowed in a supernode's triangle: at least this share of it holds entries of L.
 MIN_DENSITY = 0.5
 #: Threads per triangle block on CUDA (a multiple of 32).
-BLOCK_DIM = 128
+BLOCK_DIM = 256
 
 # The solve-time model of ``solve_cost`` (seconds; an H100-sized guess, used only to rank orders)
 _LEVEL_SECONDS = 5e-6  # two launches per level and pass, in a graph
