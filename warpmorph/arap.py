@@ -83,8 +83,9 @@ class ARAPMorph:
     solver : one of ``warpmorph.solve.solvers.SOLVERS``: "auto" (default) takes
         "subtrees" on the CPU (the factor in the order that fills least, its
         substitution split over two threads by subtree; "sequential" is
-        0.2's single-thread one) and "levels" on CUDA (the factor in
-        nested-dissection order, substituted level by level on the GPU);
+        0.2's single-thread one) and on CUDA "cudss" where installed, else
+        "supernodal" (the factor cut into supernodes, substituted level by
+        level of the supernodal tree on the GPU);
         "cholmod" needs the optional cholespy (CPU). All are exact to round-off.
     refine : None (default) or "shells": each frame is then refined towards
         the blended edge lengths and dihedral angles of the poses
@@ -136,7 +137,7 @@ class ARAPMorph:
             raise ValueError(f"system must be one of {SYSTEMS}, got {system!r}")
         if solver == "cg":
             raise ValueError('solver="cg" was removed in warpmorph 0.2: the direct solve runs on the GPU '
-                             f'("levels"); choose one of {SOLVERS}')
+                             f'("supernodal"); choose one of {SOLVERS}')
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
         refine_options = shells.check_options(refine, refine_iterations, bending_weight, system)

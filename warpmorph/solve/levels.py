@@ -1,4 +1,4 @@
-"""``"levels"``, the CUDA default: the factor in nested-dissection order, its
+"""``"levels"``, 0.2's CUDA default: the factor in nested-dissection order, its
 elimination tree cut into chains, each level of chains one launch."""
 
 import threading

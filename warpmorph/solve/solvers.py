@@ -10,17 +10,21 @@ captured in a CUDA graph.
   postorder, both passes split over two threads by subtree.
 - :class:`SequentialLDL` (``"sequential"``): SuperLU's minimum-degree
   ``L D L^T`` walked by one thread in a Warp kernel (0.2's CPU default).
-- :class:`LevelScheduledLDL` (``"levels"``, the CUDA default): the same factor
-  in the nested-dissection order, its rows grouped by dependency level.
-- :class:`SupernodalLDL` (``"supernodal"``): the same kind of factor cut
-  into supernodes, dense triangles per supernode, the supernodal tree level
-  by level; the order (minimum degree or nested dissection) chosen per mesh.
+- :class:`LevelScheduledLDL` (``"levels"``, 0.2's CUDA default): the same
+  factor in the nested-dissection order, its rows grouped by dependency level.
+- :class:`SupernodalLDL` (``"supernodal"``, the CUDA default): the same kind
+  of factor cut into supernodes, dense triangles per supernode, the
+  supernodal tree level by level; the order (minimum degree or nested
+  dissection) chosen per mesh. On an H100 (2026-12-15) its 3-column solve
+  took 0.52 / 3.35 / 3.51 ms (horse, 198k-face bar, 200k-face tube) where
+  ``"levels"`` took 5.2 / 46 / 33 ms and cholespy's GPU solve 0.71 / 3.9 /
+  4.9 ms (``bench/results/gpu/h100-2026-12-15.md``).
 - :class:`CudssSolver` (``"cudss"``, optional, CUDA only: ``pip install
   "warpmorph[cudss]"``): NVIDIA cuDSS, factor and solve on the GPU.
   ``"auto"`` takes it on CUDA where it is installed (``CUDSS_FIRST``): on an
   H100 (issue 16, 2026-12-15) its 3-column solve took 0.89 ms and 2.75 ms at
   200k and 1M faces, where the whole ``"levels"`` frame took 43 ms and
-  268 ms. Without it the default stays a Warp substitution over scipy's
+  268 ms. Without it the default is a Warp substitution over scipy's
   factor (``CUDA_DEFAULT``).
 - :class:`CholmodSolver` (``"cholmod"``, optional: ``pip install
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.

@@ -1,5 +1,6 @@
-"""``"supernodal"``: the host's ``L D L^T`` factor cut into supernodes, each
-solved as a dense triangle, the supernodal elimination tree level by level.
+"""``"supernodal"``, the CUDA default: the host's ``L D L^T`` factor cut into
+supernodes, each solved as a dense triangle, the supernodal elimination tree
+level by level.
 
 Per level of the supernodal tree, forward pass (leaves first):
 
