@@ -22,10 +22,11 @@ def test_both_sides_tried_first_then_the_faster_and_the_other_seldom_the_slower_
     (at most MAX_SPACING times): what trying costs stays below 1 / EXPLORE."""
     choice = TimedChoice()
     picks = run(choice, {1: slower, 2: 1.0}, 2000)
-    assert picks[:2] == [2, 1]
+    first = timed_choice.FIRST_TRY
+    assert picks[:first] == [2] * (first - 1) + [1]
     ones = [i + 1 for i, p in enumerate(picks) if p == 1]  # call numbers (from 1) that took one thread
     spacing = int(timed_choice.EXPLORE * min(slower, timed_choice.MAX_SPACING))
-    assert ones == [2] + list(range(timed_choice.EXPLORE, 2001, spacing))
+    assert ones == [first] + list(range(timed_choice.EXPLORE, 2001, spacing))
     extra = (len(ones) - 1) * (slower - 1.0) / 2000  # the time lost to trying, per call, against 1.0
     assert extra < 1.0 / timed_choice.EXPLORE
     assert choice.seconds == {1: slower, 2: 1.0}
@@ -55,15 +56,14 @@ def test_seconds_are_per_unit_of_work():
     choice.record(2, 3.2, units=32)
     choice.record(1, 1.2, units=16)
     assert choice.seconds == {1: 0.075, 2: 0.1}
-    assert [choice.pick() for _ in range(3)] == [1, 1, 1]
+    assert [choice.pick() for _ in range(3)] == [1, 1, 1]  # both known: the faster
 
 
 def test_timed_runs_the_picked_side_and_records_it():
     choice = TimedChoice()
     ran = []
-    assert choice.timed(ran.append) == 2
-    assert choice.timed(ran.append, units=4) == 1
-    assert ran == [2, 1]
+    picks = [choice.timed(ran.append, units=4) for _ in range(timed_choice.FIRST_TRY)]
+    assert ran == picks == [2] * (timed_choice.FIRST_TRY - 1) + [1]
     assert choice.seconds[1] is not None and choice.seconds[2] is not None
 
 

@@ -20,6 +20,9 @@ import time
 #: turns at once, and the next calls measure it.
 EXPLORE = 32
 MAX_SPACING = 8.0
+#: One thread is first tried at this call (two threads before it: the first
+#: call of a batch or a frame also pays for cold caches, so it runs twice more).
+FIRST_TRY = 4
 #: Weight of a new sample in the running mean.
 WEIGHT = 0.25
 #: A sample counts at most this many times the running mean (one descheduled
@@ -48,8 +51,9 @@ class TimedChoice:
         self._next_try = EXPLORE
 
     def pick(self):
-        """The side to run now: an untried one first (two threads first), then
-        the faster, the other once in a while (``EXPLORE``; ``fixed`` if set)."""
+        """The side to run now: two threads first, one thread at call
+        ``FIRST_TRY``, then the faster, the other once in a while (``EXPLORE``;
+        ``fixed`` if set)."""
         if self.fixed is not None:
             return self.fixed
         self._calls += 1
@@ -57,7 +61,7 @@ class TimedChoice:
         if two is None:
             return 2
         if one is None:
-            return 1
+            return 1 if self._calls >= FIRST_TRY else 2
         best = 1 if one <= two else 2
         if self._calls < self._next_try:
             return best
