@@ -269,11 +269,18 @@ _RHS_IN_RANGE = r"""
             if (k == 1) {  // the rotation stays in registers
                 double R1[9];
                 rotation(sn[b], cs[b], x, y, z, R1, 1);
+                if (defer == nullptr) {
+                    for (int r = 0; r < rows; ++r) {
+                        const int q = j * rows + r;
+                        if (dest[q] >= 0) add_share(g + 3LL * dest[q], R1, 1, tt[0], c + 3 * q, sc + 3 * q);
+                    }
+                    continue;
+                }
                 for (int r = 0; r < rows; ++r) {
                     const int q = j * rows + r;
                     if (dest[q] < 0) continue;
                     double* out = g + 3LL * dest[q];
-                    if (defer != nullptr && defer[q - q_begin] >= 0) {
+                    if (defer[q - q_begin] >= 0) {
                         out = deferred + 3LL * defer[q - q_begin];
                         out[0] = 0.0; out[1] = 0.0; out[2] = 0.0;
                     }
@@ -486,6 +493,19 @@ _SCATTER = r"""
     const double* __restrict__ q = (const double*)target.data;
     const double o[3] = {offset[0], offset[1], offset[2]};
     const double scale_ = scale;
+    if (k == 1) {  // one frame: a plain loop over the vertices
+        const double t = tt[0], u = 1.0 - t;
+        for (int i = 0; i < n; ++i) {
+            double* point = out + 3LL * i;
+            if (row[i] >= 0) {
+                const double* xi = x + 3LL * row[i];
+                for (int e = 0; e < 3; ++e) point[e] = scale_ * xi[e] + o[e];
+            } else {
+                for (int e = 0; e < 3; ++e) point[e] = u * p[3 * i + e] + t * q[3 * i + e];
+            }
+        }
+        return;
+    }
     for (int i = 0; i < n; ++i) {
         if (row[i] >= 0) {
             const double* xi = x + 3LL * row[i] * k;

@@ -71,3 +71,17 @@ def test_a_fixed_side_is_always_picked():
     choice = TimedChoice()
     choice.fixed = 1
     assert run(choice, {1: 5.0, 2: 0.1}, 40) == [1] * 40
+
+
+def test_the_first_samples_of_a_side_count_by_their_least():
+    """A cold first call (fresh pages, cold caches) does not make two threads
+    look slower than one: the first samples of a side count by their least."""
+    choice = TimedChoice()
+    cold = [5.0] + [1.0] * 100  # two threads: a slow first call, then 1.0
+    picks = []
+    for i in range(60):
+        threads = choice.pick()
+        choice.record(threads, cold[i] if threads == 2 else 1.5)
+        picks.append(threads)
+    assert choice.seconds[2] == 1.0
+    assert picks[timed_choice.FIRST_TRY:].count(2) >= 58 - timed_choice.FIRST_TRY

@@ -20,8 +20,10 @@ import time
 #: turns at once, and the next calls measure it.
 EXPLORE = 32
 MAX_SPACING = 8.0
-#: One thread is first tried at this call (two threads before it: the first
-#: call of a batch or a frame also pays for cold caches, so it runs twice more).
+#: One thread is first tried at this call (two threads before it); a side's
+#: mean is the least of its first samples below this count (the first call of
+#: a batch or a frame also pays for cold caches and fresh pages), a running
+#: mean after.
 FIRST_TRY = 4
 #: Weight of a new sample in the running mean.
 WEIGHT = 0.25
@@ -48,6 +50,7 @@ class TimedChoice:
         self.seconds = {1: None, 2: None}
         self.fixed = None
         self._calls = 0
+        self._samples = {1: 0, 2: 0}
         self._next_try = EXPLORE
 
     def pick(self):
@@ -73,8 +76,11 @@ class TimedChoice:
         """Add a run of ``threads`` that took ``seconds`` for ``units`` of work."""
         sample = seconds / max(units, 1)
         mean, other = self.seconds[threads], self.seconds[3 - threads]
+        self._samples[threads] += 1
         if mean is None or (other is not None and sample < other < mean):
             self.seconds[threads] = sample  # a try of the slower side beat the faster: take it at its word
+        elif self._samples[threads] < FIRST_TRY:
+            self.seconds[threads] = min(mean, sample)  # the first calls also pay for cold caches and fresh pages
         else:
             self.seconds[threads] = mean + WEIGHT * (min(sample, CLIP * mean) - mean)
 
