@@ -37,7 +37,6 @@ from timing import interleaved_medians  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
 from warpmorph.solve import ordering  # noqa: E402
-from warpmorph.solve.timed_choice import TimedChoice  # noqa: E402
 
 #: ../shared/meshes beside the checkout (or beside the folder of worktrees that holds it)
 FACE_PAIR = next((p / "shared" / "meshes" for p in pathlib.Path(__file__).resolve().parents[1:4]
@@ -84,8 +83,7 @@ def fix_threads(morph, threads):
     morph.solver.threads, morph.solver.adaptive = threads, False
     if threads == 2:
         morph.solver.parallel_work = 0
-    for count in (2, 2 * morph.BATCH_CHUNK):  # the batches the benchmarks run (64 frames: two chunks at once)
-        morph._pair_choices.setdefault(count, TimedChoice()).fixed = threads
+    morph._two_sets = threads == 2  # a batch as two sets of frames, one a thread
     morph._buffers(1).split_choice.fixed = threads
 
 
@@ -184,9 +182,6 @@ def bench(case, repeats):
                                                           for t, v in chosen.seconds.items()}
     split = default._buffers(1).split_choice.seconds
     out["face_split_choice_ms"] = {t: None if v is None else 1e3 * v for t, v in split.items()}
-    pairs = default._pair_choices.get(2 * default.BATCH_CHUNK)
-    out["batch_pair_choice_ms_per_frame"] = None if pairs is None else {t: None if v is None else 1e3 * v
-                                                                        for t, v in pairs.seconds.items()}
     stage_sum = sum(out["stages"][s] for s in ("face_rhs", "gather", "solve", "scatter"))
     cpu = out["cpu_stages_1_thread"]
     cpu_sum = sum(cpu[s] for s in ("face_rhs", "gather", "solve", "scatter"))
@@ -230,8 +225,6 @@ def markdown(results):
         ("kept out of tuning", lambda e: "yes" if e["held_out"] else "no"),
         ("frame's solve: 1 / 2 threads, running means", lambda e: _choice(e["solve_choice_ms"])),
         ("frame's face loop: 1 / 2 threads, running means", lambda e: _choice(e["face_split_choice_ms"])),
-        ("batch(64): one chunk / two at once, running means a frame",
-         lambda e: _choice(e["batch_pair_choice_ms_per_frame"])),
         ("order chosen (nnz of L)", lambda e: f"{e['order']} ({e['factor_nnz']['subtrees'] / 1e6:.2f}M)"),
         ("minimum degree's nnz of L", lambda e: f"{e['fill']['mmd']['nnz'] / 1e6:.2f}M"),
         ("3-column solve (default)", lambda e: f"{1e3 * e['solve_3_columns']['subtrees']:.2f} ms"),

@@ -33,7 +33,6 @@ from .setup.system import AnchoredSystem, assemble_matrix, unknown_indices
 from .setup.topology import component_anchors, face_components
 from .solve.factor import NotPositiveDefinite
 from .solve.solvers import SOLVERS, make_solver
-from .solve.timed_choice import TimedChoice
 
 SYSTEMS = ("reduced", "full")
 
@@ -252,7 +251,7 @@ class ARAPMorph:
         self._rows = rows
         self._n_free = anchored.n_free
         self._local = threading.local()
-        self._pair_choices = {}  # frames in two chunks -> TimedChoice: a CPU batch as two sets of frames or one
+        self._two_sets = True  # a CPU batch as two sets of frames, one a thread, where that pays (_frame_pair)
         self._refiner = None
         if short_arcs is not None:
             with self._timed("branch_check"):
@@ -457,22 +456,11 @@ class ARAPMorph:
         times = check_times(ts)
         out = check_out(out, (times.size, self.n_vertices, 3))
         step = self._chunk_size(times)
-        if self.device.is_cpu and self._refiner is None and frame_stages.pair_pays(self.faces.shape[0], times):
-            # two chunks at once, one a thread, or one: whichever was faster lately for batches of this size
-            choice = self._pair_choices.get(min(times.size, 2 * step))
-            if choice is None:
-                choice = self._pair_choices.setdefault(min(times.size, 2 * step), TimedChoice())
-            start = 0
-            while start < times.size:
-                threads = choice.pick()
-                end = min(times.size, start + threads * step)
-                begin = time.perf_counter()
-                if threads == 2 and end - start > 1:
-                    self._frame_pair(times[start:end], out[start:end])
-                else:
-                    self._frames(times[start:end], out[start:end])
-                choice.record(threads, time.perf_counter() - begin, end - start)
-                start = end
+        if (self.device.is_cpu and self._refiner is None and self._two_sets
+                and frame_stages.pair_pays(self.faces.shape[0], times)):
+            step *= 2  # two chunks at once, one a thread (this pays even with the other core busy: bench/NOTES.md)
+            for start in range(0, times.size, step):
+                self._frame_pair(times[start:start + step], out[start:start + step])
             return out
         for start in range(0, times.size, step):
             self._frames(times[start:start + step], out[start:start + step])
