@@ -140,8 +140,10 @@ class SubtreeLDL(Solver):
     def solve_pair(self, rhs, rhs_b):
         """``solve(rhs)`` and ``solve(rhs_b)`` ((m, k) and (m, kb) vec3d), each
         whole on a thread of its own where ``threads`` is 2 and the work
-        reaches ``parallel_work``: no split, no join inside a pass, and each
-        solution bitwise the one-thread solve's."""
+        reaches ``parallel_work`` (always then, not by measurement: two sets
+        of frames did not lose with the other core busy, bench/NOTES.md): no
+        split, no join inside a pass, and each solution bitwise the
+        one-thread solve's."""
         k, kb = rhs.shape[1], rhs_b.shape[1]
 
         def run(threads):
@@ -149,13 +151,8 @@ class SubtreeLDL(Solver):
                          lambda: [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, _flat(rhs), 3 * kb,
                                   _flat(rhs_b)])
 
-        if self.threads == 2 and self.factor_nnz * (k + kb) >= self.parallel_work:
-            if self.adaptive:
-                self._choice(("pair", k, kb)).timed(run)
-                return
-            run(2)
-            return
-        run(1)
+        # not by measurement: two right-hand sides on two threads did not lose with the other core busy
+        run(self.threads if self.factor_nnz * (k + kb) >= self.parallel_work else 1)
 
     def _choice(self, key):
         """The TimedChoice of solves of one shape (made on first use)."""
