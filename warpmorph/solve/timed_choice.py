@@ -16,10 +16,13 @@ import time
 #: slower it was (at most ``MAX_SPACING`` times): so trying costs less than
 #: 1 / EXPLORE of the time while that side is at most MAX_SPACING times slower
 #: (the horse's split solve took 2.5x, and 7x, one thread's time at load 1.7).
-#: A try that beats the chosen side's mean is taken at its word: the choice
-#: turns at once, and the next calls measure it.
+#: A try that beats the chosen side's mean by ``BEAT`` is taken at its word:
+#: the choice turns at once, and the next calls measure it (a margin, so one
+#: lucky call on a busy machine does not turn it: face scan, other core busy,
+#: 5.32-5.39 ms a frame against 5.49-5.63 without it).
 EXPLORE = 32
 MAX_SPACING = 8.0
+BEAT = 0.8
 #: One thread is first tried at this call (two threads before it); a side's
 #: mean is the least of its first samples below this count (the first call of
 #: a batch or a frame also pays for cold caches and fresh pages), a running
@@ -77,8 +80,8 @@ class TimedChoice:
         sample = seconds / max(units, 1)
         mean, other = self.seconds[threads], self.seconds[3 - threads]
         self._samples[threads] += 1
-        if mean is None or (other is not None and sample < other < mean):
-            self.seconds[threads] = sample  # a try of the slower side beat the faster: take it at its word
+        if mean is None or (other is not None and other < mean and sample < BEAT * other):
+            self.seconds[threads] = sample  # a try of the slower side beat the faster clearly: take it at its word
         elif self._samples[threads] < FIRST_TRY:
             self.seconds[threads] = min(mean, sample)  # the first calls also pay for cold caches and fresh pages
         else:
