@@ -1,6 +1,6 @@
 """The CPU solve and frame against CHOLMOD on the same matrix, side by side.
 
-    python bench/solve_vs_cholmod.py [--meshes bar,face,tube,sphere] [--out bench/results/cpu/solve_vs_cholmod.json]
+    python bench/solve_vs_cholmod.py [--meshes horse,face,bar,tube,sphere] [--out bench/results/cpu/solve_vs_cholmod.json]
 
 For each mesh: one ARAPMorph per solver ("subtrees", the CPU default, on one
 thread and on two; "sequential", 0.2's default; "cholmod": the same H,
