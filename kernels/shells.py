@@ -191,7 +191,7 @@ def jacobian_product_kernel(
 @wp.kernel(enable_backward=False)
 def normal_product_kernel(
     # inputs
-    values: wp.array2d(dtype=wp.float64),  # (e + h, k) a value per term (r or J p)
+    values: wp.array2d(dtype=wp.float64),  # (e + h (+ 1), k) a value per term (r or J p), then the volume's
     term_grad: wp.array2d(dtype=wp.vec3d),  # (terms, k) the gradients, row by row
     term_offsets: wp.array(dtype=wp.int32),  # (m + 1,) CSR over the rows
     term_value: wp.array(dtype=wp.int32),  # (terms,) the value each term multiplies (e, or e + h' for hinge h')
@@ -201,6 +201,7 @@ def normal_product_kernel(
     h_columns: wp.array(dtype=wp.int32),
     h_values: wp.array(dtype=wp.float64),
     p: wp.array2d(dtype=wp.vec3d),  # (m, k) the vector the damping term multiplies
+    volume_grad: wp.array2d(dtype=wp.vec3d),  # (m, k) the volume row of J (its value: the last of values), or (0, k)
     # outputs
     out: wp.array2d(dtype=wp.vec3d),  # (m, k)
 ):
@@ -210,6 +211,8 @@ def normal_product_kernel(
     acc = wp.vec3d()
     for q in range(term_offsets[row], term_offsets[row + 1]):
         acc += term_grad[q, frame] * values[term_value[q], frame]
+    if volume_grad.shape[0] > 0:
+        acc += values[values.shape[0] - 1, frame] * volume_grad[row, frame]
     acc = sign * acc
     if damping.shape[0] > 0:
         hp = wp.vec3d()
@@ -398,153 +401,6 @@ def write_frames_kernel(
         points_out[frame, i] = scale * x[frame, i] + offset
 
 
-# -- CPU: single-thread native loops ------------------------------------------
-#
-# Launched with dim 1 on the CPU only (CUDA runs the per-thread kernels
-# above); plain C++ over flat pointers, no compiler builtins, so the module
-# still compiles for CUDA.
-
-# J^T v and J^T J p + mu H p in one pass over the terms: one thread adds each
-# term's share to its vertices in term order (edges, then hinges), so the
-# sums are in a fixed order without the per-row lists the parallel gather
-# needs (and the gradients are read once, front to back).
-_GAUSS_NEWTON_PRODUCT = r"""
-    const int m = out.shape[0];
-    const int k = out.shape[1];
-    const int n_edges = edges.shape[0];
-    const int n_hinges = hinge.shape[0];
-    const int* __restrict__ ev = (const int*)edges.data;
-    const int* __restrict__ hv = (const int*)hinge.data;
-    const double* __restrict__ eg = (const double*)edge_grad.data;
-    const double* __restrict__ hg = (const double*)hinge_grad.data;
-    const int* __restrict__ vr = vertex_row.data;
-    const double* __restrict__ val = values.data;
-    const double* __restrict__ pp = (const double*)p.data;
-    double* __restrict__ o = (double*)out.data;
-    for (long long e = 0; e < 3LL * m * k; ++e) o[e] = 0.0;
-    // v = g . p (or the given value), then out += c g, at the term's free vertices (row r >= 0)
-    for (long long i = 0; i < n_edges; ++i) {
-        const int ra = vr[ev[2 * i]], rb = vr[ev[2 * i + 1]];
-        for (int f = 0; f < k; ++f) {
-            const double* g = eg + 3 * (i * k + f);
-            double v;
-            if (use_p) {
-                double d0 = 0.0, d1 = 0.0, d2 = 0.0;
-                if (rb >= 0) {
-                    const double* pb = pp + 3 * ((long long)rb * k + f);
-                    d0 = pb[0]; d1 = pb[1]; d2 = pb[2];
-                }
-                if (ra >= 0) {
-                    const double* pa = pp + 3 * ((long long)ra * k + f);
-                    d0 -= pa[0]; d1 -= pa[1]; d2 -= pa[2];
-                }
-                v = g[0] * d0 + g[1] * d1 + g[2] * d2;
-            } else {
-                v = val[i * k + f];
-            }
-            const double c = sign * v;
-            if (ra >= 0) {
-                double* dst = o + 3 * ((long long)ra * k + f);
-                dst[0] -= c * g[0]; dst[1] -= c * g[1]; dst[2] -= c * g[2];
-            }
-            if (rb >= 0) {
-                double* dst = o + 3 * ((long long)rb * k + f);
-                dst[0] += c * g[0]; dst[1] += c * g[1]; dst[2] += c * g[2];
-            }
-        }
-    }
-    for (long long j = 0; j < n_hinges; ++j) {
-        int r[4];
-        for (int s = 0; s < 4; ++s) r[s] = vr[hv[4 * j + s]];
-        for (int f = 0; f < k; ++f) {
-            const double* g = hg + 3 * (4 * j * k + f);
-            double v = 0.0;
-            if (use_p) {
-                for (int s = 0; s < 4; ++s) {
-                    if (r[s] < 0) continue;
-                    const double* ps = pp + 3 * ((long long)r[s] * k + f);
-                    const double* gs = g + 3 * s * k;
-                    v += gs[0] * ps[0] + gs[1] * ps[1] + gs[2] * ps[2];
-                }
-            } else {
-                v = val[(n_edges + j) * k + f];
-            }
-            const double c = sign * v;
-            for (int s = 0; s < 4; ++s) {
-                if (r[s] < 0) continue;
-                const double* gs = g + 3 * s * k;
-                double* dst = o + 3 * ((long long)r[s] * k + f);
-                dst[0] += c * gs[0]; dst[1] += c * gs[1]; dst[2] += c * gs[2];
-            }
-        }
-    }
-    if (damping.shape[0] > 0) {
-        const int* __restrict__ ho = h_offsets.data;
-        const int* __restrict__ hc = h_columns.data;
-        const double* __restrict__ hvals = h_values.data;
-        for (int row = 0; row < m; ++row) {
-            for (int f = 0; f < k; ++f) {
-                double h0 = 0.0, h1 = 0.0, h2 = 0.0;
-                for (int q = ho[row]; q < ho[row + 1]; ++q) {
-                    const double* pc = pp + 3 * ((long long)hc[q] * k + f);
-                    h0 += hvals[q] * pc[0];
-                    h1 += hvals[q] * pc[1];
-                    h2 += hvals[q] * pc[2];
-                }
-                double* dst = o + 3 * ((long long)row * k + f);
-                const double mu = damping.data[f];
-                dst[0] += mu * h0;
-                dst[1] += mu * h1;
-                dst[2] += mu * h2;
-            }
-        }
-    }
-"""
-
-
-@wp.func_native(_GAUSS_NEWTON_PRODUCT)
-def _gauss_newton_product(
-    edges: wp.array(dtype=wp.vec2i),
-    edge_grad: wp.array2d(dtype=wp.vec3d),
-    hinge: wp.array(dtype=wp.vec4i),
-    hinge_grad: wp.array2d(dtype=wp.vec3d),
-    vertex_row: wp.array(dtype=wp.int32),
-    values: wp.array2d(dtype=wp.float64),
-    use_p: wp.int32,
-    sign: wp.float64,
-    damping: wp.array(dtype=wp.float64),
-    h_offsets: wp.array(dtype=wp.int32),
-    h_columns: wp.array(dtype=wp.int32),
-    h_values: wp.array(dtype=wp.float64),
-    p: wp.array2d(dtype=wp.vec3d),
-    out: wp.array2d(dtype=wp.vec3d),
-): ...
-
-
-@wp.kernel(enable_backward=False)
-def cpu_gauss_newton_product_kernel(
-    # inputs, every array contiguous
-    edges: wp.array(dtype=wp.vec2i),  # (e,)
-    edge_grad: wp.array2d(dtype=wp.vec3d),  # (e, k)
-    hinge: wp.array(dtype=wp.vec4i),  # (h,)
-    hinge_grad: wp.array2d(dtype=wp.vec3d),  # (4 h, k)
-    vertex_row: wp.array(dtype=wp.int32),  # (n,) row of each vertex in p and out, -1 fixed
-    values: wp.array2d(dtype=wp.float64),  # (e + h, k) the values v (read when use_p is 0)
-    use_p: wp.int32,  # 1: v = J p
-    sign: wp.float64,
-    damping: wp.array(dtype=wp.float64),  # (k,) mu, or empty: no damping term
-    h_offsets: wp.array(dtype=wp.int32),  # (m + 1,) H over the rows (CSR)
-    h_columns: wp.array(dtype=wp.int32),
-    h_values: wp.array(dtype=wp.float64),
-    p: wp.array2d(dtype=wp.vec3d),  # (m, k)
-    # outputs
-    out: wp.array2d(dtype=wp.vec3d),  # (m, k) sign J^T v + mu H p
-):
-    """jacobian_product_kernel and normal_product_kernel as one loop (dim 1, CPU)."""
-    _gauss_newton_product(edges, edge_grad, hinge, hinge_grad, vertex_row, values, use_p, sign, damping, h_offsets,
-                          h_columns, h_values, p, out)
-
-
 @wp.kernel(enable_backward=False)
 def permute_kernel(
     # inputs
@@ -558,184 +414,151 @@ def permute_kernel(
     out[row, frame] = source[index[row], frame]
 
 
-_PERMUTE = r"""
-    const int m = out.shape[0];
-    const int k = out.shape[1];
-    const double* __restrict__ src = (const double*)source.data;
-    const int* __restrict__ ix = index.data;
-    double* __restrict__ o = (double*)out.data;
-    for (long long row = 0; row < m; ++row) {
-        const double* in = src + 3LL * ix[row] * k;
-        for (int e = 0; e < 3 * k; ++e) o[3 * row * k + e] = in[e];
-    }
-"""
+# -- the volume term: the capped enclosed volume (refine/targets.py, ShellVolume) -----------------------------
+#
+# Points of index n + l are the apex of hole l (the mean of its vertices);
+# triangles are the faces and the caps over those extended indices.
 
 
-@wp.func_native(_PERMUTE)
-def _permute(source: wp.array2d(dtype=wp.vec3d), index: wp.array(dtype=wp.int32), out: wp.array2d(dtype=wp.vec3d)):
-    ...
+@wp.func
+def extended_point(x: wp.array2d(dtype=wp.vec3d), apex: wp.array2d(dtype=wp.vec3d), index: int,
+                   frame: int) -> wp.vec3d:
+    n = x.shape[1]
+    if index < n:
+        return x[frame, index]
+    return apex[frame, index - n]
 
 
 @wp.kernel(enable_backward=False)
-def cpu_permute_kernel(
-    # inputs: as permute_kernel, every array contiguous
-    source: wp.array2d(dtype=wp.vec3d),  # (m, k)
-    index: wp.array(dtype=wp.int32),  # (m,)
-    # outputs
-    out: wp.array2d(dtype=wp.vec3d),  # (m, k)
-):
-    """permute_kernel as one loop (dim 1, CPU)."""
-    _permute(source, index, out)
-
-
-# The residuals (and gradients) of every edge and hinge, as one loop each.
-# Shared C++ pieces: the hinge angle and the wrap into [-pi, pi), as in
-# dihedral_angle and wrap_angle above.
-_HINGE_ANGLE = r"""
-    const double two_pi = 6.28318530717958647692;
-    const double pi = 3.14159265358979323846;
-    auto wrap = [=](double a) { return a - two_pi * floor((a + pi) / two_pi); };
-    auto sub = [](const double* a, const double* b, double* out) {
-        out[0] = a[0] - b[0]; out[1] = a[1] - b[1]; out[2] = a[2] - b[2];
-    };
-    auto cross = [](const double* a, const double* b, double* out) {
-        out[0] = a[1] * b[2] - a[2] * b[1]; out[1] = a[2] * b[0] - a[0] * b[2]; out[2] = a[0] * b[1] - a[1] * b[0];
-    };
-    auto dot = [](const double* a, const double* b) { return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]; };
-    auto refined = [](double t) { return (t > 0.0 && t < 1.0) ? 1.0 : 0.0; };  // as refined() above
-"""
-
-_TERMS = _HINGE_ANGLE + r"""
-    const int n_edges = edges.shape[0];
-    const int n_hinges = hinge.shape[0];
-    const int k = times.shape[0];
-    const int n = x.shape[1];
-    const double* __restrict__ tt = times.data;
-    const double* __restrict__ xx = (const double*)x.data;
-    const int* __restrict__ ev = (const int*)edges.data;
-    const int* __restrict__ hv = (const int*)hinge.data;
-    const int* __restrict__ et = edge_term.data;
-    const int* __restrict__ ht = hinge_term.data;
-    double* __restrict__ res = residual_out.data;
-    double* __restrict__ eg = (double*)edge_grad_out.data;
-    double* __restrict__ hg = (double*)hinge_grad_out.data;
-    double* __restrict__ tg = (double*)term_grad_out.data;
-    const bool with_terms = term_grad_out.shape[0] > 0;
-    for (int f = 0; f < k; ++f) {
-        if (keep.data[f] == 1) continue;
-        const double t = tt[f], u = 1.0 - t, on = refined(t);
-        const double* xf = xx + 3LL * n * f;
-        for (long long i = 0; i < n_edges; ++i) {
-            const double rest = u * l0.data[i] + t * l1.data[i];
-            double d[3];
-            sub(xf + 3 * ev[2 * i + 1], xf + 3 * ev[2 * i], d);
-            const double length = sqrt(dot(d, d));
-            const double s = edge_sqrt_weight.data[i];
-            res[i * k + f] = on > 0.0 ? s * (length - rest) / rest : 0.0;
-            const double c = (on > 0.0 && length > 0.0) ? s / (length * rest) : 0.0;
-            double* g = eg + 3 * (i * k + f);
-            for (int e = 0; e < 3; ++e) g[e] = c * d[e];
-            if (with_terms && et[2 * i] >= 0) {
-                double* o = tg + 3 * ((long long)et[2 * i] * k + f);
-                for (int e = 0; e < 3; ++e) o[e] = -g[e];
-            }
-            if (with_terms && et[2 * i + 1] >= 0) {
-                double* o = tg + 3 * ((long long)et[2 * i + 1] * k + f);
-                for (int e = 0; e < 3; ++e) o[e] = g[e];
-            }
-        }
-        for (long long j = 0; j < n_hinges; ++j) {
-            const double* x0 = xf + 3 * hv[4 * j];
-            const double* x1 = xf + 3 * hv[4 * j + 1];
-            const double* x2 = xf + 3 * hv[4 * j + 2];
-            const double* x3 = xf + 3 * hv[4 * j + 3];
-            double e[3], a[3], b[3], na[3], nb[3], c[3];
-            sub(x1, x0, e);
-            sub(x2, x0, a);
-            sub(x3, x0, b);
-            cross(e, a, na);
-            cross(b, e, nb);
-            const double length = sqrt(dot(e, e));
-            const double aa = dot(na, na), bb = dot(nb, nb);
-            const double s = on * hinge_sqrt_weight.data[j];
-            double theta = 0.0;
-            if (length > 0.0) {
-                cross(na, nb, c);
-                theta = atan2(dot(c, e) / length, dot(na, nb));
-            }
-            res[(n_edges + j) * k + f] = s * wrap(theta - (u * theta0.data[j] + t * theta1.data[j]));
-            double g[4][3] = {{0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}, {0.0, 0.0, 0.0}};
-            if (length > 0.0 && aa > 0.0 && bb > 0.0) {
-                double d21[3], d31[3];
-                sub(x2, x1, d21);
-                sub(x3, x1, d31);
-                const double c21 = dot(d21, e), c31 = dot(d31, e), c20 = dot(a, e), c30 = dot(b, e);
-                for (int q = 0; q < 3; ++q) {
-                    const double ua = na[q] / aa, ub = nb[q] / bb;
-                    g[2][q] = -(s * length) * ua;
-                    g[3][q] = -(s * length) * ub;
-                    g[0][q] = -(s / length) * (c21 * ua + c31 * ub);
-                    g[1][q] = (s / length) * (c20 * ua + c30 * ub);
-                }
-            }
-            for (int slot = 0; slot < 4; ++slot) {
-                double* o = hg + 3 * ((4 * j + slot) * k + f);
-                for (int q = 0; q < 3; ++q) o[q] = g[slot][q];
-                const int place = with_terms ? ht[4 * j + slot] : -1;
-                if (place >= 0) {
-                    double* p = tg + 3 * ((long long)place * k + f);
-                    for (int q = 0; q < 3; ++q) p[q] = g[slot][q];
-                }
-            }
-        }
-    }
-"""
-
-
-@wp.func_native(_TERMS)
-def _terms(
-    times: wp.array(dtype=wp.float64),
-    x: wp.array2d(dtype=wp.vec3d),
-    edges: wp.array(dtype=wp.vec2i),
-    l0: wp.array(dtype=wp.float64),
-    l1: wp.array(dtype=wp.float64),
-    edge_sqrt_weight: wp.array(dtype=wp.float64),
-    edge_term: wp.array2d(dtype=wp.int32),
-    hinge: wp.array(dtype=wp.vec4i),
-    theta0: wp.array(dtype=wp.float64),
-    theta1: wp.array(dtype=wp.float64),
-    hinge_sqrt_weight: wp.array(dtype=wp.float64),
-    hinge_term: wp.array(dtype=wp.int32),
-    keep: wp.array(dtype=wp.int32),
-    residual_out: wp.array2d(dtype=wp.float64),
-    edge_grad_out: wp.array2d(dtype=wp.vec3d),
-    hinge_grad_out: wp.array2d(dtype=wp.vec3d),
-    term_grad_out: wp.array2d(dtype=wp.vec3d),
-): ...
-
-
-@wp.kernel(enable_backward=False)
-def cpu_terms_kernel(
-    # inputs: as edge_terms_kernel and hinge_terms_kernel, every array contiguous
-    times: wp.array(dtype=wp.float64),  # (k,)
+def apex_kernel(
+    # inputs
     x: wp.array2d(dtype=wp.vec3d),  # (k, n)
-    edges: wp.array(dtype=wp.vec2i),  # (e,)
-    l0: wp.array(dtype=wp.float64),  # (e,)
-    l1: wp.array(dtype=wp.float64),  # (e,)
-    edge_sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
-    edge_term: wp.array2d(dtype=wp.int32),  # (e, 2)
-    hinge: wp.array(dtype=wp.vec4i),  # (h,)
-    theta0: wp.array(dtype=wp.float64),  # (h,)
-    theta1: wp.array(dtype=wp.float64),  # (h,)
-    hinge_sqrt_weight: wp.array(dtype=wp.float64),  # (h,)
-    hinge_term: wp.array(dtype=wp.int32),  # (4 h,)
+    loop_offsets: wp.array(dtype=wp.int32),  # (L + 1,)
+    loop_vertices: wp.array(dtype=wp.int32),
+    keep: wp.array(dtype=wp.int32),  # (k,) 1: left alone
+    # outputs
+    apex_out: wp.array2d(dtype=wp.vec3d),  # (k, L)
+):
+    """Launched over (k, L)."""
+    frame, loop = wp.tid()
+    if keep[frame] == 1:
+        return
+    acc = wp.vec3d()
+    for q in range(loop_offsets[loop], loop_offsets[loop + 1]):
+        acc += x[frame, loop_vertices[q]]
+    apex_out[frame, loop] = acc / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
+
+
+@wp.kernel(enable_backward=False)
+def volume_partial_kernel(
+    # inputs
+    x: wp.array2d(dtype=wp.vec3d),  # (k, n)
+    apex: wp.array2d(dtype=wp.vec3d),  # (k, L)
+    triangles: wp.array(dtype=wp.vec3i),  # (T,)
     keep: wp.array(dtype=wp.int32),  # (k,)
     # outputs
-    residual_out: wp.array2d(dtype=wp.float64),  # (e + h, k)
-    edge_grad_out: wp.array2d(dtype=wp.vec3d),  # (e, k)
-    hinge_grad_out: wp.array2d(dtype=wp.vec3d),  # (4 h, k)
-    term_grad_out: wp.array2d(dtype=wp.vec3d),  # (terms, k), or empty (0, k): not written
+    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks) sums of a . (b x c) (6 times the volume)
 ):
-    """edge_terms_kernel and hinge_terms_kernel as one loop (dim 1, CPU)."""
-    _terms(times, x, edges, l0, l1, edge_sqrt_weight, edge_term, hinge, theta0, theta1, hinge_sqrt_weight, hinge_term,
-           keep, residual_out, edge_grad_out, hinge_grad_out, term_grad_out)
+    """Launched over (k, blocks)."""
+    frame, block = wp.tid()
+    if keep[frame] == 1:
+        return
+    start = block * BLOCK
+    stop = wp.min(start + BLOCK, triangles.shape[0])
+    acc = wp.float64(0.0)
+    for i in range(start, stop):
+        tri = triangles[i]
+        a = extended_point(x, apex, tri[0], frame)
+        acc += wp.dot(a, wp.cross(extended_point(x, apex, tri[1], frame), extended_point(x, apex, tri[2], frame)))
+    partial_out[frame, block] = acc
+
+
+@wp.kernel(enable_backward=False)
+def volume_residual_kernel(
+    # inputs
+    times: wp.array(dtype=wp.float64),  # (k,)
+    partial: wp.array2d(dtype=wp.float64),  # (k, blocks) from volume_partial_kernel
+    volume_scale: wp.float64,  # sqrt(w_v e)
+    v0: wp.float64,
+    v1: wp.float64,
+    keep: wp.array(dtype=wp.int32),  # (k,)
+    # outputs
+    residual_out: wp.array(dtype=wp.float64),  # (k,) sqrt(w_v e) (V - V(t)) / V(t) (a row of the values)
+    scale_out: wp.array(dtype=wp.float64),  # (k,) sqrt(w_v e) / V(t), 0 unless 0 < t < 1
+):
+    """Launched over k."""
+    frame = wp.tid()
+    if keep[frame] == 1:
+        return
+    acc = wp.float64(0.0)
+    for block in range(partial.shape[1]):
+        acc += partial[frame, block]
+    t = times[frame]
+    rest = (wp.float64(1.0) - t) * v0 + t * v1
+    scale = refined(t) * volume_scale / rest
+    residual_out[frame] = scale * (acc / wp.float64(6.0) - rest)
+    scale_out[frame] = scale
+
+
+@wp.func
+def incident_gradient(x: wp.array2d(dtype=wp.vec3d), apex: wp.array2d(dtype=wp.vec3d),
+                      triangles: wp.array(dtype=wp.vec3i), offsets: wp.array(dtype=wp.int32),
+                      incidence: wp.array(dtype=wp.int32), point: int, frame: int) -> wp.vec3d:
+    """6 times d volume / d (extended) point: the cross product of the other two
+    corners, in the triangle's order, over the triangles at ``point``."""
+    acc = wp.vec3d()
+    for q in range(offsets[point], offsets[point + 1]):
+        tri = triangles[incidence[q] // 3]
+        slot = incidence[q] % 3
+        b = extended_point(x, apex, tri[(slot + 1) % 3], frame)
+        c = extended_point(x, apex, tri[(slot + 2) % 3], frame)
+        acc += wp.cross(b, c)
+    return acc
+
+
+@wp.kernel(enable_backward=False)
+def apex_gradient_kernel(
+    # inputs
+    x: wp.array2d(dtype=wp.vec3d),  # (k, n)
+    apex: wp.array2d(dtype=wp.vec3d),  # (k, L)
+    triangles: wp.array(dtype=wp.vec3i),  # (T,)
+    offsets: wp.array(dtype=wp.int32),  # (n + L + 1,) CSR of each extended point's corners
+    incidence: wp.array(dtype=wp.int32),  # 3 triangle + slot
+    keep: wp.array(dtype=wp.int32),  # (k,)
+    # outputs
+    apex_grad_out: wp.array2d(dtype=wp.vec3d),  # (k, L), 6 times d volume / d apex
+):
+    """Launched over (k, L)."""
+    frame, loop = wp.tid()
+    if keep[frame] == 1:
+        return
+    apex_grad_out[frame, loop] = incident_gradient(x, apex, triangles, offsets, incidence, x.shape[1] + loop, frame)
+
+
+@wp.kernel(enable_backward=False)
+def volume_gradient_kernel(
+    # inputs
+    x: wp.array2d(dtype=wp.vec3d),  # (k, n)
+    apex: wp.array2d(dtype=wp.vec3d),  # (k, L)
+    apex_grad: wp.array2d(dtype=wp.vec3d),  # (k, L)
+    triangles: wp.array(dtype=wp.vec3i),  # (T,)
+    offsets: wp.array(dtype=wp.int32),  # (n + L + 1,)
+    incidence: wp.array(dtype=wp.int32),
+    loop_offsets: wp.array(dtype=wp.int32),  # (L + 1,)
+    vertex_loop: wp.array(dtype=wp.int32),  # (n,) -1: on no hole
+    free_vertex: wp.array(dtype=wp.int32),  # (m,)
+    scale: wp.array(dtype=wp.float64),  # (k,) from volume_residual_kernel
+    keep: wp.array(dtype=wp.int32),  # (k,)
+    # outputs
+    grad_out: wp.array2d(dtype=wp.vec3d),  # (m, k) the volume residual's gradient at the free vertices
+):
+    """Launched over (m, k); the apex's share goes to its hole's vertices."""
+    row, frame = wp.tid()
+    if keep[frame] == 1:
+        return
+    v = free_vertex[row]
+    g = incident_gradient(x, apex, triangles, offsets, incidence, v, frame)
+    loop = vertex_loop[v]
+    if loop >= 0:
+        g += apex_grad[frame, loop] / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
+    grad_out[row, frame] = (scale[frame] / wp.float64(6.0)) * g

@@ -15,9 +15,9 @@ from scipy.sparse.linalg import splu
 from warpmorph.kernels import shells as kernels
 
 from warpmorph import ARAPMorph, MeshError, shapes
-from warpmorph.quality import edge_error_stats, edge_length_error
+from warpmorph.quality import edge_error_stats, edge_length_error, enclosed_volume
 from warpmorph.refine import reference, shells
-from warpmorph.refine.targets import ShellTargets, dihedral_angles, hinges, wrap
+from warpmorph.refine.targets import ShellTargets, ShellVolume, dihedral_angles, hinges, shell_volume, wrap
 
 ITERATIONS = 3
 
@@ -51,7 +51,7 @@ def reference_frame(plain, refined, t, iterations=ITERATIONS, taken=None):
     factor = splu(H.tocsc())
     start = (plain(t) - offset) / scale
     x = reference.refine(start, targets, t, free, H, factor.solve, iterations, r.cg_iterations, r.damping,
-                         r.bending_weight, taken)
+                         r.bending_weight, taken, volume_weight=r.volume_weight if r.has_volume else 0.0)
     return x * scale + offset, targets, (start, x)
 
 
@@ -61,16 +61,49 @@ def test_jacobian_matches_finite_differences():
     source = vertices + 0.05 * rng.standard_normal(vertices.shape)
     targets = ShellTargets(source, shapes.twist(source, 1.0), faces, rng.uniform(0.2, 1.0, faces.shape[0]))
     x = source + 0.03 * rng.standard_normal(source.shape)
-    J = reference.jacobian(x, targets, 0.4, 0.7).toarray()
+    assert targets.volume is not None
+    J = reference.jacobian(x, targets, 0.4, 0.7, 0.3).toarray()
+    assert J.shape[0] == targets.edges.shape[0] + targets.hinge.shape[0] + 1  # the volume row last
     eps = 1e-6
     numeric = np.empty_like(J)
     for c in range(x.size):
         step = np.zeros(x.size)
         step[c] = eps
-        plus = np.concatenate(reference.residuals(x + step.reshape(-1, 3), targets, 0.4, 0.7))
-        minus = np.concatenate(reference.residuals(x - step.reshape(-1, 3), targets, 0.4, 0.7))
+        plus = np.concatenate(reference.residuals(x + step.reshape(-1, 3), targets, 0.4, 0.7, 0.3))
+        minus = np.concatenate(reference.residuals(x - step.reshape(-1, 3), targets, 0.4, 0.7, 0.3))
         numeric[:, c] = (plus - minus) / (2 * eps)
     assert np.abs(J - numeric).max() < 1e-7 * np.abs(numeric).max()
+
+
+def test_capped_volume_is_the_quality_measure_and_its_gradient():
+    vertices, faces = shapes.icosphere(2)
+    rng = np.random.default_rng(5)
+    x = vertices + 0.05 * rng.standard_normal(vertices.shape)
+    open_faces = faces[7:]  # a hole, capped by a fan from its boundary's mean
+    volume = ShellVolume(open_faces, x.shape[0])
+    assert volume.loops == 1
+    assert abs(volume.volume(x) - enclosed_volume(x, open_faces, cap_holes=True)) < 1e-12
+    g = volume.gradient(x)
+    eps = 1e-6
+    for i in (0, int(open_faces[0, 0]), int(volume.loop_vertices[0]), 100):
+        for c in range(3):
+            d = np.zeros_like(x)
+            d[i, c] = eps
+            assert abs(g[i, c] - (volume.volume(x + d) - volume.volume(x - d)) / (2 * eps)) < 1e-8
+    # a mesh that is a flat sheet has no volume term
+    assert shell_volume(x * [1, 1, 0], x * [1, 1, 0], open_faces) is None
+
+
+def test_volume_term_holds_the_blended_volume(sphere_pair):
+    source, target, faces = sphere_pair
+    t = 0.5
+    blend = (1 - t) * enclosed_volume(source, faces) + t * enclosed_volume(target, faces)
+    deviation = {}
+    for weight in (0.0, 1.0):
+        morph = ARAPMorph(source, target, faces, device="cpu", refine="shells", volume_weight=weight)
+        assert morph._refiner.has_volume == (weight > 0)
+        deviation[weight] = abs(enclosed_volume(morph(t), faces) - blend)
+    assert deviation[1.0] < 0.2 * deviation[0.0]
 
 
 def test_hinges_and_angles_of_a_known_mesh():
@@ -194,6 +227,25 @@ def test_frames_are_deterministic_and_thread_safe(morphs):
     assert np.array_equal(refined(times[3]), serial[3])
 
 
+def test_two_threads_give_one_threads_frames_bitwise(morphs):
+    # the CPU loops on two threads (forced on this small mesh) sum in the order of one thread
+    plain, refined = morphs
+    r = refined._refiner
+    assert r.native
+    saved = r.threads, r.parallel_terms, r.parallel_rows
+    try:
+        r.parallel_terms = r.parallel_rows = 0
+        r.threads = 1
+        one = refined.batch([0.3, 0.7])
+        r.threads = 2
+        two = refined.batch([0.3, 0.7])
+    finally:
+        r.threads, r.parallel_terms, r.parallel_rows = saved
+    assert np.array_equal(one, two)
+    expected = reference_frame(plain, refined, 0.7)[0]
+    assert np.abs(two[1] - expected).max() < 1e-9 * np.abs(expected).max()
+
+
 def test_pickled_morph_refines_alike(morphs):
     _, refined = morphs
     copy = pickle.loads(pickle.dumps(refined))
@@ -209,6 +261,8 @@ def test_pickled_morph_refines_alike(morphs):
     (dict(refine="shells", bending_weight="a lot"), "bending_weight must be a number >= 0"),
     (dict(refine="shells", system="full"), 'needs system="reduced"'),
     (dict(refine_iterations=3), 'need refine="shells"'),
+    (dict(volume_weight=0.1), 'need refine="shells"'),
+    (dict(refine="shells", volume_weight=float("nan")), "volume_weight must be a finite number >= 0"),
 ])
 def test_bad_options_say_which(options, message):
     vertices, faces = shapes.icosphere(0)

@@ -93,6 +93,8 @@ class ARAPMorph:
         Gauss-Newton steps per frame
     bending_weight : float >= 0 or None (``shells.BENDING_WEIGHT``), weight of
         the dihedral-angle term against the edge-length term
+    volume_weight : float >= 0 or None (``shells.VOLUME_WEIGHT``), weight of
+        the term that holds the capped enclosed volume to the poses' blend
 
     Attributes
     ----------
@@ -128,7 +130,7 @@ class ARAPMorph:
 
     def __init__(self, source, target, faces, anchor=0, device=None, system="reduced", area_weighted=False,
                  consistent_rotations=True, solver="auto", robust=True, refine=None, refine_iterations=None,
-                 bending_weight=None):
+                 bending_weight=None, volume_weight=None):
         self.source, self.target, self.faces = check_pair(source, target, faces)
         n = self.source.shape[0]
         self.anchor = check_anchor(anchor, n)
@@ -139,7 +141,7 @@ class ARAPMorph:
                              f'("levels"); choose one of {SOLVERS}')
         if solver not in SOLVERS:
             raise ValueError(f"solver must be one of {SOLVERS}, got {solver!r}")
-        refine_options = shells.check_options(refine, refine_iterations, bending_weight, system)
+        refine_options = shells.check_options(refine, refine_iterations, bending_weight, system, volume_weight)
         self.system = system
         self.device = resolve_device(device)
         self.area_weighted = bool(area_weighted)
@@ -148,7 +150,8 @@ class ARAPMorph:
         self._arguments = dict(anchor=self.anchor, device=self.device.alias, system=system,
                                area_weighted=self.area_weighted, consistent_rotations=self.consistent_rotations,
                                solver=solver, robust=self.robust, refine=refine,
-                               refine_iterations=refine_iterations, bending_weight=bending_weight)
+                               refine_iterations=refine_iterations, bending_weight=bending_weight,
+                               volume_weight=volume_weight)
         self.n_vertices = n
         f = self.faces.shape[0]
         rows = 3 if system == "reduced" else 4

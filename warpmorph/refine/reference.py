@@ -38,24 +38,37 @@ def dihedral_gradients(points, hinge):
     return np.stack([g0, g1, g2, g3], axis=1)
 
 
-def residuals(points, targets, t, bending_weight):
-    """Weighted edge residuals (e,) (``sqrt(w_e) (l - L) / L``) and hinge
-    residuals (h,) (``sqrt(w w_h)`` times the wrapped angle difference)."""
+def volume_scale(targets, t, volume_weight):
+    """``sqrt(w_v e) / V(t)``: the volume residual is this times ``V - V(t)``
+    (0 without a volume term)."""
+    if targets.volume is None or volume_weight == 0.0:
+        return 0.0
+    return float(np.sqrt(volume_weight * targets.edges.shape[0]) / targets.volume_at(t))
+
+
+def residuals(points, targets, t, bending_weight, volume_weight=0.0):
+    """Weighted edge residuals (e,) (``sqrt(w_e) (l - L) / L``), hinge
+    residuals (h,) (``sqrt(w w_h)`` times the wrapped angle difference) and
+    the volume residual (1,) (``sqrt(w_v e) (V - V(t)) / V(t)``; (0,) without one)."""
     rest, theta_t = targets.at(t)
     edge = np.sqrt(targets.edge_weight) * (lengths(points, targets.edges) - rest) / rest
     bend = np.sqrt(bending_weight * targets.hinge_weight) * wrap(dihedral_angles(points, targets.hinge) - theta_t)
-    return edge, bend
+    scale = volume_scale(targets, t, volume_weight)
+    volume = np.zeros(0)
+    if scale != 0.0:
+        volume = np.array([scale * (targets.volume.volume(points) - targets.volume_at(t))])
+    return edge, bend, volume
 
 
-def energy(points, targets, t, bending_weight):
+def energy(points, targets, t, bending_weight, volume_weight=0.0):
     """The energy of the module docstring (unitless)."""
-    edge, bend = residuals(points, targets, t, bending_weight)
-    return float(edge @ edge + bend @ bend)
+    r = np.concatenate(residuals(points, targets, t, bending_weight, volume_weight))
+    return float(r @ r)
 
 
-def jacobian(points, targets, t, bending_weight):
+def jacobian(points, targets, t, bending_weight, volume_weight=0.0):
     """The Jacobian of ``residuals`` with respect to the coordinates, as a
-    sparse ``(e + h, 3 n)`` matrix, column ``3 i + c`` coordinate c of vertex i."""
+    sparse ``(e + h (+ 1), 3 n)`` matrix, column ``3 i + c`` coordinate c of vertex i."""
     n = points.shape[0]
     rest, _ = targets.at(t)
     edges = targets.edges
@@ -69,11 +82,16 @@ def jacobian(points, targets, t, bending_weight):
     h = targets.hinge.shape[0]
     hrows = e + np.repeat(np.arange(h), 12)
     hcols = (3 * np.repeat(targets.hinge, 3, axis=1) + np.tile([0, 1, 2], 4)).ravel()
-    return sp.csr_matrix((np.concatenate([vals, grad.ravel()]), (np.concatenate([rows, hrows]),
-                                                                 np.concatenate([cols, hcols]))), shape=(e + h, 3 * n))
+    J = sp.csr_matrix((np.concatenate([vals, grad.ravel()]), (np.concatenate([rows, hrows]),
+                                                              np.concatenate([cols, hcols]))), shape=(e + h, 3 * n))
+    scale = volume_scale(targets, t, volume_weight)
+    if scale == 0.0:
+        return J
+    return sp.vstack([J, sp.csr_matrix(scale * targets.volume.gradient(points).reshape(1, -1))]).tocsr()
 
 
-def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damping, bending_weight, taken=None):
+def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damping, bending_weight, taken=None,
+           volume_weight=0.0):
     """``iterations`` Levenberg-Marquardt steps from ``points`` ((n, 3), not
     changed), for 0 < t < 1 (other times: ``points`` as they are).
 
@@ -96,6 +114,7 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
     bending_weight : float
     taken : list or None; if given, True or False is appended for each step
         (taken or dropped)
+    volume_weight : float >= 0, ``w_v`` of the volume term (0: none)
 
     Returns
     -------
@@ -106,14 +125,14 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
         return x
     cols = (3 * free[:, None] + np.arange(3)).ravel()
     mu = damping
-    current = energy(x, targets, t, bending_weight)
+    current = energy(x, targets, t, bending_weight, volume_weight)
     for _ in range(iterations):
-        edge, bend = residuals(x, targets, t, bending_weight)
-        J = jacobian(x, targets, t, bending_weight)[:, cols]
-        step = pcg(J, H, H_solve, -(J.T @ np.concatenate([edge, bend])).reshape(-1, 3), mu, cg_iterations)
+        r = np.concatenate(residuals(x, targets, t, bending_weight, volume_weight))
+        J = jacobian(x, targets, t, bending_weight, volume_weight)[:, cols]
+        step = pcg(J, H, H_solve, -(J.T @ r).reshape(-1, 3), mu, cg_iterations)
         trial = x.copy()
         trial[free] += step
-        trial_energy = energy(trial, targets, t, bending_weight)
+        trial_energy = energy(trial, targets, t, bending_weight, volume_weight)
         if taken is not None:
             taken.append(bool(trial_energy < current))
         if trial_energy < current:

@@ -45,7 +45,9 @@ import warp as wp
 
 from ..kernels import frame as frame_kernels
 from ..kernels import shells as kernels
-from .targets import ShellTargets
+from ..kernels import shells_cpu
+from ..solve.subtrees import cpu_threads, pthread_addresses
+from .targets import ShellTargets, ShellVolume
 
 #: Measured defaults (bench/results/shells_quality.md).
 ITERATIONS = 3
@@ -55,9 +57,18 @@ BENDING_WEIGHT = 0.1
 EDGE_FLOOR = 0.1
 #: The first ``mu``, relative to the ratio of the traces of J^T J and H at the source.
 DAMPING = 0.1
+#: Weight of the volume term ``w_v e ((V - V(t)) / V(t))^2`` (e the edge count; V the capped volume,
+#: ``targets.ShellVolume``): blended lengths and angles alone inflate the frames a little.
+VOLUME_WEIGHT = 0.01
 
 
 REFINEMENTS = (None, "shells")
+
+#: On the CPU the passes over the terms (residuals, products) run on two
+#: threads from this many edges and hinges, the passes over the rows from
+#: this many rows (below, starting the second thread costs about what it saves).
+PARALLEL_TERMS = 20_000
+PARALLEL_ROWS = 50_000
 
 #: The weight of a folded face (``ARAPMorph.folded_faces``) in the edge and
 #: hinge weights (the robust path gave folded faces about this much, 1e-3 on
@@ -73,29 +84,34 @@ def term_weights(face_weight, folded_faces):
     return weight
 
 
-def check_options(refine, iterations, bending_weight, system):
+def _weight(value, default, name):
+    value = default if value is None else value
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a number >= 0, got {value!r}") from None
+    if not (np.isfinite(value) and value >= 0.0):
+        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    return value
+
+
+def check_options(refine, iterations, bending_weight, system, volume_weight=None):
     """The refiner's options from ``ARAPMorph``'s arguments (defaults filled
     in), or None when ``refine`` is None; a ValueError names a bad one."""
     if refine not in REFINEMENTS:
         raise ValueError(f"refine must be one of {REFINEMENTS}, got {refine!r}")
     if refine is None:
-        if iterations is not None or bending_weight is not None:
-            raise ValueError('refine_iterations and bending_weight need refine="shells"')
+        if iterations is not None or bending_weight is not None or volume_weight is not None:
+            raise ValueError('refine_iterations, bending_weight and volume_weight need refine="shells"')
         return None
     if system != "reduced":
         raise ValueError(f'refine="shells" needs system="reduced", got system={system!r}')
     iterations = ITERATIONS if iterations is None else iterations
     if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) or iterations < 1:
         raise ValueError(f"refine_iterations must be an integer >= 1, got {iterations!r}")
-    bending_weight = BENDING_WEIGHT if bending_weight is None else bending_weight
-    try:
-        bending_weight = float(bending_weight)
-    except (TypeError, ValueError):
-        raise ValueError(f"bending_weight must be a number >= 0, got {bending_weight!r}") from None
-    if not (np.isfinite(bending_weight) and bending_weight >= 0.0):
-        raise ValueError(f"bending_weight must be a finite number >= 0, got {bending_weight!r}")
-    return dict(iterations=int(iterations), cg_iterations=CG_ITERATIONS, bending_weight=bending_weight,
-                damping=DAMPING)
+    return dict(iterations=int(iterations), cg_iterations=CG_ITERATIONS,
+                bending_weight=_weight(bending_weight, BENDING_WEIGHT, "bending_weight"),
+                volume_weight=_weight(volume_weight, VOLUME_WEIGHT, "volume_weight"), damping=DAMPING)
 
 
 class ShellBuffers:
@@ -104,16 +120,17 @@ class ShellBuffers:
     Attributes
     ----------
     x, trial : (k, n) vec3d, current and trial positions (normalised)
-    values : (e + h, k) float64, residuals, then J p
+    values : (e + h (+ 1), k) float64, residuals, then J p (the last row the volume's, with a volume term)
     edge_grad : (e, k) vec3d; hinge_grad : (4 h, k) vec3d
     term_grad : (terms, k) vec3d, the same gradients in the order the rows sum them
     residual, z, p, q, step : (m, k) vec3d, the CG vectors over the free vertices in vertex order
     solve : (m, k) vec3d, the preconditioner's right-hand sides in the solver's order
     partial : (k, blocks) float64; rz, rz_new, pq, energy, trial_energy, damping : (k,) float64
+    apex, apex_grad : (k, L) vec3d; volume_grad : (m, k) vec3d ((0, k) without a volume term); volume_scale : (k,)
     keep : (k,) int32, 1 where ``values`` and the gradients are those of ``x`` already; recompute : (k,) zeros
     """
 
-    def __init__(self, k, n, n_edges, n_hinges, n_terms, m, device):
+    def __init__(self, k, n, n_edges, n_hinges, n_terms, m, device, loops=0, volume=False, triangles=0):
         def vec(*shape):
             return wp.zeros(shape, dtype=wp.vec3d, device=device)
 
@@ -121,16 +138,56 @@ class ShellBuffers:
             return wp.zeros(shape, dtype=wp.float64, device=device)
 
         self.x, self.trial = vec(k, n), vec(k, n)
-        self.values = real(n_edges + n_hinges, k)
+        self.values = real(n_edges + n_hinges + int(volume), k)
         self.edge_grad, self.hinge_grad = vec(n_edges, k), vec(4 * n_hinges, k)
         self.term_grad = vec(n_terms, k)
         self.residual, self.z, self.p, self.q, self.step = (vec(m, k) for _ in range(5))
         self.solve = vec(m, k)  # in the solver's order
-        blocks = max(1, -(-max(m, n_edges + n_hinges) // int(kernels.BLOCK)))
+        blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles) // int(kernels.BLOCK)))
         self.partial = real(k, blocks)
+        self.apex, self.apex_grad = vec(k, loops), vec(k, loops)
+        self.volume_grad = vec(m if volume else 0, k)
+        self.volume_scale = real(k)
         self.rz, self.rz_new, self.pq, self.energy, self.trial_energy, self.damping = (real(k) for _ in range(6))
         self.keep = wp.zeros(k, dtype=wp.int32, device=device)
         self.recompute = wp.zeros(k, dtype=wp.int32, device=device)  # stays 0: every frame
+
+
+class NativeBuffers:
+    """One frame's arrays of the refinement on the CPU (``kernels/shells_cpu.py``; one set per thread).
+
+    Attributes
+    ----------
+    x, trial : (n,) vec3d, current and trial positions (normalised); x2 : x as (1, n)
+    values : (e + h,) float64, residuals; edge_grad : (e,) float64 and hinge_grad : (3 h,) vec3d, the
+        gradients as ``kernels/shells_cpu.py`` keeps them
+    half0, half1 : (m,) vec3d, the two halves' shares of a product (scratch)
+    residual, p, q, step : (m,) vec3d, the CG vectors over the free vertices in vertex order
+    solve : (m, 1) vec3d in the solver's order, the preconditioner's right-hand side; rhs : its (m,) view
+    energy, trial_energy, damping, rz : (1,) float64; keep : (1,) int32 (1: the terms are x's); recompute : zeros
+    volume_residual : (1,) float64; volume_grad : (m,) vec3d, the volume term's residual and gradient
+    apex : (L,) vec3d; volume_half0, volume_half1 : (n + L,) vec3d, scratch of the volume
+    """
+
+    def __init__(self, n, n_edges, n_hinges, m, loops, device):
+        def vec(*shape):
+            return wp.zeros(shape, dtype=wp.vec3d, device=device)
+
+        def real(*shape):
+            return wp.zeros(shape, dtype=wp.float64, device=device)
+
+        self.x2, self.trial = vec(1, n), vec(n)
+        self.x = self.x2.reshape((n,))
+        self.values = real(n_edges + n_hinges)
+        self.edge_grad, self.hinge_grad = real(n_edges), vec(3 * n_hinges)
+        self.half0, self.half1, self.residual, self.p, self.q, self.step = (vec(m) for _ in range(6))
+        self.solve = vec(m, 1)
+        self.rhs = self.solve.reshape((m,))
+        self.energy, self.trial_energy, self.damping, self.rz = (real(1) for _ in range(4))
+        self.keep = wp.zeros(1, dtype=wp.int32, device=device)
+        self.recompute = wp.zeros(1, dtype=wp.int32, device=device)
+        self.volume_residual, self.volume_grad = real(1), vec(m)
+        self.apex, self.volume_half0, self.volume_half1 = vec(loops), vec(n + loops), vec(n + loops)
 
 
 class ShellRefiner:
@@ -147,14 +204,16 @@ class ShellRefiner:
     free : (m',) int64, those vertices
     solver : warpmorph.solve.base.Solver, the factorised ``H_ff``
     iterations, cg_iterations : int >= 0 and >= 1
-    bending_weight : float >= 0
+    bending_weight, volume_weight : float >= 0 (the volume term only where the mesh has a capped
+        volume, ``targets.shell_volume``)
     device : Warp device
     """
 
     def __init__(self, source_n, target_n, source, target, scale, offset, faces, face_weight, free_block, free,
-                 solver, iterations, cg_iterations, bending_weight, damping, device, edge_floor=None):
+                 solver, iterations, cg_iterations, bending_weight, damping, device, edge_floor=None,
+                 volume_weight=0.0):
         self.iterations, self.cg_iterations = int(iterations), int(cg_iterations)
-        self.bending_weight = float(bending_weight)
+        self.bending_weight, self.volume_weight = float(bending_weight), float(volume_weight)
         self.solver, self.device = solver, device
         self._source, self._target, self._scale, self._offset = source, target, float(scale), offset
         n = source_n.shape[0]
@@ -203,7 +262,42 @@ class ShellRefiner:
         #: On the CPU the products and residuals run as single-thread native
         #: loops; False runs the per-thread kernels of CUDA instead (for tests).
         self.native = device.is_cpu
+        #: Threads of the CPU loops (1 or 2) and the sizes from which they use two.
+        self.threads = cpu_threads() if device.is_cpu else 1
+        self.parallel_terms, self.parallel_rows = PARALLEL_TERMS, PARALLEL_ROWS
+        self._free_vertex = wp.array(free.astype(np.int32), dtype=wp.int32, device=d)
+        self._set_volume(n)
         self._local = threading.local()
+
+    def _set_volume(self, n):
+        """The volume term's fixed arrays (``has_volume``: the mesh has a capped volume and the weight is > 0)."""
+        volume, d = self.targets.volume, self.device
+        self.has_volume = volume is not None and self.volume_weight > 0.0
+        if not self.has_volume:
+            volume = ShellVolume(np.zeros((0, 3), dtype=np.int64), n)
+        self.volume_scale = float(np.sqrt(self.volume_weight * self.n_edges)) if self.has_volume else 0.0
+        self.v0, self.v1 = (self.targets.v0, self.targets.v1) if self.has_volume else (1.0, 1.0)
+        self.n_loops = volume.loops
+        vertex_loop = np.full(n, -1, dtype=np.int32)
+        for loop in range(volume.loops):
+            vertex_loop[volume.loop_vertices[volume.loop_offsets[loop]:volume.loop_offsets[loop + 1]]] = loop
+        self._triangles = wp.array(volume.triangles.astype(np.int32).reshape(-1, 3), dtype=wp.vec3i, device=d)
+        self._loop_offsets = wp.array(volume.loop_offsets.astype(np.int32), dtype=wp.int32, device=d)
+        self._loop_vertices = wp.array(volume.loop_vertices.astype(np.int32), dtype=wp.int32, device=d)
+        self._vertex_loop = wp.array(vertex_loop, dtype=wp.int32, device=d)
+        # each extended point's corners (3 triangle + slot), for the per-thread gradient
+        corners = volume.triangles.astype(np.int64).ravel()
+        order = np.argsort(corners, kind="stable")
+        counts = np.bincount(corners, minlength=n + volume.loops)
+        self._corner_offsets = wp.array(np.concatenate([[0], np.cumsum(counts)]).astype(np.int32), dtype=wp.int32,
+                                        device=d)
+        self._corners = wp.array(order.astype(np.int32), dtype=wp.int32, device=d)
+
+    def set_volume_weight(self, weight):
+        """Another volume weight (for experiments, ``bench/shells_quality.py --sweep``; not while other
+        threads refine)."""
+        self.volume_weight = float(weight)
+        self._set_volume(self.n_vertices)
 
     def set_edge_floor(self, floor):
         """Recompute the edge weights with another floor (for experiments,
@@ -221,12 +315,16 @@ class ShellRefiner:
         cache = getattr(self._local, "buffers", None)
         if cache is None:
             cache = self._local.buffers = {}
-        buffers = cache.get((k, self.native))
+        native = self.native and k == 1
+        buffers = cache.get((k, native))
         if buffers is None:
-            # the native loops need no gradients in row order
-            terms = 0 if self.native else self.n_terms
-            buffers = cache[k, self.native] = ShellBuffers(k, self.n_vertices, self.n_edges, self.n_hinges, terms,
-                                                           self.n_rows, self.device)
+            if native:
+                buffers = NativeBuffers(self.n_vertices, self.n_edges, self.n_hinges, self.n_rows, self.n_loops,
+                                        self.device)
+            else:
+                buffers = ShellBuffers(k, self.n_vertices, self.n_edges, self.n_hinges, self.n_terms, self.n_rows,
+                                       self.device, self.n_loops, self.has_volume, self._triangles.shape[0])
+            cache[k, native] = buffers
         return buffers
 
     def refine(self, times, solution, points_out):
@@ -240,14 +338,69 @@ class ShellRefiner:
 
         No host synchronisation: on CUDA it may be captured in a graph.
         """
-        k = times.shape[0]
-        if self.native and k > 1:
+        if self.native:
             # one frame at a time: a frame's arrays stay in the cache (a batch of 16 at once ran 1.3x slower
             # per frame on the face scan, 29k vertices, bench/shells_quality.py)
-            for f in range(k):
-                self._refine(times[f:f + 1], solution[:, f:f + 1], points_out[f:f + 1])
+            for f in range(times.shape[0]):
+                self._refine_native(times[f:f + 1], solution[:, f:f + 1], points_out[f:f + 1])
             return
         self._refine(times, solution, points_out)
+
+    def _refine_native(self, times, solution, points_out):
+        """``_refine`` of one frame with the CPU loops of ``kernels/shells_cpu.py``."""
+        b, d = self._buffers(1), self.device
+        n = self.n_vertices
+        create, join = pthread_addresses()
+        terms = self.threads if self.n_edges + self.n_hinges >= self.parallel_terms else 1
+        rows = self.threads if self.n_rows >= self.parallel_rows else 1
+        wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, 1),
+                  inputs=[times, solution, self._vertex_row, self._normalised_source, self._normalised_target,
+                          wp.float64(1.0), wp.vec3d()], outputs=[b.x2], device=d)
+        wp.copy(b.trial, b.x)  # the fixed vertices' trial positions, for every step
+        wp.launch(kernels.start_kernel, dim=1, inputs=[wp.float64(self.damping)], outputs=[b.damping, b.keep],
+                  device=d)
+        threads = [wp.uint64(create), wp.uint64(join)]
+        edge_hinge = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge, self._theta0,
+                      self._theta1, self._hinge_sqrt_weight, self._vertex_free, self._row_of_free]
+        term_outputs = [b.values, b.edge_grad, b.hinge_grad, b.half0, b.half1]
+        cg_start = [b.residual, b.rhs, b.step]
+
+        volume = [int(self.has_volume), b.volume_residual, b.volume_grad]
+
+        def terms_at(x, keep, energy, full=1):
+            if self.has_volume:
+                wp.launch(shells_cpu.volume_kernel, dim=1,
+                          inputs=[times, x, self._triangles, self._loop_offsets, self._loop_vertices,
+                                  self._vertex_loop, self._free_vertex, wp.float64(self.volume_scale),
+                                  wp.float64(self.v0), wp.float64(self.v1), keep, terms] + threads,
+                          outputs=[b.apex, b.volume_half0, b.volume_half1, b.volume_residual, b.volume_grad],
+                          device=d)
+            wp.launch(shells_cpu.terms_kernel, dim=1,
+                      inputs=[times, x] + edge_hinge + volume + [keep, full, terms] + threads,
+                      outputs=term_outputs + [energy] + cg_start, device=d)
+
+        terms_at(b.x, b.keep, b.energy)
+        for it in range(self.iterations):
+            if it > 0:  # the last step was dropped: x's terms again (the trial's overwrote them)
+                terms_at(b.x, b.keep, b.energy)
+            for c in range(self.cg_iterations):
+                self.solver.solve(b.solve)
+                wp.launch(shells_cpu.direction_kernel, dim=1,
+                          inputs=[b.residual, b.rhs, self._row_of_free, int(c == 0), rows] + threads,
+                          outputs=[b.rz, b.p], device=d)
+                wp.launch(shells_cpu.product_kernel, dim=1,
+                          inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
+                                  self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz,
+                                  self._row_of_free, self._free_vertex, b.x, int(self.has_volume), b.volume_grad,
+                                  int(c + 1 == self.cg_iterations), terms] + threads,
+                          outputs=[b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.trial], device=d)
+            # the trial's terms (the next step's if it is taken); after the last step its energy only
+            terms_at(b.trial, b.recompute, b.trial_energy, int(it + 1 < self.iterations))
+            wp.launch(shells_cpu.accept_kernel, dim=1, inputs=[b.trial_energy, b.trial],
+                      outputs=[b.x, b.energy, b.damping, b.keep], device=d)
+        wp.launch(kernels.write_frames_kernel, dim=(1, n),
+                  inputs=[times, b.x2, self._source, self._target, wp.float64(self._scale), wp.vec3d(*self._offset)],
+                  outputs=[points_out], device=d)
 
     def _refine(self, times, solution, points_out):
         k = times.shape[0]
@@ -286,14 +439,28 @@ class ShellRefiner:
         k, d = times.shape[0], self.device
         edge_inputs = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._edge_term]
         hinge_inputs = [self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight, self._hinge_term]
-        if self.native:
-            wp.launch(kernels.cpu_terms_kernel, dim=1, inputs=[times, x] + edge_inputs + hinge_inputs + [keep],
-                      outputs=[b.values, b.edge_grad, b.hinge_grad, b.term_grad], device=d)
-            return
         wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k), inputs=[times, x] + edge_inputs + [keep],
                   outputs=[b.values[: self.n_edges], b.edge_grad, b.term_grad], device=d)
         wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k), inputs=[times, x] + hinge_inputs + [keep],
-                  outputs=[b.values[self.n_edges:], b.hinge_grad, b.term_grad], device=d)
+                  outputs=[b.values[self.n_edges:self.n_edges + self.n_hinges], b.hinge_grad, b.term_grad], device=d)
+        if not self.has_volume:
+            return
+        wp.launch(kernels.apex_kernel, dim=(k, self.n_loops), inputs=[x, self._loop_offsets, self._loop_vertices, keep],
+                  outputs=[b.apex], device=d)
+        blocks = -(-self._triangles.shape[0] // int(kernels.BLOCK))
+        wp.launch(kernels.volume_partial_kernel, dim=(k, blocks), inputs=[x, b.apex, self._triangles, keep],
+                  outputs=[b.partial[:, :blocks]], device=d)
+        wp.launch(kernels.volume_residual_kernel, dim=k,
+                  inputs=[times, b.partial[:, :blocks], wp.float64(self.volume_scale), wp.float64(self.v0),
+                          wp.float64(self.v1), keep], outputs=[b.values[self.n_edges + self.n_hinges], b.volume_scale],
+                  device=d)
+        incidence = [self._triangles, self._corner_offsets, self._corners]
+        wp.launch(kernels.apex_gradient_kernel, dim=(k, self.n_loops), inputs=[x, b.apex] + incidence + [keep],
+                  outputs=[b.apex_grad], device=d)
+        wp.launch(kernels.volume_gradient_kernel, dim=(self.n_rows, k),
+                  inputs=[x, b.apex, b.apex_grad] + incidence + [self._loop_offsets, self._vertex_loop,
+                                                                 self._free_vertex, b.volume_scale, keep],
+                  outputs=[b.volume_grad], device=d)
 
     def _energy(self, values, out, b):
         k = out.shape[0]
@@ -312,41 +479,31 @@ class ShellRefiner:
         damping = self._no_damping if p is None else b.damping
         wp.launch(kernels.normal_product_kernel, dim=(self.n_rows, out.shape[1]),
                   inputs=[values, b.term_grad, self._term_offsets, self._term_value, wp.float64(sign),
-                          damping, self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p],
-                  outputs=[out], device=self.device)
+                          damping, self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p,
+                          b.volume_grad], outputs=[out], device=self.device)
 
     def _gradient(self, b):
         """``-J^T r`` into ``b.residual``."""
-        if self.native:
-            wp.launch(kernels.cpu_gauss_newton_product_kernel, dim=1,
-                      inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.values, 0,
-                              wp.float64(-1.0), self._no_damping, self._h_offsets, self._h_columns, self._h_values,
-                              b.p], outputs=[b.residual], device=self.device)
-            return
         self._normal(b, b.values, -1.0, None, b.residual)
 
     def _product(self, b):
         """``(J^T J + mu H) b.p`` into ``b.q``."""
         d = self.device
-        if self.native:
-            wp.launch(kernels.cpu_gauss_newton_product_kernel, dim=1,
-                      inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.values, 1,
-                              wp.float64(1.0), b.damping, self._h_offsets, self._h_columns, self._h_values, b.p],
-                      outputs=[b.q], device=d)
-            return
         wp.launch(kernels.jacobian_product_kernel, dim=(self.n_edges + self.n_hinges, b.p.shape[1]),
                   inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p],
                   outputs=[b.values], device=d)
+        if self.has_volume:  # the volume row of J p
+            self._dot(b.volume_grad, b.p, b.values[self.n_edges + self.n_hinges], b)
         self._normal(b, b.values, 1.0, b.p, b.q)
 
     def _precondition(self, source, out, solve_buffer):
         """``out = H^-1 source`` ((m, k) vec3d in free-vertex order; may be the
         same array), through ``solve_buffer`` ((m, k) in the solver's order)."""
-        kernel = kernels.cpu_permute_kernel if self.native else kernels.permute_kernel
-        dim = 1 if self.native else source.shape
-        wp.launch(kernel, dim=dim, inputs=[source, self._free_of_row], outputs=[solve_buffer], device=self.device)
+        wp.launch(kernels.permute_kernel, dim=source.shape, inputs=[source, self._free_of_row], outputs=[solve_buffer],
+                  device=self.device)
         self.solver.solve(solve_buffer)
-        wp.launch(kernel, dim=dim, inputs=[solve_buffer, self._row_of_free], outputs=[out], device=self.device)
+        wp.launch(kernels.permute_kernel, dim=source.shape, inputs=[solve_buffer, self._row_of_free], outputs=[out],
+                  device=self.device)
 
     def _pcg(self, b):
         """``cg_iterations`` of CG on ``(J^T J + mu H) step = b.residual``
