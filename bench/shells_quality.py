@@ -113,7 +113,7 @@ def frame_numbers(frames, src, tgt, faces, targets, times):
 
 
 def evaluate(src, tgt, faces, times=TIMES, configs=()):
-    """Numbers of linear, ARAP and one shells morph per (K, cg, w, edge floor) of ``configs``."""
+    """Numbers of linear, ARAP and one shells morph per (K, cg, w, edge floor, volume weight) of ``configs``."""
     times = np.asarray(times, dtype=np.float64)
     targets = ShellTargets(src, tgt, faces)
     linear = [(1 - t) * src + t * tgt for t in times]
@@ -124,15 +124,16 @@ def evaluate(src, tgt, faces, times=TIMES, configs=()):
                arap=frame_numbers(arap_frames, src, tgt, faces, targets, times),
                arap_volume=volume_deviation(arap_frames[half], src, tgt, faces), shells={})
     by_weight = {}
-    for K, cg, w, floor in configs:
+    for K, cg, w, floor, vw in configs:
         if w not in by_weight:
             by_weight[w] = build(src, tgt, faces, refine="shells", bending_weight=w)
         morph = by_weight[w]
         morph._refiner.iterations, morph._refiner.cg_iterations = K, cg
         morph._refiner.set_edge_floor(floor)
+        morph._refiner.set_volume_weight(vw)
         frames = morph.batch(times)
-        out["shells"][K, cg, w, floor] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
-                                       volume=volume_deviation(frames[half], src, tgt, faces))
+        out["shells"][K, cg, w, floor, vw] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
+                                              volume=volume_deviation(frames[half], src, tgt, faces))
     return out
 
 
@@ -184,17 +185,21 @@ def targets_table(results, key):
 def sweep_table(results, configs):
     """Per config, over the tuning pairs (not held out): the mean over pairs of the
     worst-over-t ratios, and how many pairs meet each target."""
-    lines = ["| K | CG | w | edge floor | solves | mean / ARAP | p99 / ARAP | max / linear | dihedral / ARAP "
-             "| pairs meeting mean, p99, max, dihedral |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    lines = ["| K | CG | w | edge floor | volume weight | solves | mean / ARAP | p99 / ARAP | max / linear "
+             "| dihedral / ARAP | volume / ARAP's | pairs meeting mean, p99, max, dihedral, volume |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     tuning = [(n, r) for n, r in results if n not in HELD_OUT]
     for key in configs:
         mets = [targets_met(r, key) for _, r in tuning]
         names = ["mean <= 0.5x ARAP", "p99 <= 0.5x ARAP", "max <= linear", "dihedral <= ARAP"]
         ratios = [np.mean([m[n][1] for m in mets]) for n in names]
-        counts = ", ".join(str(sum(m[n][0] for m in mets)) for n in names)
-        K, cg, w, floor = key
-        lines.append(f"| {K} | {cg} | {w:g} | {floor:g} | {K * cg} | " + " | ".join(f"{v:.2f}" for v in ratios)
-                     + f" | {counts} of {len(tuning)} |")
+        volume = [m["volume within ARAP's"] for m in mets if "volume within ARAP's" in m]
+        # the median: a pair whose ARAP frame holds its volume to round-off gives a ratio of two tiny numbers
+        ratios.append(np.median([v[1] for v in volume]) if volume else float("nan"))
+        counts = ", ".join(str(sum(m[n][0] for m in mets)) for n in names) + f", {sum(v[0] for v in volume)}"
+        K, cg, w, floor, vw = key
+        lines.append(f"| {K} | {cg} | {w:g} | {floor:g} | {vw:g} | {K * cg} | "
+                     + " | ".join(f"{v:.2f}" for v in ratios) + f" | {counts} of {len(tuning)} |")
     return "\n".join(lines)
 
 
@@ -259,13 +264,16 @@ def main():
     parser.add_argument("--out", help="also write the report (markdown) here")
     parser.add_argument("--meshes", default=str(SHARED))
     args = parser.parse_args()
-    default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT, shells.EDGE_FLOOR)
+    default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT, shells.EDGE_FLOOR,
+               shells.VOLUME_WEIGHT)
     configs = [default]
     if args.sweep:
-        # the grid of bench/results/shells_sweep.md (shells_sweep_pre_seams.md had w 0.03, 0.1; floor 0.1, 0.3,
-        # 1; and K x CG 2x2, 3x2, 2x3, 3x3, 4x2, 4x4)
-        configs = [(K, cg, w, floor) for w in (0.03, 0.1, 0.3) for floor in (0.1, 1.0)
-                   for K, cg in ((2, 3), (3, 2), (3, 3), (4, 4))]
+        # the grid of bench/results/shells_sweep_volume.md: steps x CG iterations and the volume weight at
+        # w = 0.1, floor 0.1 (shells_sweep.md and shells_sweep_pre_seams.md swept w 0.03-0.3, floor 0.1-1,
+        # K x CG 2x2-4x4, without a volume term)
+        w, floor = shells.BENDING_WEIGHT, shells.EDGE_FLOOR
+        configs = [(K, cg, w, floor, vw) for vw in (0.0, 0.01) for K, cg in ((2, 4), (3, 3), (4, 2), (2, 3))]
+        configs += [(3, 3, w, floor, 0.02)]
         if default not in configs:
             configs.append(default)
     results = []
@@ -278,7 +286,7 @@ def main():
     if args.sweep:
         parts.append("## Sweep (tuning pairs only)\n\n" + sweep_table(results, configs))
     parts.append(f"## Quality at the defaults K = {default[0]}, CG = {default[1]}, w = {default[2]:g}, "
-                 f"edge floor {default[3]:g}\n\n"
+                 f"edge floor {default[3]:g}, volume weight {default[4]:g}\n\n"
                  "Each cell: mean / p99 / max of the per-edge error.\n\n" + quality_table(results, default))
     parts.append("## The issue's targets (worst ratio over t = 0.25, 0.5, 0.75 in brackets)\n\n"
                  + targets_table(results, default))

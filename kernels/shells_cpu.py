@@ -30,17 +30,19 @@ compiled for CUDA.
 
 import warp as wp
 
-# Run Task::go() for both halves: on a second thread for the second half when
-# asked and possible, else one after the other on this thread.
+# run(phase, n): Task::go() for both halves, on a second thread for the
+# second half when n > 1 and a thread can be made, else one after the other on
+# this thread. Passes over the terms take ``threads``, over the rows
+# ``row_threads`` (a pass over few rows gains less than a thread costs).
 _TWO_HALVES = r"""
     typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
     typedef int32_t (*join_t)(unsigned long, void**);
     auto body = [](void* q) -> void* { ((Task*)q)->go(); return nullptr; };
-    auto run = [&](int phase) {
+    auto run = [&](int phase, int n) {
         t0.phase = phase;
         t1.phase = phase;
         unsigned long helper = 0;
-        const bool forked = threads > 1 && create != 0 && ((create_t)create)(&helper, nullptr, body, &t1) == 0;
+        const bool forked = n > 1 && create != 0 && ((create_t)create)(&helper, nullptr, body, &t1) == 0;
         t0.go();
         if (forked) ((join_t)join)(helper, nullptr); else t1.go();
     };
@@ -77,6 +79,7 @@ _TERMS = r"""
 
         void terms() {
             const double two_pi = 6.28318530717958647692, pi = 3.14159265358979323846;
+            const double inv_two_pi = 0.15915494309189533577;
             const double u = 1.0 - t, on = (t > 0.0 && t < 1.0) ? 1.0 : 0.0;
             double* o = part ? o1 : o0;
             if (full) for (long long e = 0; e < 3LL * m; ++e) o[e] = 0.0;
@@ -120,11 +123,12 @@ _TERMS = r"""
                 if (length > 0.0) {
                     const double c0 = na[1] * nb[2] - na[2] * nb[1], c1 = na[2] * nb[0] - na[0] * nb[2],
                                  c2 = na[0] * nb[1] - na[1] * nb[0];
-                    theta = atan2((c0 * e[0] + c1 * e[1] + c2 * e[2]) / length,
-                                  na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2]);
+                    // atan2((c . e) / |e|, nA . nB), the division moved to the other argument
+                    const double cosine = na[0] * nb[0] + na[1] * nb[1] + na[2] * nb[2];
+                    theta = atan2(c0 * e[0] + c1 * e[1] + c2 * e[2], length * cosine);
                 }
                 const double diff = theta - (u * th0[j] + t * th1[j]);
-                const double rj = s * (diff - two_pi * floor((diff + pi) / two_pi));
+                const double rj = s * (diff - two_pi * floor((diff + pi) * inv_two_pi));
                 acc += rj * rj;
                 if (!full) continue;
                 res[E + j] = rj;
@@ -140,7 +144,8 @@ _TERMS = r"""
                         c21 += (x2[q] - x1[q]) * e[q];
                         c31 += (x3[q] - x1[q]) * e[q];
                     }
-                    g[6] = length; g[7] = c21 / length; g[8] = c31 / length;
+                    const double inv_length = 1.0 / length;
+                    g[6] = length; g[7] = c21 * inv_length; g[8] = c31 * inv_length;
                 }
                 double gs[4][3];
                 hinge_gradient(g, gs);
@@ -159,7 +164,8 @@ _TERMS = r"""
                 double* ri = r + 3 * i;
                 double* bi = buf + 3LL * rof[i];
                 for (int q = 0; q < 3; ++q) {
-                    ri[q] = vg ? -(o0[3 * i + q] + o1[3 * i + q] + vr * vg[3 * i + q]) : -(o0[3 * i + q] + o1[3 * i + q]);
+                    const double share = o0[3 * i + q] + o1[3 * i + q];
+                    ri[q] = vg ? -(share + vr * vg[3 * i + q]) : -share;
                     bi[q] = ri[q];
                     step[3 * i + q] = 0.0;
                 }
@@ -178,9 +184,9 @@ _TERMS = r"""
     Task t1 = t0;
     t1.part = 1;
 """ + _TWO_HALVES + r"""
-    run(0);
+    run(0, threads);
     energy_out.data[0] = t0.energy + t1.energy + (volume ? t0.vr * t0.vr : 0.0);
-    if (full) run(1);
+    if (full) run(1, row_threads);
 #endif
 """
 
@@ -205,6 +211,7 @@ def _terms(
     keep: wp.array(dtype=wp.int32),
     full: int,
     threads: int,
+    row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
     residual_out: wp.array(dtype=wp.float64),
@@ -239,7 +246,8 @@ def terms_kernel(
     volume_grad: wp.array(dtype=wp.vec3d),  # (m,)
     keep: wp.array(dtype=wp.int32),  # (1,) 1: everything below is that of x already, left alone
     full: int,  # 1: everything below; 0: only the energy
-    threads: int,  # 1 or 2
+    threads: int,  # 1 or 2, for the passes over the terms
+    row_threads: int,  # 1 or 2, for the passes over the rows
     create: wp.uint64,  # address of pthread_create (0: one thread)
     join: wp.uint64,  # address of pthread_join
     # outputs
@@ -255,7 +263,8 @@ def terms_kernel(
 ):
     """Residuals, gradients, energy and ``-J^T r`` at ``x`` (dim 1, CPU)."""
     _terms(times, x, edges, l0, l1, edge_sqrt_weight, hinge, theta0, theta1, hinge_sqrt_weight, vertex_free,
-           row_of_free, volume, volume_residual, volume_grad, keep, full, threads, create, join, residual_out, edge_grad_out, hinge_grad_out, half0, half1,
+           row_of_free, volume, volume_residual, volume_grad, keep, full, threads, row_threads, create, join,
+           residual_out, edge_grad_out, hinge_grad_out, half0, half1,
            energy_out, cg_residual_out, rhs_out, step_out)
 
 
@@ -288,11 +297,11 @@ _DIRECTION = r"""
     Task t1 = t0;
     t1.part = 1;
 """ + _TWO_HALVES + r"""
-    run(0);
+    run(0, row_threads);
     const double rz_new = t0.dot + t1.dot;
     const double rz_old = rz_out.data[0];
     t0.beta = t1.beta = rz_old > 0.0 ? rz_new / rz_old : 0.0;
-    run(1);
+    run(1, row_threads);
     rz_out.data[0] = rz_new;
 #endif
 """
@@ -305,6 +314,7 @@ def _direction(
     row_of_free: wp.array(dtype=wp.int32),
     first: int,
     threads: int,
+    row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
     rz_out: wp.array(dtype=wp.float64),
@@ -320,6 +330,7 @@ def direction_kernel(
     row_of_free: wp.array(dtype=wp.int32),  # (m,)
     first: int,  # 1: p = z (the first direction)
     threads: int,
+    row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
     # in: r . z of the last direction; out: this one's
@@ -328,7 +339,7 @@ def direction_kernel(
     p_out: wp.array(dtype=wp.vec3d),  # (m,) z + beta p, beta = rz_new / rz
 ):
     """The next conjugate direction (dim 1, CPU)."""
-    _direction(cg_residual, rhs, row_of_free, first, threads, create, join, rz_out, p_out)
+    _direction(cg_residual, rhs, row_of_free, first, threads, row_threads, create, join, rz_out, p_out)
 
 
 _PRODUCT = r"""
@@ -431,12 +442,12 @@ _PRODUCT = r"""
     Task t1 = t0;
     t1.part = 1;
 """ + _TWO_HALVES + r"""
-    run(0);
+    run(0, threads);
     t0.vs = t1.vs = t0.vdot + t1.vdot;
-    run(1);
+    run(1, row_threads);
     const double pq = t0.dot + t1.dot;
     t0.alpha = t1.alpha = pq > 0.0 ? rz.data[0] / pq : 0.0;
-    run(2);
+    run(2, row_threads);
 #endif
 """
 
@@ -461,6 +472,7 @@ def _product(
     volume_grad: wp.array(dtype=wp.vec3d),
     last: int,
     threads: int,
+    row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
     half0: wp.array(dtype=wp.vec3d),
@@ -494,6 +506,7 @@ def product_kernel(
     volume_grad: wp.array(dtype=wp.vec3d),  # (m,) its gradient
     last: int,  # 1: the last iteration: write the trial, not the next residual
     threads: int,
+    row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
     # scratch
@@ -508,7 +521,8 @@ def product_kernel(
 ):
     """One conjugate-gradient iteration but the preconditioner (dim 1, CPU)."""
     _product(edges, edge_grad, hinge, hinge_grad, vertex_free, p, h_offsets, h_columns, h_values, damping, rz,
-             row_of_free, free_vertex, x, volume, volume_grad, last, threads, create, join, half0, half1, q_out, step_out,
+             row_of_free, free_vertex, x, volume, volume_grad, last, threads, row_threads, create, join, half0, half1,
+             q_out, step_out,
              cg_residual_out, rhs_out, trial_out)
 
 
@@ -563,6 +577,9 @@ _VOLUME = r"""
         double* g0; double* g1; double* out; double scale; int n, L, T, m, part, phase; double volume;
 
         const double* point(int i) const { return i < n ? x + 3LL * i : apex + 3LL * (i - n); }
+        static void cross(const double* a, const double* b, double* out) {
+            out[0] = a[1] * b[2] - a[2] * b[1]; out[1] = a[2] * b[0] - a[0] * b[2]; out[2] = a[0] * b[1] - a[1] * b[0];
+        }
         void go() {
             if (phase == 0) {  // this half's triangles: the volume and the gradient at every point (times 6)
                 double* g = part ? g1 : g0;
@@ -574,11 +591,16 @@ _VOLUME = r"""
                     const double* a = point(ia);
                     const double* b = point(ib);
                     const double* c = point(ic);
-                    const double bc[3] = {b[1] * c[2] - b[2] * c[1], b[2] * c[0] - b[0] * c[2], b[0] * c[1] - b[1] * c[0]};
-                    const double ca[3] = {c[1] * a[2] - c[2] * a[1], c[2] * a[0] - c[0] * a[2], c[0] * a[1] - c[1] * a[0]};
-                    const double ab[3] = {a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]};
+                    double bc[3], ca[3], ab[3];
+                    cross(b, c, bc);
+                    cross(c, a, ca);
+                    cross(a, b, ab);
                     acc += a[0] * bc[0] + a[1] * bc[1] + a[2] * bc[2];
-                    for (int q = 0; q < 3; ++q) { g[3 * ia + q] += bc[q]; g[3 * ib + q] += ca[q]; g[3 * ic + q] += ab[q]; }
+                    for (int q = 0; q < 3; ++q) {
+                        g[3 * ia + q] += bc[q];
+                        g[3 * ib + q] += ca[q];
+                        g[3 * ic + q] += ab[q];
+                    }
                 }
                 volume = acc / 6.0;
                 return;
@@ -620,9 +642,9 @@ _VOLUME = r"""
     Task t1 = t0;
     t1.part = 1;
 """ + _TWO_HALVES + r"""
-    run(0);
+    run(0, threads);
     residual_out.data[0] = scale * (t0.volume + t1.volume - rest);
-    run(1);
+    run(1, row_threads);
 #endif
 """
 
@@ -641,6 +663,7 @@ def _volume(
     v1: wp.float64,
     keep: wp.array(dtype=wp.int32),
     threads: int,
+    row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
     apex: wp.array(dtype=wp.vec3d),
@@ -666,6 +689,7 @@ def volume_kernel(
     v1: wp.float64,
     keep: wp.array(dtype=wp.int32),  # (1,) 1: left alone (as terms_kernel)
     threads: int,
+    row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
     # scratch
@@ -678,4 +702,4 @@ def volume_kernel(
 ):
     """The volume term's residual and gradient at ``x`` (dim 1, CPU); 0 unless 0 < t < 1."""
     _volume(times, x, triangles, loop_offsets, loop_vertices, vertex_loop, free_vertex, volume_scale, v0, v1, keep,
-            threads, create, join, apex, grad0, grad1, residual_out, gradient_out)
+            threads, row_threads, create, join, apex, grad0, grad1, residual_out, gradient_out)

@@ -29,16 +29,19 @@ def _load(path):
 def test_method_shells_writes_the_refined_frames(pair, tmp_path, capsys):
     v, w, f, (src, tgt) = pair
     code = cli.main(["morph", src, tgt, "--out", str(tmp_path), "--device", "cpu", "--t", "0,0.4", "-q",
-                     "--method", "shells", "--refine-iterations", "2", "--bending-weight", "0.2"])
+                     "--method", "shells", "--refine-iterations", "2", "--bending-weight", "0.2",
+                     "--volume-weight", "0.05"])
     assert code == 0, capsys.readouterr().err
-    expected = wm.ARAPMorph(v, w, f, device="cpu", refine="shells", refine_iterations=2, bending_weight=0.2)(0.4)
+    expected = wm.ARAPMorph(v, w, f, device="cpu", refine="shells", refine_iterations=2, bending_weight=0.2,
+                           volume_weight=0.05)(0.4)
     plain = wm.ARAPMorph(v, w, f, device="cpu")(0.4)
     frame = _load(tmp_path / "frame_0001.obj")
     assert np.abs(frame - expected).max() < 1e-6 < np.abs(frame - plain).max()
     assert np.abs(_load(tmp_path / "frame_0000.obj") - v).max() < 1e-7
 
 
-@pytest.mark.parametrize("options", [["--refine-iterations", "2"], ["--bending-weight", "0.5", "--method", "linear"]])
+@pytest.mark.parametrize("options", [["--refine-iterations", "2"], ["--bending-weight", "0.5", "--method", "linear"],
+                                     ["--volume-weight", "0.1"]])
 def test_refinement_options_need_method_shells(pair, tmp_path, capsys, options):
     _, _, _, (src, tgt) = pair
     code = cli.main(["morph", src, tgt, "--out", str(tmp_path), "--device", "cpu", "-q", *options])

@@ -92,7 +92,8 @@ def build_morph(method, poses, faces, args):
     options = arap_options(args) if method != "linear" else {}
     if method == "shells":
         options.update(refine="shells", refine_iterations=getattr(args, "refine_iterations", None),
-                       bending_weight=getattr(args, "bending_weight", None))
+                       bending_weight=getattr(args, "bending_weight", None),
+                       volume_weight=getattr(args, "volume_weight", None))
     if not is_sequence(args, poses):
         if method == "linear":
             return LinearMorph(poses[0], poses[1], faces)

@@ -54,7 +54,8 @@ def check_method_options(args):
     """ARAP options with --method linear, and refinement options without
     --method shells, are usage errors, not silently ignored."""
     refining = [flag for flag, on in (("--refine-iterations", getattr(args, "refine_iterations", None) is not None),
-                                      ("--bending-weight", getattr(args, "bending_weight", None) is not None)) if on]
+                                      ("--bending-weight", getattr(args, "bending_weight", None) is not None),
+                                      ("--volume-weight", getattr(args, "volume_weight", None) is not None)) if on]
     if refining and args.method != "shells":
         raise ValueError(f"{', '.join(refining)} {'applies' if len(refining) == 1 else 'apply'} to --method shells")
     if args.method != "linear":

@@ -138,6 +138,9 @@ def build_parser():
                    help="with --method shells: Gauss-Newton steps per frame (default: the library's)")
     p.add_argument("--bending-weight", type=finite_float, default=None, metavar="W",
                    help="with --method shells: weight of the bending term, >= 0 (default: the library's)")
+    p.add_argument("--volume-weight", type=finite_float, default=None, metavar="W",
+                   help="with --method shells: weight of the term that holds the enclosed volume (holes capped) "
+                        "to the poses' blend, >= 0 (default: the library's; 0: none)")
     p.add_argument("--format", choices=FRAME_FORMATS + ("usd", "npz"), default=None, type=str.lower,
                    help="with --out DIR: the frame file format, obj (default), ply or glb (obj and ply keep "
                         "every float64 digit, glb stores float32). With an animation --out it may repeat what the suffix says: "

@@ -267,7 +267,6 @@ class ShellRefiner:
         self.parallel_terms, self.parallel_rows = PARALLEL_TERMS, PARALLEL_ROWS
         self._free_vertex = wp.array(free.astype(np.int32), dtype=wp.int32, device=d)
         self._set_volume(n)
-        self._local = threading.local()
 
     def _set_volume(self, n):
         """The volume term's fixed arrays (``has_volume``: the mesh has a capped volume and the weight is > 0)."""
@@ -275,6 +274,7 @@ class ShellRefiner:
         self.has_volume = volume is not None and self.volume_weight > 0.0
         if not self.has_volume:
             volume = ShellVolume(np.zeros((0, 3), dtype=np.int64), n)
+        self._local = threading.local()  # buffers sized for this
         self.volume_scale = float(np.sqrt(self.volume_weight * self.n_edges)) if self.has_volume else 0.0
         self.v0, self.v1 = (self.targets.v0, self.targets.v1) if self.has_volume else (1.0, 1.0)
         self.n_loops = volume.loops
@@ -372,11 +372,11 @@ class ShellRefiner:
                 wp.launch(shells_cpu.volume_kernel, dim=1,
                           inputs=[times, x, self._triangles, self._loop_offsets, self._loop_vertices,
                                   self._vertex_loop, self._free_vertex, wp.float64(self.volume_scale),
-                                  wp.float64(self.v0), wp.float64(self.v1), keep, terms] + threads,
+                                  wp.float64(self.v0), wp.float64(self.v1), keep, terms, rows] + threads,
                           outputs=[b.apex, b.volume_half0, b.volume_half1, b.volume_residual, b.volume_grad],
                           device=d)
             wp.launch(shells_cpu.terms_kernel, dim=1,
-                      inputs=[times, x] + edge_hinge + volume + [keep, full, terms] + threads,
+                      inputs=[times, x] + edge_hinge + volume + [keep, full, terms, rows] + threads,
                       outputs=term_outputs + [energy] + cg_start, device=d)
 
         terms_at(b.x, b.keep, b.energy)
@@ -386,13 +386,13 @@ class ShellRefiner:
             for c in range(self.cg_iterations):
                 self.solver.solve(b.solve)
                 wp.launch(shells_cpu.direction_kernel, dim=1,
-                          inputs=[b.residual, b.rhs, self._row_of_free, int(c == 0), rows] + threads,
+                          inputs=[b.residual, b.rhs, self._row_of_free, int(c == 0), terms, rows] + threads,
                           outputs=[b.rz, b.p], device=d)
                 wp.launch(shells_cpu.product_kernel, dim=1,
                           inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
                                   self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz,
                                   self._row_of_free, self._free_vertex, b.x, int(self.has_volume), b.volume_grad,
-                                  int(c + 1 == self.cg_iterations), terms] + threads,
+                                  int(c + 1 == self.cg_iterations), terms, rows] + threads,
                           outputs=[b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.trial], device=d)
             # the trial's terms (the next step's if it is taken); after the last step its energy only
             terms_at(b.trial, b.recompute, b.trial_energy, int(it + 1 < self.iterations))
