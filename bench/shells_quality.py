@@ -203,40 +203,51 @@ def sweep_table(results, configs):
     return "\n".join(lines)
 
 
-def cost_table(cases, repeats=5, iterations=(1, 2, 3)):
-    """ms per frame at t = 0.37: ARAP, and shells at each ``refine_iterations``
-    (the default CG count); and per frame of a batch of 16 times in (0, 1) at
-    the defaults. Medians of interleaved runs, one process."""
+def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
+    """ms per frame at t = 0.37: ARAP, shells at each ``refine_iterations``
+    (the default CG count; the CPU loops on ``ShellRefiner.threads``), shells
+    at the defaults with the loops on one thread, and per frame of a batch
+    of 16 times in (0, 1). Medians of interleaved runs, one process; each
+    ratio is the median of the ratios of the rounds (the machine is shared)."""
     lines = ["| mesh | vertices | ARAP frame | " + " | ".join(f"shells K = {k}" for k in iterations)
-             + " | batch(16) per frame: ARAP / shells | shells set-up (extra) |",
-             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|"]
+             + f" | K = {shells.ITERATIONS}, loops on one thread | batch(16) per frame: ARAP / shells "
+             "| shells set-up (extra) |",
+             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|---:|"]
     times = np.linspace(0.05, 0.95, 16)
     for name, load in cases:
         src, tgt, faces = load()
         arap = build(src, tgt, faces)
         refined = build(src, tgt, faces, refine="shells")
+        r = refined._refiner
         out = np.empty_like(src)
         many = np.empty((times.size,) + src.shape)
         for morph in (arap, refined):
             morph(0.37, out=out)
             morph.batch(times, out=many)
-        single = {k: [] for k in ("arap",) + tuple(iterations)}
-        batch = {"arap": [], "shells": []}
+        threads = r.threads
+        runs = {k: [] for k in ("arap", "one", "batch arap", "batch") + tuple(iterations)}
         for _ in range(repeats):
-            single["arap"].append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
+            runs["arap"].append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
             for k in iterations:
-                refined._refiner.iterations = k
-                single[k].append(median_seconds(lambda: refined(0.37, out=out), 1, arap.device))
-            refined._refiner.iterations = shells.ITERATIONS
-            batch["arap"].append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device) / times.size)
-            batch["shells"].append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device) / times.size)
-        a = float(np.median(single["arap"]))
-        ab, sb = (float(np.median(batch[k])) for k in ("arap", "shells"))
-        cells = [f"{1e3 * float(np.median(single[k])):.0f} ms ({float(np.median(single[k])) / a:.1f}x)"
-                 for k in iterations]
-        lines.append(f"| {name} | {src.shape[0]} | {1e3 * a:.1f} ms | " + " | ".join(cells)
-                     + f" | {1e3 * ab:.1f} / {1e3 * sb:.0f} ms ({sb / ab:.0f}x) "
-                     f"| {refined.setup_times['refine_setup']:.2f} s |")
+                r.iterations = k
+                runs[k].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
+            r.iterations, r.threads = shells.ITERATIONS, 1
+            runs["one"].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
+            r.threads = threads
+            runs["batch arap"].append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device))
+            runs["batch"].append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device))
+        a = np.array(runs["arap"])
+
+        def cell(key, base=a):
+            value = np.array(runs[key])
+            return f"{1e3 * float(np.median(value)):.0f} ms ({float(np.median(value / base)):.1f}x)"
+
+        ab, sb = np.array(runs["batch arap"]), np.array(runs["batch"])
+        lines.append(f"| {name} | {src.shape[0]} | {1e3 * float(np.median(a)):.1f} ms | "
+                     + " | ".join(cell(k) for k in iterations) + f" | {cell('one')} "
+                     f"| {1e3 * float(np.median(ab)) / times.size:.1f} / "
+                     f"{1e3 * float(np.median(sb)) / times.size:.0f} ms "
+                     f"({float(np.median(sb / ab)):.0f}x) | {refined.setup_times['refine_setup']:.2f} s |")
         print(lines[-1], flush=True)
     return "\n".join(lines)
 
@@ -258,6 +269,7 @@ def cost_cases(meshes=SHARED):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", action="store_true", help="tune: a grid of K, CG iterations and w")
+    parser.add_argument("--sweep-bending", action="store_true", help="with --sweep: the bending and volume weights")
     parser.add_argument("--quick", action="store_true", help="five pairs only")
     parser.add_argument("--tuning", action="store_true", help="the seven tuning pairs only (with --sweep)")
     parser.add_argument("--no-cost", action="store_true", help="skip the timing")
@@ -274,6 +286,8 @@ def main():
         w, floor = shells.BENDING_WEIGHT, shells.EDGE_FLOOR
         configs = [(K, cg, w, floor, vw) for vw in (0.0, 0.01) for K, cg in ((2, 4), (3, 3), (4, 2), (2, 3))]
         configs += [(3, 3, w, floor, 0.02)]
+        if args.sweep_bending:  # bench/results/shells_sweep_bending.md
+            configs = [(3, 3, bw, floor, vw) for bw in (0.1, 0.15, 0.2) for vw in (0.01, 0.02)]
         if default not in configs:
             configs.append(default)
     results = []

@@ -73,7 +73,7 @@ _TERMS = r"""
     struct Task {
         double t; const double* x; const int* ev; const double* l0; const double* l1; const double* esw;
         const int* hv; const double* th0; const double* th1; const double* hsw; const int* vf; const int* rof;
-        double* res; double* eg; double* hg; double* o0; double* o1; double* r; double* buf; double* step;
+        double* eg; double* hg; double* o0; double* o1; double* r; double* buf; double* step;
         int E, H, m, full, part, phase; double energy; double vr; const double* vg;
 """ + _HINGE_GRADIENT + r"""
 
@@ -98,7 +98,6 @@ _TERMS = r"""
                 if (!full) continue;
                 const double c = (on > 0.0 && length > 0.0) ? s / (length * rest) : 0.0;
                 eg[i] = c;
-                res[i] = ri;
                 const double w0 = ri * c * d0, w1 = ri * c * d1, w2 = ri * c * d2;
                 const int ra = vf[a], rb = vf[b];
                 if (ra >= 0) { double* w = o + 3LL * ra; w[0] -= w0; w[1] -= w1; w[2] -= w2; }
@@ -131,7 +130,6 @@ _TERMS = r"""
                 const double rj = s * (diff - two_pi * floor((diff + pi) * inv_two_pi));
                 acc += rj * rj;
                 if (!full) continue;
-                res[E + j] = rj;
                 // the gradient as s nA / |nA|^2, s nB / |nB|^2, |e|, c21 / |e|, c31 / |e| (see _HINGE_GRADIENT)
                 double* g = hg + 9 * j;
                 for (int q = 0; q < 9; ++q) g[q] = 0.0;
@@ -176,7 +174,7 @@ _TERMS = r"""
     if (keep.data[0] == 1) return;
     Task t0{times.data[0], (const double*)x.data, (const int*)edges.data, l0.data, l1.data, edge_sqrt_weight.data,
             (const int*)hinge.data, theta0.data, theta1.data, hinge_sqrt_weight.data, vertex_free.data,
-            row_of_free.data, residual_out.data, edge_grad_out.data, (double*)hinge_grad_out.data,
+            row_of_free.data, edge_grad_out.data, (double*)hinge_grad_out.data,
             (double*)half0.data, (double*)half1.data, (double*)cg_residual_out.data, (double*)rhs_out.data,
             (double*)step_out.data, (int)edges.shape[0], (int)hinge.shape[0], (int)cg_residual_out.shape[0], full,
             0, 0, 0.0, 0.0, nullptr};
@@ -214,7 +212,6 @@ def _terms(
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
-    residual_out: wp.array(dtype=wp.float64),
     edge_grad_out: wp.array(dtype=wp.float64),
     hinge_grad_out: wp.array(dtype=wp.vec3d),
     half0: wp.array(dtype=wp.vec3d),
@@ -251,7 +248,6 @@ def terms_kernel(
     create: wp.uint64,  # address of pthread_create (0: one thread)
     join: wp.uint64,  # address of pthread_join
     # outputs
-    residual_out: wp.array(dtype=wp.float64),  # (e + h,) edges first
     edge_grad_out: wp.array(dtype=wp.float64),  # (e,) c: d r_e / d x_b = c (x_b - x_a)
     hinge_grad_out: wp.array(dtype=wp.vec3d),  # (3 h,) the nine numbers of _HINGE_GRADIENT
     half0: wp.array(dtype=wp.vec3d),  # (m,) J^T r of the first half of the terms (scratch)
@@ -264,7 +260,7 @@ def terms_kernel(
     """Residuals, gradients, energy and ``-J^T r`` at ``x`` (dim 1, CPU)."""
     _terms(times, x, edges, l0, l1, edge_sqrt_weight, hinge, theta0, theta1, hinge_sqrt_weight, vertex_free,
            row_of_free, volume, volume_residual, volume_grad, keep, full, threads, row_threads, create, join,
-           residual_out, edge_grad_out, hinge_grad_out, half0, half1,
+           edge_grad_out, hinge_grad_out, half0, half1,
            energy_out, cg_residual_out, rhs_out, step_out)
 
 

@@ -4,6 +4,7 @@ Each frame of the ARAP morph, for 0 < t < 1, is the start of ``iterations``
 Levenberg-Marquardt steps on
 
     E(x) = sum_edges w_e ((l_e - L_e(t)) / L_e(t))^2 + w_b sum_hinges w_h wrap(theta_h - Theta_h(t))^2
+           + w_v e ((V - V(t)) / V(t))^2
 
 with ``L(t) = (1-t) l0 + t l1`` the blended edge lengths and
 ``Theta(t) = (1-t) theta0 + t theta1`` the blended dihedral angles (theta1 the
@@ -16,6 +17,13 @@ path already distrusts, bend freely (without that, on face poses 2 -> 3 the hing
 rest). ``w_e`` is the least weight of the edge's faces but at least
 ``EDGE_FLOOR``: at weight 1 the folded regions' edges still dominate, near 0
 they stretch freely (to 3.5x on face poses 2 -> 3); ``bench/shells_quality.py``.
+``V`` is the enclosed volume with the holes capped (``targets.ShellVolume``,
+what ``quality.enclosed_volume(cap_holes=True)`` measures), ``V(t)`` the
+blend of the poses' and ``e`` the number of edges: one term for the whole
+mesh, only where both poses have a capped volume (``targets.shell_volume``).
+Without it the frames inflate a little (blended lengths and angles are not
+those of any one shape). Its row of the Jacobian is dense: a rank-one term
+in the products.
 
 A step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with a
 fixed number of conjugate-gradient iterations preconditioned by the ARAP
@@ -26,8 +34,11 @@ coordinate block of it. A step that lowers the energy is taken and halves
 ``mu``; one that does not is dropped and multiplies ``mu`` by 4, per frame,
 on the device (no host round trip, no data-dependent launch count).
 
-On the CPU the residuals and the products run as single-thread native loops
-(``kernels/shells.py``); on CUDA as per-thread kernels and gathers, launched
+On the CPU one frame at a time runs as native loops split over two threads
+(``kernels/shells_cpu.py``: residuals, energy and gradient in one pass; the
+product, its dot and the CG update in another; ``threads``, from
+``WARPMORPH_SOLVE_THREADS`` as the solve's); on CUDA as per-thread kernels and gathers
+(``kernels/shells.py``), launched
 inside the frame's CUDA graph (the buffers are made before the capture).
 The CUDA path compiles (``wp.compile_aot_module``, sm_80) and runs on the CPU
 backend in the tests; it has not been run on a GPU.
@@ -159,8 +170,7 @@ class NativeBuffers:
     Attributes
     ----------
     x, trial : (n,) vec3d, current and trial positions (normalised); x2 : x as (1, n)
-    values : (e + h,) float64, residuals; edge_grad : (e,) float64 and hinge_grad : (3 h,) vec3d, the
-        gradients as ``kernels/shells_cpu.py`` keeps them
+    edge_grad : (e,) float64 and hinge_grad : (3 h,) vec3d, the gradients as ``kernels/shells_cpu.py`` keeps them
     half0, half1 : (m,) vec3d, the two halves' shares of a product (scratch)
     residual, p, q, step : (m,) vec3d, the CG vectors over the free vertices in vertex order
     solve : (m, 1) vec3d in the solver's order, the preconditioner's right-hand side; rhs : its (m,) view
@@ -178,7 +188,6 @@ class NativeBuffers:
 
         self.x2, self.trial = vec(1, n), vec(n)
         self.x = self.x2.reshape((n,))
-        self.values = real(n_edges + n_hinges)
         self.edge_grad, self.hinge_grad = real(n_edges), vec(3 * n_hinges)
         self.half0, self.half1, self.residual, self.p, self.q, self.step = (vec(m) for _ in range(6))
         self.solve = vec(m, 1)
@@ -362,7 +371,7 @@ class ShellRefiner:
         threads = [wp.uint64(create), wp.uint64(join)]
         edge_hinge = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge, self._theta0,
                       self._theta1, self._hinge_sqrt_weight, self._vertex_free, self._row_of_free]
-        term_outputs = [b.values, b.edge_grad, b.hinge_grad, b.half0, b.half1]
+        term_outputs = [b.edge_grad, b.hinge_grad, b.half0, b.half1]
         cg_start = [b.residual, b.rhs, b.step]
 
         volume = [int(self.has_volume), b.volume_residual, b.volume_grad]
