@@ -73,7 +73,7 @@ _TERMS = r"""
     struct Task {
         double t; const double* x; const int* ev; const double* l0; const double* l1; const double* esw;
         const int* hv; const double* th0; const double* th1; const double* hsw; const int* vf; const int* rof;
-        double* eg; double* hg; double* o0; double* o1; double* r; double* buf; double* step;
+        double* eg; double* hg; double* o0; double* o1; double* r; double* buf; double* rs; double* step;
         int E, H, m, full, part, phase; double energy; double vr; const double* vg;
 """ + _HINGE_GRADIENT + r"""
 
@@ -161,10 +161,12 @@ _TERMS = r"""
             for (long long i = lo; i < hi; ++i) {
                 double* ri = r + 3 * i;
                 double* bi = buf + 3LL * rof[i];
+                double* si = rs + 3LL * rof[i];
                 for (int q = 0; q < 3; ++q) {
                     const double share = o0[3 * i + q] + o1[3 * i + q];
                     ri[q] = vg ? -(share + vr * vg[3 * i + q]) : -share;
                     bi[q] = ri[q];
+                    si[q] = ri[q];
                     step[3 * i + q] = 0.0;
                 }
             }
@@ -176,8 +178,8 @@ _TERMS = r"""
             (const int*)hinge.data, theta0.data, theta1.data, hinge_sqrt_weight.data, vertex_free.data,
             row_of_free.data, edge_grad_out.data, (double*)hinge_grad_out.data,
             (double*)half0.data, (double*)half1.data, (double*)cg_residual_out.data, (double*)rhs_out.data,
-            (double*)step_out.data, (int)edges.shape[0], (int)hinge.shape[0], (int)cg_residual_out.shape[0], full,
-            0, 0, 0.0, 0.0, nullptr};
+            (double*)solver_residual_out.data, (double*)step_out.data, (int)edges.shape[0], (int)hinge.shape[0],
+            (int)cg_residual_out.shape[0], full, 0, 0, 0.0, 0.0, nullptr};
     if (volume) { t0.vr = volume_residual.data[0]; t0.vg = (const double*)volume_grad.data; }
     Task t1 = t0;
     t1.part = 1;
@@ -219,6 +221,7 @@ def _terms(
     energy_out: wp.array(dtype=wp.float64),
     cg_residual_out: wp.array(dtype=wp.vec3d),
     rhs_out: wp.array(dtype=wp.vec3d),
+    solver_residual_out: wp.array(dtype=wp.vec3d),
     step_out: wp.array(dtype=wp.vec3d),
 ): ...
 
@@ -254,29 +257,27 @@ def terms_kernel(
     half1: wp.array(dtype=wp.vec3d),  # (m,) of the second half
     energy_out: wp.array(dtype=wp.float64),  # (1,) sum r^2
     cg_residual_out: wp.array(dtype=wp.vec3d),  # (m,) -J^T r
-    rhs_out: wp.array(dtype=wp.vec3d),  # (m,) the same in the solver's order
+    rhs_out: wp.array(dtype=wp.vec3d),  # (m,) the same in the solver's order (the solve's input)
+    solver_residual_out: wp.array(dtype=wp.vec3d),  # (m,) and a copy the solve leaves alone
     step_out: wp.array(dtype=wp.vec3d),  # (m,) zeros
 ):
     """Residuals, gradients, energy and ``-J^T r`` at ``x`` (dim 1, CPU)."""
     _terms(times, x, edges, l0, l1, edge_sqrt_weight, hinge, theta0, theta1, hinge_sqrt_weight, vertex_free,
            row_of_free, volume, volume_residual, volume_grad, keep, full, threads, row_threads, create, join,
            edge_grad_out, hinge_grad_out, half0, half1,
-           energy_out, cg_residual_out, rhs_out, step_out)
+           energy_out, cg_residual_out, rhs_out, solver_residual_out, step_out)
 
 
 _DIRECTION = r"""
 #if !defined(__CUDA_ARCH__)
     struct Task {
-        const double* r; const double* buf; const int* rof; double* p; double beta; int m, first, part, phase;
+        const double* rs; const double* buf; const int* rof; double* p; double beta; int m, first, part, phase;
         double dot;
         void go() {
             const int lo = part ? m / 2 : 0, hi = part ? m : m / 2;
             if (phase == 0) {
-                double acc = 0.0;
-                for (long long i = lo; i < hi; ++i) {
-                    const double* z = buf + 3LL * rof[i];
-                    acc += r[3 * i] * z[0] + r[3 * i + 1] * z[1] + r[3 * i + 2] * z[2];
-                }
+                double acc = 0.0;  // r . z, both in the solver's order
+                for (long long e = 3 * lo; e < 3 * hi; ++e) acc += rs[e] * buf[e];
                 dot = acc;
                 return;
             }
@@ -288,7 +289,7 @@ _DIRECTION = r"""
             }
         }
     };
-    Task t0{(const double*)cg_residual.data, (const double*)rhs.data, row_of_free.data, (double*)p_out.data, 0.0,
+    Task t0{(const double*)solver_residual.data, (const double*)rhs.data, row_of_free.data, (double*)p_out.data, 0.0,
             (int)p_out.shape[0], first, 0, 0, 0.0};
     Task t1 = t0;
     t1.part = 1;
@@ -305,7 +306,7 @@ _DIRECTION = r"""
 
 @wp.func_native(_DIRECTION)
 def _direction(
-    cg_residual: wp.array(dtype=wp.vec3d),
+    solver_residual: wp.array(dtype=wp.vec3d),
     rhs: wp.array(dtype=wp.vec3d),
     row_of_free: wp.array(dtype=wp.int32),
     first: int,
@@ -321,7 +322,7 @@ def _direction(
 @wp.kernel(enable_backward=False)
 def direction_kernel(
     # inputs
-    cg_residual: wp.array(dtype=wp.vec3d),  # (m,) r
+    solver_residual: wp.array(dtype=wp.vec3d),  # (m,) r in the solver's order
     rhs: wp.array(dtype=wp.vec3d),  # (m,) z = H^-1 r in the solver's order (the solve's result)
     row_of_free: wp.array(dtype=wp.int32),  # (m,)
     first: int,  # 1: p = z (the first direction)
@@ -335,7 +336,7 @@ def direction_kernel(
     p_out: wp.array(dtype=wp.vec3d),  # (m,) z + beta p, beta = rz_new / rz
 ):
     """The next conjugate direction (dim 1, CPU)."""
-    _direction(cg_residual, rhs, row_of_free, first, threads, row_threads, create, join, rz_out, p_out)
+    _direction(solver_residual, rhs, row_of_free, first, threads, row_threads, create, join, rz_out, p_out)
 
 
 _PRODUCT = r"""
@@ -343,7 +344,7 @@ _PRODUCT = r"""
     struct Task {
         const int* ev; const double* eg; const int* hv; const double* hg; const int* vf; const double* p;
         const int* ho; const int* hc; const double* hval; double mu; const int* rof; const int* fv; const double* x;
-        double* o0; double* o1; double* q; double* step; double* r; double* buf; double* trial;
+        double* o0; double* o1; double* q; double* step; double* r; double* buf; double* rs; double* trial;
         int E, H, m, last, part, phase; double alpha, dot; const double* vg; double vdot, vs;
 """ + _HINGE_GRADIENT + r"""
 
@@ -419,9 +420,11 @@ _PRODUCT = r"""
                     for (int c = 0; c < 3; ++c) trial[3 * v + c] = x[3 * v + c] + si[c];
                 } else {
                     double* bi = buf + 3LL * rof[i];
+                    double* si = rs + 3LL * rof[i];
                     for (int c = 0; c < 3; ++c) {
                         r[3 * i + c] -= alpha * q[3 * i + c];
                         bi[c] = r[3 * i + c];
+                        si[c] = r[3 * i + c];
                     }
                 }
             }
@@ -432,7 +435,8 @@ _PRODUCT = r"""
             (const double*)hinge_grad.data, vertex_free.data, (const double*)p.data, h_offsets.data, h_columns.data,
             h_values.data, damping.data[0], row_of_free.data, free_vertex.data, (const double*)x.data,
             (double*)half0.data, (double*)half1.data, (double*)q_out.data, (double*)step_out.data,
-            (double*)cg_residual_out.data, (double*)rhs_out.data, (double*)trial_out.data,
+            (double*)cg_residual_out.data, (double*)rhs_out.data, (double*)solver_residual_out.data,
+            (double*)trial_out.data,
             (int)edges.shape[0], (int)hinge.shape[0], (int)p.shape[0], last, 0, 0, 0.0, 0.0,
             volume ? (const double*)volume_grad.data : nullptr, 0.0, 0.0};
     Task t1 = t0;
@@ -477,6 +481,7 @@ def _product(
     step_out: wp.array(dtype=wp.vec3d),
     cg_residual_out: wp.array(dtype=wp.vec3d),
     rhs_out: wp.array(dtype=wp.vec3d),
+    solver_residual_out: wp.array(dtype=wp.vec3d),
     trial_out: wp.array(dtype=wp.vec3d),
 ): ...
 
@@ -513,13 +518,14 @@ def product_kernel(
     step_out: wp.array(dtype=wp.vec3d),  # (m,) += alpha p
     cg_residual_out: wp.array(dtype=wp.vec3d),  # (m,) -= alpha q (not on the last)
     rhs_out: wp.array(dtype=wp.vec3d),  # (m,) that, in the solver's order (not on the last)
+    solver_residual_out: wp.array(dtype=wp.vec3d),  # (m,) and a copy the solve leaves alone (not on the last)
     trial_out: wp.array(dtype=wp.vec3d),  # (n,) x + step at the free vertices (on the last only)
 ):
     """One conjugate-gradient iteration but the preconditioner (dim 1, CPU)."""
     _product(edges, edge_grad, hinge, hinge_grad, vertex_free, p, h_offsets, h_columns, h_values, damping, rz,
              row_of_free, free_vertex, x, volume, volume_grad, last, threads, row_threads, create, join, half0, half1,
              q_out, step_out,
-             cg_residual_out, rhs_out, trial_out)
+             cg_residual_out, rhs_out, solver_residual_out, trial_out)
 
 
 _ACCEPT = r"""

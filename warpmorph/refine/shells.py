@@ -79,7 +79,7 @@ REFINEMENTS = (None, "shells")
 #: threads from this many edges and hinges, the passes over the rows from
 #: this many rows (below, starting the second thread costs about what it saves).
 PARALLEL_TERMS = 20_000
-PARALLEL_ROWS = 50_000
+PARALLEL_ROWS = 10_000
 
 #: The weight of a folded face (``ARAPMorph.folded_faces``) in the edge and
 #: hinge weights (the robust path gave folded faces about this much, 1e-3 on
@@ -173,6 +173,7 @@ class NativeBuffers:
     edge_grad : (e,) float64 and hinge_grad : (3 h,) vec3d, the gradients as ``kernels/shells_cpu.py`` keeps them
     half0, half1 : (m,) vec3d, the two halves' shares of a product (scratch)
     residual, p, q, step : (m,) vec3d, the CG vectors over the free vertices in vertex order
+    solver_residual : (m,) vec3d, the CG residual in the solver's order
     solve : (m, 1) vec3d in the solver's order, the preconditioner's right-hand side; rhs : its (m,) view
     energy, trial_energy, damping, rz : (1,) float64; keep : (1,) int32 (1: the terms are x's); recompute : zeros
     volume_residual : (1,) float64; volume_grad : (m,) vec3d, the volume term's residual and gradient
@@ -190,6 +191,7 @@ class NativeBuffers:
         self.x = self.x2.reshape((n,))
         self.edge_grad, self.hinge_grad = real(n_edges), vec(3 * n_hinges)
         self.half0, self.half1, self.residual, self.p, self.q, self.step = (vec(m) for _ in range(6))
+        self.solver_residual = vec(m)
         self.solve = vec(m, 1)
         self.rhs = self.solve.reshape((m,))
         self.energy, self.trial_energy, self.damping, self.rz = (real(1) for _ in range(4))
@@ -372,7 +374,7 @@ class ShellRefiner:
         edge_hinge = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge, self._theta0,
                       self._theta1, self._hinge_sqrt_weight, self._vertex_free, self._row_of_free]
         term_outputs = [b.edge_grad, b.hinge_grad, b.half0, b.half1]
-        cg_start = [b.residual, b.rhs, b.step]
+        cg_start = [b.residual, b.rhs, b.solver_residual, b.step]
 
         volume = [int(self.has_volume), b.volume_residual, b.volume_grad]
 
@@ -395,14 +397,15 @@ class ShellRefiner:
             for c in range(self.cg_iterations):
                 self.solver.solve(b.solve)
                 wp.launch(shells_cpu.direction_kernel, dim=1,
-                          inputs=[b.residual, b.rhs, self._row_of_free, int(c == 0), terms, rows] + threads,
+                          inputs=[b.solver_residual, b.rhs, self._row_of_free, int(c == 0), terms, rows] + threads,
                           outputs=[b.rz, b.p], device=d)
                 wp.launch(shells_cpu.product_kernel, dim=1,
                           inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
                                   self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz,
                                   self._row_of_free, self._free_vertex, b.x, int(self.has_volume), b.volume_grad,
                                   int(c + 1 == self.cg_iterations), terms, rows] + threads,
-                          outputs=[b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.trial], device=d)
+                          outputs=[b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.solver_residual, b.trial],
+                          device=d)
             # the trial's terms (the next step's if it is taken); after the last step its energy only
             terms_at(b.trial, b.recompute, b.trial_energy, int(it + 1 < self.iterations))
             wp.launch(shells_cpu.accept_kernel, dim=1, inputs=[b.trial_energy, b.trial],
