@@ -149,6 +149,20 @@ def test_kernels_match_numpy_reference(sphere_pair, native):
 
 
 @pytest.mark.parametrize("native", [True, False], ids=["native-loops", "per-thread-kernels"])
+def test_capped_volume_term_matches_numpy_reference(sphere_pair, native):
+    # two holes (each capped by a fan from its apex, whose gradient the hole's vertices share)
+    source, target, faces = sphere_pair
+    open_faces = np.delete(faces, [0, 1, 2, 100, 101], axis=0)
+    plain = ARAPMorph(source, target, open_faces, device="cpu")
+    refined = ARAPMorph(source, target, open_faces, device="cpu", refine="shells", volume_weight=0.5)
+    r = refined._refiner
+    assert r.has_volume and r.n_loops == 2
+    r.native = native
+    expected = reference_frame(plain, refined, 0.4)[0]
+    assert np.abs(refined(0.4) - expected).max() < 1e-9 * np.abs(expected).max()
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["native-loops", "per-thread-kernels"])
 def test_dropped_steps_match_reference(sphere_pair, native):
     # a far too small first mu: the first steps overshoot and are dropped, then mu grows
     source, target, faces = sphere_pair
