@@ -113,7 +113,7 @@ def frame_numbers(frames, src, tgt, faces, targets, times):
 
 
 def evaluate(src, tgt, faces, times=TIMES, configs=()):
-    """Numbers of linear, ARAP and one shells morph per (K, cg, w, edge floor) of ``configs``."""
+    """Numbers of linear, ARAP and one shells morph per (K, cg, w, edge floor, volume weight) of ``configs``."""
     times = np.asarray(times, dtype=np.float64)
     targets = ShellTargets(src, tgt, faces)
     linear = [(1 - t) * src + t * tgt for t in times]
@@ -124,15 +124,16 @@ def evaluate(src, tgt, faces, times=TIMES, configs=()):
                arap=frame_numbers(arap_frames, src, tgt, faces, targets, times),
                arap_volume=volume_deviation(arap_frames[half], src, tgt, faces), shells={})
     by_weight = {}
-    for K, cg, w, floor in configs:
+    for K, cg, w, floor, vw in configs:
         if w not in by_weight:
             by_weight[w] = build(src, tgt, faces, refine="shells", bending_weight=w)
         morph = by_weight[w]
         morph._refiner.iterations, morph._refiner.cg_iterations = K, cg
         morph._refiner.set_edge_floor(floor)
+        morph._refiner.set_volume_weight(vw)
         frames = morph.batch(times)
-        out["shells"][K, cg, w, floor] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
-                                       volume=volume_deviation(frames[half], src, tgt, faces))
+        out["shells"][K, cg, w, floor, vw] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
+                                              volume=volume_deviation(frames[half], src, tgt, faces))
     return out
 
 
@@ -184,54 +185,69 @@ def targets_table(results, key):
 def sweep_table(results, configs):
     """Per config, over the tuning pairs (not held out): the mean over pairs of the
     worst-over-t ratios, and how many pairs meet each target."""
-    lines = ["| K | CG | w | edge floor | solves | mean / ARAP | p99 / ARAP | max / linear | dihedral / ARAP "
-             "| pairs meeting mean, p99, max, dihedral |", "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+    lines = ["| K | CG | w | edge floor | volume weight | solves | mean / ARAP | p99 / ARAP | max / linear "
+             "| dihedral / ARAP | volume / ARAP's | pairs meeting mean, p99, max, dihedral, volume |",
+             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     tuning = [(n, r) for n, r in results if n not in HELD_OUT]
     for key in configs:
         mets = [targets_met(r, key) for _, r in tuning]
         names = ["mean <= 0.5x ARAP", "p99 <= 0.5x ARAP", "max <= linear", "dihedral <= ARAP"]
         ratios = [np.mean([m[n][1] for m in mets]) for n in names]
-        counts = ", ".join(str(sum(m[n][0] for m in mets)) for n in names)
-        K, cg, w, floor = key
-        lines.append(f"| {K} | {cg} | {w:g} | {floor:g} | {K * cg} | " + " | ".join(f"{v:.2f}" for v in ratios)
-                     + f" | {counts} of {len(tuning)} |")
+        volume = [m["volume within ARAP's"] for m in mets if "volume within ARAP's" in m]
+        # the median: a pair whose ARAP frame holds its volume to round-off gives a ratio of two tiny numbers
+        ratios.append(np.median([v[1] for v in volume]) if volume else float("nan"))
+        counts = ", ".join(str(sum(m[n][0] for m in mets)) for n in names) + f", {sum(v[0] for v in volume)}"
+        K, cg, w, floor, vw = key
+        lines.append(f"| {K} | {cg} | {w:g} | {floor:g} | {vw:g} | {K * cg} | "
+                     + " | ".join(f"{v:.2f}" for v in ratios) + f" | {counts} of {len(tuning)} |")
     return "\n".join(lines)
 
 
-def cost_table(cases, repeats=5, iterations=(1, 2, 3)):
-    """ms per frame at t = 0.37: ARAP, and shells at each ``refine_iterations``
-    (the default CG count); and per frame of a batch of 16 times in (0, 1) at
-    the defaults. Medians of interleaved runs, one process."""
+def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
+    """ms per frame at t = 0.37: ARAP, shells at each ``refine_iterations``
+    (the default CG count; the CPU loops on ``ShellRefiner.threads``), shells
+    at the defaults with the loops on one thread, and per frame of a batch
+    of 16 times in (0, 1). Medians of interleaved runs, one process; each
+    ratio is the median of the ratios of the rounds (the machine is shared)."""
     lines = ["| mesh | vertices | ARAP frame | " + " | ".join(f"shells K = {k}" for k in iterations)
-             + " | batch(16) per frame: ARAP / shells | shells set-up (extra) |",
-             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|"]
+             + f" | K = {shells.ITERATIONS}, loops on one thread | batch(16) per frame: ARAP / shells "
+             "| shells set-up (extra) |",
+             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|---:|"]
     times = np.linspace(0.05, 0.95, 16)
     for name, load in cases:
         src, tgt, faces = load()
         arap = build(src, tgt, faces)
         refined = build(src, tgt, faces, refine="shells")
+        r = refined._refiner
         out = np.empty_like(src)
         many = np.empty((times.size,) + src.shape)
         for morph in (arap, refined):
             morph(0.37, out=out)
             morph.batch(times, out=many)
-        single = {k: [] for k in ("arap",) + tuple(iterations)}
-        batch = {"arap": [], "shells": []}
+        threads = r.threads
+        runs = {k: [] for k in ("arap", "one", "batch arap", "batch") + tuple(iterations)}
         for _ in range(repeats):
-            single["arap"].append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
+            runs["arap"].append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
             for k in iterations:
-                refined._refiner.iterations = k
-                single[k].append(median_seconds(lambda: refined(0.37, out=out), 1, arap.device))
-            refined._refiner.iterations = shells.ITERATIONS
-            batch["arap"].append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device) / times.size)
-            batch["shells"].append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device) / times.size)
-        a = float(np.median(single["arap"]))
-        ab, sb = (float(np.median(batch[k])) for k in ("arap", "shells"))
-        cells = [f"{1e3 * float(np.median(single[k])):.0f} ms ({float(np.median(single[k])) / a:.1f}x)"
-                 for k in iterations]
-        lines.append(f"| {name} | {src.shape[0]} | {1e3 * a:.1f} ms | " + " | ".join(cells)
-                     + f" | {1e3 * ab:.1f} / {1e3 * sb:.0f} ms ({sb / ab:.0f}x) "
-                     f"| {refined.setup_times['refine_setup']:.2f} s |")
+                r.iterations = k
+                runs[k].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
+            r.iterations, r.threads = shells.ITERATIONS, 1
+            runs["one"].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
+            r.threads = threads
+            runs["batch arap"].append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device))
+            runs["batch"].append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device))
+        a = np.array(runs["arap"])
+
+        def cell(key, base=a):
+            value = np.array(runs[key])
+            return f"{1e3 * float(np.median(value)):.0f} ms ({float(np.median(value / base)):.1f}x)"
+
+        ab, sb = np.array(runs["batch arap"]), np.array(runs["batch"])
+        lines.append(f"| {name} | {src.shape[0]} | {1e3 * float(np.median(a)):.1f} ms | "
+                     + " | ".join(cell(k) for k in iterations) + f" | {cell('one')} "
+                     f"| {1e3 * float(np.median(ab)) / times.size:.1f} / "
+                     f"{1e3 * float(np.median(sb)) / times.size:.0f} ms "
+                     f"({float(np.median(sb / ab)):.0f}x) | {refined.setup_times['refine_setup']:.2f} s |")
         print(lines[-1], flush=True)
     return "\n".join(lines)
 
@@ -253,19 +269,25 @@ def cost_cases(meshes=SHARED):
 def main():
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--sweep", action="store_true", help="tune: a grid of K, CG iterations and w")
+    parser.add_argument("--sweep-bending", action="store_true", help="with --sweep: the bending and volume weights")
     parser.add_argument("--quick", action="store_true", help="five pairs only")
     parser.add_argument("--tuning", action="store_true", help="the seven tuning pairs only (with --sweep)")
     parser.add_argument("--no-cost", action="store_true", help="skip the timing")
     parser.add_argument("--out", help="also write the report (markdown) here")
     parser.add_argument("--meshes", default=str(SHARED))
     args = parser.parse_args()
-    default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT, shells.EDGE_FLOOR)
+    default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT, shells.EDGE_FLOOR,
+               shells.VOLUME_WEIGHT)
     configs = [default]
     if args.sweep:
-        # the grid of bench/results/shells_sweep.md (shells_sweep_pre_seams.md had w 0.03, 0.1; floor 0.1, 0.3,
-        # 1; and K x CG 2x2, 3x2, 2x3, 3x3, 4x2, 4x4)
-        configs = [(K, cg, w, floor) for w in (0.03, 0.1, 0.3) for floor in (0.1, 1.0)
-                   for K, cg in ((2, 3), (3, 2), (3, 3), (4, 4))]
+        # the grid of bench/results/shells_sweep_volume.md: steps x CG iterations and the volume weight at
+        # w = 0.1, floor 0.1 (shells_sweep.md and shells_sweep_pre_seams.md swept w 0.03-0.3, floor 0.1-1,
+        # K x CG 2x2-4x4, without a volume term)
+        w, floor = shells.BENDING_WEIGHT, shells.EDGE_FLOOR
+        configs = [(K, cg, w, floor, vw) for vw in (0.0, 0.01) for K, cg in ((2, 4), (3, 3), (4, 2), (2, 3))]
+        configs += [(3, 3, w, floor, 0.02)]
+        if args.sweep_bending:  # bench/results/shells_sweep_bending.md
+            configs = [(3, 3, bw, floor, vw) for bw in (0.1, 0.15, 0.2) for vw in (0.01, 0.02)]
         if default not in configs:
             configs.append(default)
     results = []
@@ -278,7 +300,7 @@ def main():
     if args.sweep:
         parts.append("## Sweep (tuning pairs only)\n\n" + sweep_table(results, configs))
     parts.append(f"## Quality at the defaults K = {default[0]}, CG = {default[1]}, w = {default[2]:g}, "
-                 f"edge floor {default[3]:g}\n\n"
+                 f"edge floor {default[3]:g}, volume weight {default[4]:g}\n\n"
                  "Each cell: mean / p99 / max of the per-edge error.\n\n" + quality_table(results, default))
     parts.append("## The issue's targets (worst ratio over t = 0.25, 0.5, 0.75 in brackets)\n\n"
                  + targets_table(results, default))
