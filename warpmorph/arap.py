@@ -83,9 +83,9 @@ class ARAPMorph:
     solver : one of ``warpmorph.solve.solvers.SOLVERS``: "auto" (default) takes
         "subtrees" on the CPU (the factor in the order that fills least, its
         substitution split over two threads by subtree; "sequential" is
-        0.2's single-thread one) and on CUDA "cudss" where installed, else
-        "supernodal" (the factor cut into supernodes, substituted level by
-        level of the supernodal tree on the GPU);
+        0.2's single-thread one) and "supernodal" on CUDA (the factor cut
+        into supernodes, substituted level by level of the supernodal tree
+        on the GPU); "cudss" (optional) on request;
         "cholmod" needs the optional cholespy (CPU). All are exact to round-off.
     refine : None (default) or "shells": each frame is then refined towards
         the blended edge lengths and dihedral angles of the poses

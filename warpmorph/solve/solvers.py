@@ -20,12 +20,13 @@ captured in a CUDA graph.
   ``"levels"`` took 5.2 / 46 / 33 ms and cholespy's GPU solve 0.71 / 3.9 /
   4.9 ms (``bench/results/gpu/h100-2026-12-15.md``).
 - :class:`CudssSolver` (``"cudss"``, optional, CUDA only: ``pip install
-  "warpmorph[cudss]"``): NVIDIA cuDSS, factor and solve on the GPU.
-  ``"auto"`` takes it on CUDA where it is installed (``CUDSS_FIRST``): on an
-  H100 (issue 16, 2026-12-15) its 3-column solve took 0.89 ms and 2.75 ms at
-  200k and 1M faces, where the whole ``"levels"`` frame took 43 ms and
-  268 ms. Without it the default is a Warp substitution over scipy's
-  factor (``CUDA_DEFAULT``).
+  "warpmorph[cudss]"``): NVIDIA cuDSS, factor and solve on the GPU, on
+  request. On an H100 (issue 16, 2026-12-15) its 3-column solve took
+  0.89 ms and 2.75 ms at 200k and 1M faces. Its first run here (H100, 11:13
+  UTC) passed its tests and single frames but failed a batch (cuDSS cannot
+  allocate its workspace inside a graph capture); the fix
+  (``CudssSolver.captures``) has not run on a GPU yet, so ``"auto"`` does
+  not take cuDSS (``CUDSS_FIRST = False``) until a GPU run has checked it.
 - :class:`CholmodSolver` (``"cholmod"``, optional: ``pip install
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
 """
@@ -43,14 +44,15 @@ CUDA_DEFAULT = "supernodal"
 
 SOLVERS = ("auto", "subtrees", "sequential", "levels", "supernodal", "cudss", "cholmod")
 
-#: "auto" on CUDA prefers cuDSS where it is installed (see the module docstring for the measurement).
-CUDSS_FIRST = True
+#: Whether "auto" on CUDA prefers cuDSS where it is installed: not until its batch path has run on a GPU
+#: (see the module docstring).
+CUDSS_FIRST = False
 
 
 def make_solver(kind, matrix, device, points=None):
     """The solver ``kind`` (one of SOLVERS) for ``matrix`` with right-hand
-    sides on ``device``; "auto": subtrees on the CPU; on CUDA cuDSS where
-    installed (``CUDSS_FIRST``), else ``CUDA_DEFAULT``."""
+    sides on ``device``; "auto": subtrees on the CPU; on CUDA
+    ``CUDA_DEFAULT`` (cuDSS first where installed if ``CUDSS_FIRST``)."""
     if kind not in SOLVERS:
         raise ValueError(f"solver must be one of {SOLVERS}, got {kind!r}")
     if kind == "auto":
