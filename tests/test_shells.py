@@ -246,15 +246,15 @@ def test_two_threads_give_one_threads_frames_bitwise(morphs):
     plain, refined = morphs
     r = refined._refiner
     assert r.native
-    saved = r.threads, r.parallel_terms, r.parallel_rows
+    saved = r.threads, r.parallel_terms, r.parallel_rows, r.parallel_direction_rows
     try:
-        r.parallel_terms = r.parallel_rows = 0
+        r.parallel_terms = r.parallel_rows = r.parallel_direction_rows = 0
         r.threads = 1
         one = refined.batch([0.3, 0.7])
         r.threads = 2
         two = refined.batch([0.3, 0.7])
     finally:
-        r.threads, r.parallel_terms, r.parallel_rows = saved
+        r.threads, r.parallel_terms, r.parallel_rows, r.parallel_direction_rows = saved
     assert np.array_equal(one, two)
     expected = reference_frame(plain, refined, 0.7)[0]
     assert np.abs(two[1] - expected).max() < 1e-9 * np.abs(expected).max()

@@ -80,6 +80,11 @@ REFINEMENTS = (None, "shells")
 #: this many rows (below, starting the second thread costs about what it saves).
 PARALLEL_TERMS = 20_000
 PARALLEL_ROWS = 10_000
+#: The pass after each solve (``r . z`` and the next direction) runs on one thread below this many rows:
+#: it is too short for a thread made for it (face scan, 29k rows: 0.20 ms on one thread, 0.42 ms on two;
+#: bar, 49k rows: 0.35 against 0.58 ms; 99k rows: 0.66 against 0.69 ms; kernel loops in one process,
+#: 2-core Xeon, 2026-12-15 12:34 UTC).
+PARALLEL_DIRECTION_ROWS = 200_000
 
 #: The weight of a folded face (``ARAPMorph.folded_faces``) in the edge and
 #: hinge weights (the robust path gave folded faces about this much, 1e-3 on
@@ -276,6 +281,7 @@ class ShellRefiner:
         #: Threads of the CPU loops (1 or 2) and the sizes from which they use two.
         self.threads = cpu_threads() if device.is_cpu else 1
         self.parallel_terms, self.parallel_rows = PARALLEL_TERMS, PARALLEL_ROWS
+        self.parallel_direction_rows = PARALLEL_DIRECTION_ROWS
         self._free_vertex = wp.array(free.astype(np.int32), dtype=wp.int32, device=d)
         self._set_volume(n)
 
@@ -364,6 +370,7 @@ class ShellRefiner:
         create, join = pthread_addresses()
         terms = self.threads if self.n_edges + self.n_hinges >= self.parallel_terms else 1
         rows = self.threads if self.n_rows >= self.parallel_rows else 1
+        direction_rows = self.threads if self.n_rows >= self.parallel_direction_rows else 1
         wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, 1),
                   inputs=[times, solution, self._vertex_row, self._normalised_source, self._normalised_target,
                           wp.float64(1.0), wp.vec3d()], outputs=[b.x2], device=d)
@@ -397,7 +404,8 @@ class ShellRefiner:
             for c in range(self.cg_iterations):
                 self.solver.solve(b.solve)
                 wp.launch(shells_cpu.direction_kernel, dim=1,
-                          inputs=[b.solver_residual, b.rhs, self._row_of_free, int(c == 0), terms, rows] + threads,
+                          inputs=[b.solver_residual, b.rhs, self._row_of_free, int(c == 0), terms,
+                                  direction_rows] + threads,
                           outputs=[b.rz, b.p], device=d)
                 wp.launch(shells_cpu.product_kernel, dim=1,
                           inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
