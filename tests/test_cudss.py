@@ -69,4 +69,6 @@ def test_cudss_frames_and_batches_match_the_cpu():
     scale = np.abs(V).max()
     for _ in range(2):  # the second time through the captured graphs
         np.testing.assert_allclose(gpu.batch(ts), cpu.batch(ts), rtol=0, atol=1e-9 * scale)
+    # a chunk's solve and a single frame's went into their graphs (else the frames ran without one)
+    assert gpu.solver.capturable and gpu.solver.captures(16), "cuDSS's solve was not captured in a CUDA graph"
     np.testing.assert_allclose(gpu(0.3), cpu(0.3), rtol=0, atol=1e-9 * scale)

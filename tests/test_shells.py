@@ -269,14 +269,20 @@ def test_pickled_morph_refines_alike(morphs):
 
 @pytest.mark.parametrize("options, message", [
     (dict(refine="bogus"), "refine must be one of"),
-    (dict(refine="shells", refine_iterations=0), "refine_iterations must be an integer >= 1"),
-    (dict(refine="shells", refine_iterations=2.5), "refine_iterations must be an integer >= 1"),
-    (dict(refine="shells", bending_weight=-1.0), "bending_weight must be a finite number >= 0"),
+    (dict(refine="shells", refine_iterations=0), r"refine_iterations must be an integer in \[1, 100\]"),
+    (dict(refine="shells", refine_iterations=2.5), "refine_iterations must be an integer in"),
+    (dict(refine="shells", refine_iterations=101), "refine_iterations must be an integer in"),
+    (dict(refine="shells", bending_weight=-1.0), r"bending_weight must be a finite number in \[0, 1e\+06\]"),
     (dict(refine="shells", bending_weight="a lot"), "bending_weight must be a number >= 0"),
+    (dict(refine="shells", bending_weight="0.1"), "bending_weight must be a number >= 0"),
     (dict(refine="shells", system="full"), 'needs system="reduced"'),
     (dict(refine_iterations=3), 'need refine="shells"'),
     (dict(volume_weight=0.1), 'need refine="shells"'),
-    (dict(refine="shells", volume_weight=float("nan")), "volume_weight must be a finite number >= 0"),
+    (dict(refine="shells", volume_weight=float("nan")), "volume_weight must be a finite number in"),
+    (dict(refine="shells", volume_weight=float("inf")), "volume_weight must be a finite number in"),
+    (dict(refine="shells", volume_weight=-1.0), "volume_weight must be a finite number in"),
+    (dict(refine="shells", volume_weight=1e200), "volume_weight must be a finite number in"),
+    (dict(refine="shells", volume_weight=True), "volume_weight must be a number >= 0"),
 ])
 def test_bad_options_say_which(options, message):
     vertices, faces = shapes.icosphere(0)

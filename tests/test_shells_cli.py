@@ -47,3 +47,14 @@ def test_refinement_options_need_method_shells(pair, tmp_path, capsys, options):
     code = cli.main(["morph", src, tgt, "--out", str(tmp_path), "--device", "cpu", "-q", *options])
     err = capsys.readouterr().err.strip().splitlines()
     assert code == 2 and len(err) == 1 and "appl" in err[0] and "--method shells" in err[0], err
+
+
+@pytest.mark.parametrize("option, value", [("--volume-weight", "-1"), ("--bending-weight", "-0.5"),
+                                           ("--volume-weight", "1e200"), ("--refine-iterations", "101")])
+def test_bad_refinement_values_name_the_flag(pair, tmp_path, capsys, option, value):
+    _, _, _, (src, tgt) = pair
+    code = cli.main(["morph", src, tgt, "--out", str(tmp_path), "--device", "cpu", "-q", "--method", "shells",
+                     option, value])
+    err = capsys.readouterr().err.strip().splitlines()
+    assert code == 2 and option in err[-1] and value in err[-1], err
+    assert not any(tmp_path.iterdir())  # nothing written

@@ -13,6 +13,7 @@ import numpy as np
 import pytest
 
 from warpmorph import ARAPMorph, KeyframeMorph, shapes
+from warpmorph.frame import stages
 
 TIMES = np.linspace(-0.6, 1.6, 64)  # 64 values of t, inside and outside [0, 1]
 
@@ -99,6 +100,24 @@ def test_arap_morph_with_a_two_thread_solve_shared_by_threads():
     morph.solver.adaptive = False
     expected = [arap_job(morph, i) for i in range(TIMES.size)]
     assert_bitwise(expected, run_concurrently(arap_job, morph, 4, rounds=1))
+
+
+def test_arap_morph_with_timed_thread_choices_shared_by_threads(monkeypatch):
+    # the default: each frame's solve and face loop take one or two threads by their measured time; every
+    # solve and face loop here may split, so the choices move while the threads run: the bits must not
+    monkeypatch.setattr(stages, "FACE_SPLIT_FACES", 0)
+    source, target, _, faces = sphere_poses()
+    morph = ARAPMorph(source, target, faces, device="cpu")
+    morph.solver.threads, morph.solver.parallel_work = min(2, len(os.sched_getaffinity(0))), 0
+    assert morph.solver.adaptive
+    expected = [arap_job(morph, i) for i in range(TIMES.size)]
+    inside = np.linspace(0.0, 1.0, 40)  # batches of times in [0, 1] run as two sets of frames, one a thread
+    batch = morph.batch(inside)
+    assert all(np.array_equal(morph(t), frame) for t, frame in zip(inside, batch))
+    assert_bitwise(expected, run_concurrently(arap_job, morph, 4, rounds=3))
+    with ThreadPoolExecutor(4) as pool:
+        for got in pool.map(lambda _: morph.batch(inside), range(4)):
+            assert np.array_equal(got, batch)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("cholespy") is None, reason="cholespy is not installed")

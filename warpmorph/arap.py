@@ -270,7 +270,7 @@ class ARAPMorph:
                                                     device=d, **refine_options)
         if d.is_cpu:  # the first batch of this thread finds its chunk's buffers made and paged in
             self._buffers(self.BATCH_CHUNK).rhs.zero_()
-            if frame_stages.cpu_threads() == 2:  # and those of the second thread's set
+            if frame_stages.cpu_threads() == 2 and self._refiner is None:  # and the second thread's set (not refined)
                 self._buffers(self.BATCH_CHUNK, second=True).rhs.zero_()
 
     @contextlib.contextmanager

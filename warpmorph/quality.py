@@ -165,10 +165,14 @@ def hole_count(faces):
     edges = boundary_edges(faces)
     if edges.size == 0:
         return 0
-    return int(_loop_labels(edges)[1])
+    return int(loop_labels(edges)[1])
 
 
-def _loop_labels(edges):
+def loop_labels(edges):
+    """The connected loops of boundary ``edges`` ((b, 2) int vertex indices).
+
+    Returns (edge_loop (b,) int, n_loops int, verts (m,) int: the vertices
+    the edges touch, sorted, vertex_loop (m,) int: the loop of each)."""
     import scipy.sparse as sp
     from scipy.sparse.csgraph import connected_components
 
@@ -220,7 +224,7 @@ def enclosed_volume(points, faces, cap_holes=False):
             raise ValueError("the mesh has edges shared by more than two faces or inconsistent orientation: "
                              "its holes cannot be capped")
         edges = boundary_edges(faces)
-        loop, n_loops, verts, vertex_loop = _loop_labels(edges)
+        loop, n_loops, verts, vertex_loop = loop_labels(edges)
         apex = np.zeros((n_loops, 3))
         np.add.at(apex, vertex_loop, p[verts])
         apex /= np.bincount(vertex_loop, minlength=n_loops)[:, None]

@@ -3,11 +3,21 @@
 import argparse
 
 from .. import __version__
+from ..refine.limits import MAX_ITERATIONS, MAX_WEIGHT
 from .demo import DEMO_FILE_FRAMES, DEMO_FRAMES_DIR, DEMO_GIF_FRAMES, DEMO_GIF_NAME, cmd_demo
 from .info import cmd_info
 from .morph import DEFAULT_FPS, DEFAULT_FRAMES, FRAME_FORMATS, cmd_morph
 from .render import DEFAULT_GIF_FRAMES, DEFAULT_STRIP_TIMES, MAX_PICTURE_HEIGHT, MAX_PICTURE_PIXELS, cmd_render
-from .values import finite_float, frame_count, int_at_least, output_path, parse_times, positive_float, unit_float
+from .values import (
+    finite_float,
+    frame_count,
+    int_at_least,
+    output_path,
+    parse_times,
+    positive_float,
+    unit_float,
+    weight_float,
+)
 
 #: Exit status of a usage error and of any other error (one line on stderr).
 EXIT_ERROR = 2
@@ -134,13 +144,13 @@ def build_parser():
     p.add_argument("--method", choices=("arap", "linear", "shells"), default="arap",
                    help="interpolation (default: arap); shells: each ARAP frame refined towards the blended "
                         "edge lengths and bending of the poses (slower per frame)")
-    p.add_argument("--refine-iterations", type=int_at_least(1), default=None, metavar="K",
-                   help="with --method shells: Gauss-Newton steps per frame (default: the library's)")
-    p.add_argument("--bending-weight", type=finite_float, default=None, metavar="W",
-                   help="with --method shells: weight of the bending term, >= 0 (default: the library's)")
-    p.add_argument("--volume-weight", type=finite_float, default=None, metavar="W",
+    p.add_argument("--refine-iterations", type=int_at_least(1, MAX_ITERATIONS), default=None, metavar="K",
+                   help=f"with --method shells: Gauss-Newton steps per frame, 1 to {MAX_ITERATIONS} (default: the library's)")
+    p.add_argument("--bending-weight", type=weight_float(MAX_WEIGHT), default=None, metavar="W",
+                   help=f"with --method shells: weight of the bending term, 0 to {MAX_WEIGHT:g} (default: the library's)")
+    p.add_argument("--volume-weight", type=weight_float(MAX_WEIGHT), default=None, metavar="W",
                    help="with --method shells: weight of the term that holds the enclosed volume (holes capped) "
-                        "to the poses' blend, >= 0 (default: the library's; 0: none)")
+                        f"to the poses' blend, 0 to {MAX_WEIGHT:g} (default: the library's; 0: none)")
     p.add_argument("--format", choices=FRAME_FORMATS + ("usd", "npz"), default=None, type=str.lower,
                    help="with --out DIR: the frame file format, obj (default), ply or glb (obj and ply keep "
                         "every float64 digit, glb stores float32). With an animation --out it may repeat what the suffix says: "

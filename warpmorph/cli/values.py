@@ -58,6 +58,18 @@ def positive_float(text):
     return value
 
 
+def weight_float(maximum):
+    """An argparse type: a finite number in [0, maximum]."""
+
+    def parse(text):
+        value = finite_float(text)
+        if not 0.0 <= value <= maximum:
+            raise argparse.ArgumentTypeError(f"must be in [0, {maximum:g}], got {text!r}")
+        return value
+
+    return parse
+
+
 def unit_float(text):
     value = finite_float(text)
     if not 0.0 <= value <= 1.0:

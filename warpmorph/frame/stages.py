@@ -173,7 +173,7 @@ def _face_launch(faces, plan, buffers, second, split):
     if recorded is None or not _same(recorded[1], (second, faces, plan)):
         create, join = pthread_addresses() if second is not None or split else (0, 0)
         other = buffers if second is None else second
-        if split and buffers.deferred is None:
+        if split and (buffers.deferred is None or buffers.deferred.shape[0] < plan.defer_row.shape[0]):
             buffers.deferred = wp.empty(max(plan.defer_row.shape[0], 1), dtype=wp.vec3d, device="cpu")
         launch = wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
                            inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,

@@ -40,8 +40,10 @@ product, its dot and the CG update in another; ``threads``, from
 ``WARPMORPH_SOLVE_THREADS`` as the solve's); on CUDA as per-thread kernels and gathers
 (``kernels/shells.py``), launched
 inside the frame's CUDA graph (the buffers are made before the capture).
-The CUDA path compiles (``wp.compile_aot_module``, sm_80) and runs on the CPU
-backend in the tests; it has not been run on a GPU.
+The CUDA path compiles (``wp.compile_aot_module``, sm_80 and sm_90) and runs
+on the CPU backend in the tests; on an H100 (2026-12-15, before the volume
+term) its frames matched the CPU's to 7.5e-12; the volume term's kernels
+have not run on a GPU.
 
 Anchors and vertices on their linear paths stay where ARAP puts them; t = 0
 and t = 1 return the source and the target exactly; outside [0, 1] (where
@@ -58,6 +60,7 @@ from ..kernels import frame as frame_kernels
 from ..kernels import shells as kernels
 from ..kernels import shells_cpu
 from ..solve.subtrees import cpu_threads, pthread_addresses
+from .limits import MAX_ITERATIONS, MAX_WEIGHT
 from .targets import ShellTargets, ShellVolume
 
 #: Measured defaults (bench/results/shells_quality.md).
@@ -102,12 +105,14 @@ def term_weights(face_weight, folded_faces):
 
 def _weight(value, default, name):
     value = default if value is None else value
+    if isinstance(value, (bool, np.bool_, str, bytes)):
+        raise ValueError(f"{name} must be a number >= 0, got {value!r}")
     try:
         value = float(value)
     except (TypeError, ValueError):
         raise ValueError(f"{name} must be a number >= 0, got {value!r}") from None
-    if not (np.isfinite(value) and value >= 0.0):
-        raise ValueError(f"{name} must be a finite number >= 0, got {value!r}")
+    if not (np.isfinite(value) and 0.0 <= value <= MAX_WEIGHT):
+        raise ValueError(f"{name} must be a finite number in [0, {MAX_WEIGHT:g}], got {value!r}")
     return value
 
 
@@ -123,8 +128,9 @@ def check_options(refine, iterations, bending_weight, system, volume_weight=None
     if system != "reduced":
         raise ValueError(f'refine="shells" needs system="reduced", got system={system!r}')
     iterations = ITERATIONS if iterations is None else iterations
-    if isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer)) or iterations < 1:
-        raise ValueError(f"refine_iterations must be an integer >= 1, got {iterations!r}")
+    if (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
+            or not 1 <= iterations <= MAX_ITERATIONS):
+        raise ValueError(f"refine_iterations must be an integer in [1, {MAX_ITERATIONS}], got {iterations!r}")
     return dict(iterations=int(iterations), cg_iterations=CG_ITERATIONS,
                 bending_weight=_weight(bending_weight, BENDING_WEIGHT, "bending_weight"),
                 volume_weight=_weight(volume_weight, VOLUME_WEIGHT, "volume_weight"), damping=DAMPING)
@@ -275,8 +281,8 @@ class ShellRefiner:
         self._h_values = wp.array(matrix.data, dtype=wp.float64, device=d)
         self._no_damping = wp.empty(0, dtype=wp.float64, device=d)
         self.damping = float(damping) * _trace_ratio(source_n, targets, self.bending_weight, free, free_block)
-        #: On the CPU the products and residuals run as single-thread native
-        #: loops; False runs the per-thread kernels of CUDA instead (for tests).
+        #: On the CPU the products and residuals run as native loops on one or
+        #: two threads; False runs the per-thread kernels of CUDA instead (for tests).
         self.native = device.is_cpu
         #: Threads of the CPU loops (1 or 2) and the sizes from which they use two.
         self.threads = cpu_threads() if device.is_cpu else 1

@@ -124,7 +124,6 @@ def lengths(points, edges):
 
 
 
-
 class ShellVolume:
     """The enclosed volume of the mesh with its holes capped, as
     ``quality.enclosed_volume(..., cap_holes=True)`` measures it: each hole
@@ -145,7 +144,7 @@ class ShellVolume:
     """
 
     def __init__(self, faces, n):
-        from ..quality import _loop_labels, boundary_edges
+        from ..quality import boundary_edges, loop_labels
 
         faces = np.asarray(faces, dtype=np.int64)
         self.n = int(n)
@@ -155,7 +154,7 @@ class ShellVolume:
             self.loop_offsets = np.zeros(1, dtype=np.int64)
             self.loop_vertices = np.zeros(0, dtype=np.int64)
             return
-        loop, count, verts, vertex_loop = _loop_labels(edges)
+        loop, count, verts, vertex_loop = loop_labels(edges)
         order = np.argsort(vertex_loop, kind="stable")
         self.loop_vertices = verts[order].astype(np.int64)
         self.loop_offsets = np.concatenate([[0], np.cumsum(np.bincount(vertex_loop, minlength=count))])

@@ -132,6 +132,11 @@ class CudssSolver(Solver):
             self.prepare(k)
         elif self.device.is_capturing and not self._captures.get(k, False):
             raise RuntimeError(f"cuDSS's solve of {k} frames cannot be captured in a CUDA graph (captures({k}) is False)")
+        self._solve(rhs)
+
+    def _solve(self, rhs):
+        """The solve itself, scratch for ``rhs.shape[1]`` frames made."""
+        m, k = rhs.shape
         b_cols, x_cols, x, b = self._scratch[k]
         d = self.device
         wp.launch(dense_columns.rows_to_columns_kernel, dim=(m, k), inputs=[rhs], outputs=[b_cols], device=d)
@@ -143,11 +148,11 @@ class CudssSolver(Solver):
         """Solve ``k`` frames once directly (cuDSS grows its workspace), then
         capture a solve in a graph and replay it; False if cuDSS refuses."""
         probe = wp.zeros((self.size, k), dtype=wp.vec3d, device=self.device)
-        self.solve(probe)
+        self._solve(probe)
         wp.synchronize_device(self.device)
         try:
             with wp.ScopedCapture(device=self.device) as capture:
-                self.solve(probe)
+                self._solve(probe)
             wp.capture_launch(capture.graph)
             wp.synchronize_device(self.device)
         except Exception:  # cuDSS synchronises or allocates in its solve: no graph
