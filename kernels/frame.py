@@ -3,6 +3,8 @@ side ``g(t)`` of the least-squares system, for one or many ``t`` at once."""
 
 import warp as wp
 
+from .native_threads import ON_TWO_THREADS
+
 
 @wp.func
 def rotation_about_axis(axis: wp.vec3d, angle: wp.float64) -> wp.mat33d:
@@ -198,21 +200,6 @@ _SIN_COS_BLOCK = r"""
             }
 """
 
-# job(arg) on a second POSIX thread while here() runs on this one (on this one
-# after here() if the thread cannot start); pthread_create and pthread_join are
-# passed in as addresses (create, join), since a kernel cannot include system
-# headers. CPU only: inside #if !defined(__CUDA_ARCH__).
-_ON_TWO_THREADS = r"""
-    auto on_two_threads = [&](void* (*job)(void*), void* arg, auto&& here) {
-        typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
-        typedef int32_t (*join_t)(unsigned long, void**);
-        unsigned long helper = 0;
-        const bool forked = ((create_t)create)(&helper, nullptr, job, arg) == 0;
-        here();
-        if (forked) ((join_t)join)(helper, nullptr); else job(arg);
-    };
-"""
-
 _RHS_IN_RANGE = r"""
     // Rodrigues, as rotation_about_axis above: R = co I + s [a]x + (1 - co) a a^T
     // about the unit axis a = (x, y, z); entry i of R goes to R[i * stride]
@@ -322,7 +309,7 @@ _RHS_IN_RANGE = r"""
     };
     bool paired = false;
 #if !defined(__CUDA_ARCH__)
-""" + _ON_TWO_THREADS + r"""
+""" + ON_TWO_THREADS + r"""
     // two threads (CPU): the second makes the second set of frames, into its
     // own array, so nothing is shared and each sum is the one-thread sum
     if (threads == 2 && create != 0 && split_face > 0 && times.shape[0] == 1) {
@@ -524,7 +511,7 @@ _SCATTER = r"""
     };
     bool paired = false;
 #if !defined(__CUDA_ARCH__)
-""" + _ON_TWO_THREADS + r"""
+""" + ON_TWO_THREADS + r"""
     // two threads (CPU): the second writes the second set of frames (its own
     // solutions, its own frames of the output: a fresh output is paged in by both)
     if (threads == 2 && create != 0) {

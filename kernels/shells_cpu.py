@@ -30,21 +30,23 @@ compiled for CUDA.
 
 import warp as wp
 
+from .native_threads import ON_TWO_THREADS
+
 # run(phase, n): Task::go() for both halves, on a second thread for the
 # second half when n > 1 and a thread can be made, else one after the other on
 # this thread. Passes over the terms take ``threads``, over the rows
 # ``row_threads`` (a pass over few rows gains less than a thread costs).
-_TWO_HALVES = r"""
-    typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
-    typedef int32_t (*join_t)(unsigned long, void**);
+_TWO_HALVES = ON_TWO_THREADS + r"""
     auto body = [](void* q) -> void* { ((Task*)q)->go(); return nullptr; };
     auto run = [&](int phase, int n) {
         t0.phase = phase;
         t1.phase = phase;
-        unsigned long helper = 0;
-        const bool forked = n > 1 && create != 0 && ((create_t)create)(&helper, nullptr, body, &t1) == 0;
-        t0.go();
-        if (forked) ((join_t)join)(helper, nullptr); else t1.go();
+        if (n > 1) {
+            on_two_threads(body, &t1, [&] { t0.go(); });
+        } else {
+            t0.go();
+            t1.go();
+        }
     };
 """
 

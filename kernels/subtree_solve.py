@@ -27,6 +27,8 @@ Right-hand sides are ``(m, width)`` float64, row-major: column ``c`` of row
 
 import warp as wp
 
+from .native_threads import ON_TWO_THREADS
+
 _SPLIT_SOLVE = r"""
 #if !defined(__CUDA_ARCH__)
     struct Pass {
@@ -94,8 +96,7 @@ _SPLIT_SOLVE = r"""
             for (int q = first; q < last; ++q) backward_columns(ranges[2 * q], ranges[2 * q + 1]);
         }
     };
-    typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
-    typedef int32_t (*join_t)(unsigned long, void**);
+""" + ON_TWO_THREADS + r"""
     const int m = diag_inv.shape[0];
     Pass one{rowptr.data, cols.data, row_vals.data, colptr.data, rows.data, col_vals.data, diag_inv.data,
              b.data, width, ranges.data, 0, 0, m};
@@ -106,10 +107,12 @@ _SPLIT_SOLVE = r"""
             const Pass* pass = (const Pass*)p; pass->forward_rows(0, pass->m); pass->backward_columns(0, pass->m);
             return nullptr;
         };
-        unsigned long helper = 0;
-        const bool forked = threads >= 2 && create != 0 && ((create_t)create)(&helper, nullptr, run_all, &other) == 0;
-        run_all(&one);
-        if (forked) ((join_t)join)(helper, nullptr); else run_all(&other);
+        if (threads >= 2) {
+            on_two_threads(run_all, &other, [&] { run_all(&one); });
+        } else {
+            run_all(&one);
+            run_all(&other);
+        }
     } else if (threads < 2 || create == 0) {
         one.forward_rows(0, m);
         one.backward_columns(0, m);
@@ -119,15 +122,10 @@ _SPLIT_SOLVE = r"""
         two.first = split; two.last = ranges.shape[0] / 2;
         auto run_forward = [](void* p) -> void* { ((const Pass*)p)->forward_ranges(); return nullptr; };
         auto run_backward = [](void* p) -> void* { ((const Pass*)p)->backward_ranges(); return nullptr; };
-        unsigned long helper = 0;
-        bool forked = ((create_t)create)(&helper, nullptr, run_forward, &two) == 0;
-        one.forward_ranges();
-        if (forked) ((join_t)join)(helper, nullptr); else two.forward_ranges();
+        on_two_threads(run_forward, &two, [&] { one.forward_ranges(); });
         one.forward_list(top.data, top.shape[0]);
         one.backward_list(top.data, top.shape[0]);
-        forked = ((create_t)create)(&helper, nullptr, run_backward, &two) == 0;
-        one.backward_ranges();
-        if (forked) ((join_t)join)(helper, nullptr); else two.backward_ranges();
+        on_two_threads(run_backward, &two, [&] { one.backward_ranges(); });
     }
 #endif
 """
