@@ -370,19 +370,19 @@ _PRODUCT = r"""
             }
             const int hlo = part ? H / 2 : 0, hhi = part ? H : H / 2;
             for (long long j = hlo; j < hhi; ++j) {
-                int rs[4];
+                int rows[4];
                 double gs[4][3];
                 hinge_gradient(hg + 9 * j, gs);
                 double v = 0.0;
                 for (int s = 0; s < 4; ++s) {
-                    rs[s] = vf[hv[4 * j + s]];
-                    if (rs[s] < 0) continue;
-                    const double* ps = p + 3LL * rs[s];
+                    rows[s] = vf[hv[4 * j + s]];
+                    if (rows[s] < 0) continue;
+                    const double* ps = p + 3LL * rows[s];
                     v += gs[s][0] * ps[0] + gs[s][1] * ps[1] + gs[s][2] * ps[2];
                 }
                 for (int s = 0; s < 4; ++s) {
-                    if (rs[s] < 0) continue;
-                    double* w = o + 3LL * rs[s];
+                    if (rows[s] < 0) continue;
+                    double* w = o + 3LL * rows[s];
                     w[0] += v * gs[s][0]; w[1] += v * gs[s][1]; w[2] += v * gs[s][2];
                 }
             }
@@ -422,11 +422,11 @@ _PRODUCT = r"""
                     for (int c = 0; c < 3; ++c) trial[3 * v + c] = x[3 * v + c] + si[c];
                 } else {
                     double* bi = buf + 3LL * rof[i];
-                    double* si = rs + 3LL * rof[i];
+                    double* ri = rs + 3LL * rof[i];
                     for (int c = 0; c < 3; ++c) {
                         r[3 * i + c] -= alpha * q[3 * i + c];
                         bi[c] = r[3 * i + c];
-                        si[c] = r[3 * i + c];
+                        ri[c] = r[3 * i + c];
                     }
                 }
             }
