@@ -7,8 +7,9 @@ once. On CUDA the stages of a buffer set are captured once in a CUDA graph
 and replayed; the times go in through a pinned host array, copied to the
 device just before each replay.
 
-On the CPU the stages run as single-thread native loops (the ``cpu_*``
-kernels of ``kernels/frame.py``): for times in [0, 1], which the host knows
+On the CPU the stages run as native loops (the ``cpu_*`` kernels of
+``kernels/frame.py``, on one thread or two: ``pair_pays``,
+``FACE_SPLIT_FACES``): for times in [0, 1], which the host knows
 before each launch, the per-face shares are added to their rows as they are
 made (``face_rhs`` does the gather too, ``gather`` has nothing left to do);
 outside [0, 1] the per-thread face kernel stores the shares and a native loop
@@ -63,11 +64,16 @@ class FrameBuffers:
         self.contrib = wp.empty(self._contrib_shape, dtype=wp.vec3d, device=device) if on_gpu else None
         self.rhs = wp.empty((n_free, k), dtype=wp.vec3d, device=device)
         self.points = wp.empty((k, n_vertices), dtype=wp.vec3d, device=device) if on_gpu else None
+        self._parent = None
+        self._start_own_state()
+
+    def _start_own_state(self):
+        """What a set (or a prefix of one) never shares: its graph, recorded
+        launches, split scratch and choice, output view."""
         self.graph = None
         self.launches = {}
         self.deferred = None
         self.split_choice = TimedChoice()
-        self._parent = None
         self._points = (None, None)
 
     def shares(self):
@@ -94,12 +100,9 @@ class FrameBuffers:
         view._contrib_shape = (self._contrib_shape[0], k)
         view.contrib = None
         view.rhs = wp.array(ptr=self.rhs.ptr, dtype=wp.vec3d, shape=(self.rhs.shape[0], k), device="cpu")
-        view.points = view.graph = None
-        view.launches = {}
-        view.deferred = None
-        view.split_choice = TimedChoice()
+        view.points = None
         view._parent = self
-        view._points = (None, None)
+        view._start_own_state()
         return view
 
     def points_of(self, out):

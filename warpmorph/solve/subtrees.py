@@ -151,7 +151,6 @@ class SubtreeLDL(Solver):
                          lambda: [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, _flat(rhs), 3 * kb,
                                   _flat(rhs_b)])
 
-        # not by measurement: two right-hand sides on two threads did not lose with the other core busy
         run(self.threads if self.factor_nnz * (k + kb) >= self.parallel_work else 1)
 
     def _choice(self, key):
