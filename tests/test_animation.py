@@ -12,7 +12,7 @@ import pygltflib
 import pytest
 
 from warpmorph import LinearMorph, MeshError, shapes
-from warpmorph.io.animation import ANIMATION_FORMATS, animation_format, write_animation
+from warpmorph.io.animation import ANIMATION_FORMATS, VertexNormals, animation_format, write_animation
 
 F32 = np.float32
 
@@ -185,6 +185,19 @@ def close_in_float32(actual, expected):
 
 
 # -- glb -------------------------------------------------------------------------
+
+
+def test_vertex_normals_sum_area_weighted_face_normals_face_by_face():
+    rng = np.random.default_rng(3)
+    points = rng.standard_normal((7, 3))
+    faces = np.array([[0, 1, 2], [0, 2, 3], [0, 3, 1], [1, 3, 2], [4, 5, 6], [4, 6, 5]])  # 4-6: two faces that cancel
+    expected = np.zeros((8, 3))
+    for a, b, c in faces:
+        expected[[a, b, c]] += np.cross(points[b] - points[a], points[c] - points[a])
+    expected[4:] = (0.0, 0.0, 1.0)  # cancelled, and vertex 7 in no face
+    expected[:4] /= np.linalg.norm(expected[:4], axis=1)[:, None]
+    np.testing.assert_allclose(VertexNormals(faces, 8)(np.vstack([points, [[9.0, 9.0, 9.0]]])), expected,
+                               rtol=0, atol=1e-12)
 
 
 @pytest.mark.parametrize("k", [1, 2, 7])

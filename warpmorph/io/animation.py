@@ -41,6 +41,7 @@ import warnings
 import zipfile
 
 import numpy as np
+import scipy.sparse
 
 from ..mesh_checks import check_faces, check_times
 from .frames import atomic_output, scratch_file
@@ -317,28 +318,37 @@ def _index_type(count):
     return _UNSIGNED_INT, np.uint32
 
 
-def vertex_normals(points, faces):
-    """Unit vertex normals: the sum of the area-weighted normals of the faces at each vertex.
+class VertexNormals:
+    """Unit vertex normals of one face list: the sum of the area-weighted normals of
+    the faces at each vertex, for many frames (the face-to-vertex sums are a sparse
+    matrix made once).
 
     Parameters
     ----------
-    points : (n, 3) float64
     faces : (f, 3) int
-
-    Returns
-    -------
-    (n, 3) float64; (0, 0, 1) where the sum is zero (no face, or faces that cancel)
+    n_vertices : int
     """
-    a = points[faces[:, 0]]
-    face_normals = np.cross(points[faces[:, 1]] - a, points[faces[:, 2]] - a)  # twice the area, outward
-    corners = faces.ravel()
-    normals = np.stack([np.bincount(corners, weights=np.repeat(face_normals[:, c], 3), minlength=len(points))
-                        for c in range(3)], axis=1)
-    length = np.linalg.norm(normals, axis=1)
-    flat = ~(length > 0)
-    normals[flat] = (0.0, 0.0, 1.0)
-    length[flat] = 1.0
-    return normals / length[:, None]
+
+    def __init__(self, faces, n_vertices):
+        f = faces.shape[0]
+        self._corners = [np.ascontiguousarray(faces[:, c]) for c in range(3)]
+        self._sums = scipy.sparse.csr_matrix((np.ones(3 * f), (faces.ravel(), np.repeat(np.arange(f), 3))),
+                                             shape=(n_vertices, f))
+
+    def __call__(self, points):
+        """points (n, 3) float64 -> (n, 3) float64 unit normals; (0, 0, 1) where the
+        sum is zero (no face, or faces that cancel)."""
+        x, y, z = np.ascontiguousarray(points.T)  # component rows: gathers and products on contiguous arrays
+        i, j, k = self._corners
+        ux, uy, uz = x[j] - x[i], y[j] - y[i], z[j] - z[i]
+        vx, vy, vz = x[k] - x[i], y[k] - y[i], z[k] - z[i]
+        face_normals = np.stack([uy * vz - uz * vy, uz * vx - ux * vz, ux * vy - uy * vx], axis=1)  # twice the area
+        normals = self._sums @ face_normals
+        length = np.sqrt(np.einsum("ij,ij->i", normals, normals))
+        flat = ~(length > 0)
+        normals[flat] = (0.0, 0.0, 1.0)
+        length[flat] = 1.0
+        return normals / length[:, None]
 
 
 class _JSONList:
@@ -494,7 +504,8 @@ def _write_glb(path, source, faces, times, fps, on_frame):
         chunks = source.chunks()
         _, first = next(chunks)
         base = first[0].astype(np.float32)
-        base_normals = vertex_normals(first[0], faces).astype(np.float32)
+        vertex_normals = VertexNormals(faces, n)
+        base_normals = vertex_normals(first[0]).astype(np.float32)
         head = [{"bufferView": binary.add(base, _ARRAY_BUFFER), "componentType": _FLOAT, "count": n,
                  "type": "VEC3", **_bounds(base)},
                 {"bufferView": binary.add(base_normals, _ARRAY_BUFFER), "componentType": _FLOAT, "count": n,
@@ -526,7 +537,7 @@ def _write_glb(path, source, faces, times, fps, on_frame):
             for i, frame in enumerate(chunk, start=start):
                 # the viewer adds the float32 delta to the float32 base: the sum is frame i to float32 precision
                 accessors.append(_delta_accessor(binary, frame.astype(np.float32) - base, True))
-                normals = vertex_normals(frame, faces).astype(np.float32)
+                normals = vertex_normals(frame).astype(np.float32)
                 accessors.append(_delta_accessor(binary, normals - base_normals, False))
                 on_frame(i)
         fh.write(b"\0" * _pad4(binary.size))
