@@ -389,7 +389,7 @@ def usdz_package(ctx):
 
 def a_usdz_package_with_the_frames(result):
     names, last, frames = result
-    assert names and names[0].endswith((".usdc", ".usda"))
+    assert names and names[0] == "m.usdc"  # the root layer named after the package, not a scratch file
     np.testing.assert_allclose(last, frames[1], rtol=0, atol=1e-6)
 
 

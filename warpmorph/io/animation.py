@@ -608,7 +608,9 @@ def _write_usd(path, source, faces, times, fps, on_frame):
     from pxr import Sdf, UsdUtils
 
     # a package: the stage as usdc, zipped (with the alignment USDZ asks for) by usd-core
-    with atomic_output(path, suffix=".usdz") as tmp, scratch_file(path, suffix=".usdc") as layer:
+    # the root layer's file name is the package's first entry, which viewers show: the package's own stem
+    with atomic_output(path, suffix=".usdz") as tmp, scratch_file(path, suffix=".d", folder=True) as folder:
+        layer = os.path.join(folder, os.path.splitext(os.path.basename(path))[0] + ".usdc")
         if not stage.GetRootLayer().Export(layer):
             raise OSError(f"usd-core could not write {path}")
         os.unlink(tmp)  # usd-core writes the package afresh

@@ -18,6 +18,7 @@ import errno
 import os
 import re
 import secrets
+import shutil
 
 import numpy as np
 import trimesh
@@ -148,10 +149,11 @@ def atomic_output(path, suffix=".tmp"):
 
 
 @contextlib.contextmanager
-def scratch_file(path, suffix=".tmp"):
+def scratch_file(path, suffix=".tmp", folder=False):
     """A temporary file next to ``path`` (``.<name>.<random><suffix>``), removed
     when the block ends, however it ends (a file renamed away inside the block
-    is simply gone).
+    is simply gone); with ``folder=True`` an empty folder (mode 0700), removed
+    with what it holds.
 
     The name is chosen before the file is made, so a stop signal that lands
     while it is being made (where ``tempfile.mkstemp`` would have made the file
@@ -159,7 +161,7 @@ def scratch_file(path, suffix=".tmp"):
 
     Yields
     ------
-    str, the temporary path (an empty file, mode 0600)
+    str, the temporary path (an empty file, mode 0600, or an empty folder)
     """
     directory, name = os.path.split(os.path.abspath(os.fspath(path)))
     flags = os.O_WRONLY | os.O_CREAT | os.O_EXCL | getattr(os, "O_NOFOLLOW", 0) | getattr(os, "O_BINARY", 0)
@@ -169,7 +171,10 @@ def scratch_file(path, suffix=".tmp"):
             candidate = os.path.join(directory, f".{name}.{secrets.token_hex(6)}{suffix}")
             made = candidate
             try:
-                os.close(os.open(candidate, flags, 0o600))
+                if folder:
+                    os.mkdir(candidate, 0o700)
+                else:
+                    os.close(os.open(candidate, flags, 0o600))
                 break
             except FileExistsError:  # another file has that name: not ours to remove
                 made = None
@@ -179,7 +184,10 @@ def scratch_file(path, suffix=".tmp"):
     finally:
         if made is not None:
             with contextlib.suppress(FileNotFoundError):
-                os.unlink(made)
+                if folder:
+                    shutil.rmtree(made)
+                else:
+                    os.unlink(made)
 
 
 def _naming(exc, path):
