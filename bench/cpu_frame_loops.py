@@ -56,7 +56,7 @@ def bench(morph, k, repeats):
         "warp_scatter": lambda: wp.launch(frame_kernels.scatter_solution_kernel, dim=(n, k), inputs=scatter_inputs,
                                           outputs=[points_warp], device=cpu),
         "native_scatter": lambda: wp.launch(frame_kernels.cpu_scatter_solution_kernel, dim=1,
-                                            inputs=scatter_inputs + [1, wp.uint64(0), wp.uint64(0), buffers.times,
+                                            inputs=scatter_inputs + [1, wp.uint64(0), wp.uint64(0), wp.uint64(0), buffers.times,
                                                                      rhs_warp],
                                             outputs=[points_native, points_native], device=cpu),
     }

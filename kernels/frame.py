@@ -3,7 +3,7 @@ side ``g(t)`` of the least-squares system, for one or many ``t`` at once."""
 
 import warp as wp
 
-from .native_threads import ON_TWO_THREADS
+from .native_threads import ON_TWO_THREADS_WORKER
 
 
 @wp.func
@@ -309,7 +309,7 @@ _RHS_IN_RANGE = r"""
     };
     bool paired = false;
 #if !defined(__CUDA_ARCH__)
-""" + ON_TWO_THREADS + r"""
+""" + ON_TWO_THREADS_WORKER + r"""
     // two threads (CPU): the second makes the second set of frames, into its
     // own array, so nothing is shared and each sum is the one-thread sum
     if (threads == 2 && create != 0 && split_face > 0 && times.shape[0] == 1) {
@@ -361,6 +361,7 @@ def _rhs_in_range(
     threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     times_b: wp.array(dtype=wp.float64),
     split_face: int,
     defer_slot: wp.array(dtype=wp.int32),
@@ -386,6 +387,7 @@ def cpu_rhs_in_range_kernel(
     threads: int,  # 2: the second set of frames (times_b -> rhs_b) on a second POSIX thread; 1: none
     create: wp.uint64,  # address of pthread_create (0: one thread)
     join: wp.uint64,  # address of pthread_join
+    worker: wp.uint64,  # the helper thread's control block (warpmorph.solve.worker.address(); 0: none)
     times_b: wp.array(dtype=wp.float64),  # (kb,) the second set's times, every one in [0, 1]
     split_face: int,  # > 0, threads 2 and one frame: faces [split_face, f) on the second thread, no second set
     defer_slot: wp.array(dtype=wp.int32),  # (f * rows - split_face * rows,) GatherPlan.defer_slot
@@ -404,8 +406,8 @@ def cpu_rhs_in_range_kernel(
     still summed in the one-thread order; with one thread, the second set is
     not touched."""
     _rhs_in_range(times, axis, angle, coef, stretched_coef, slot_row, anchor_rows, anchor_row_source,
-                  anchor_row_target, threads, create, join, times_b, split_face, defer_slot, defer_row, rhs_out, rhs_b,
-                  deferred)
+                  anchor_row_target, threads, create, join, worker, times_b, split_face, defer_slot, defer_row, rhs_out,
+                  rhs_b, deferred)
 
 
 _GATHER = r"""
@@ -511,7 +513,7 @@ _SCATTER = r"""
     };
     bool paired = false;
 #if !defined(__CUDA_ARCH__)
-""" + ON_TWO_THREADS + r"""
+""" + ON_TWO_THREADS_WORKER + r"""
     // two threads (CPU): the second writes the second set of frames (its own
     // solutions, its own frames of the output: a fresh output is paged in by both)
     if (threads == 2 && create != 0) {
@@ -542,6 +544,7 @@ def _scatter(
     threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     times_b: wp.array(dtype=wp.float64),
     solution_b: wp.array2d(dtype=wp.vec3d),
     points_out: wp.array2d(dtype=wp.vec3d),
@@ -562,6 +565,7 @@ def cpu_scatter_solution_kernel(
     threads: int,  # 2: the second set (times_b, solution_b -> points_b) on a second POSIX thread; 1: none
     create: wp.uint64,  # address of pthread_create (0: one thread)
     join: wp.uint64,  # address of pthread_join
+    worker: wp.uint64,  # the helper thread's control block (0: none)
     times_b: wp.array(dtype=wp.float64),  # (kb,)
     solution_b: wp.array2d(dtype=wp.vec3d),  # (m, kb)
     # outputs
@@ -570,5 +574,5 @@ def cpu_scatter_solution_kernel(
 ):
     """scatter_solution_kernel as one loop (dim 1, CPU); with two threads a
     second POSIX thread writes a second set of frames."""
-    _scatter(times, solution, solution_row, source, target, scale, offset, threads, create, join, times_b,
+    _scatter(times, solution, solution_row, source, target, scale, offset, threads, create, join, worker, times_b,
              solution_b, points_out, points_b)

@@ -1,21 +1,141 @@
-"""The fork/join helper shared by the CPU kernels' native code (a C++ snippet, no kernel).
+"""The fork/join helpers shared by the CPU kernels' native code (C++ snippets),
+and the loop of the process-wide helper thread (``worker_loop_kernel``).
 
-``on_two_threads(job, arg, here)``: ``job(arg)`` on a second POSIX thread
-while ``here()`` runs on this one; where no thread starts (``create`` is 0 or
-``pthread_create`` fails) ``job(arg)`` runs on this one after ``here()``.
-pthread_create and pthread_join come in as addresses (the kernel's ``create``
-and ``join`` arguments, ``warpmorph.solve.subtrees.pthread_addresses``), since
-a kernel cannot include system headers. CPU only: put it inside
+``on_two_threads(job, arg, here)``: ``job(arg)`` on a second thread while
+``here()`` runs on this one. Two ways to get that thread:
+
+- ``ON_TWO_THREADS_WORKER`` (needs a ``worker`` argument in scope, the address
+  of the control block of ``warpmorph.solve.worker``, or 0): the job is handed
+  to the helper thread that waits in ``worker_loop_kernel`` (it spins a short
+  while after each job, then sleeps on a futex). After ``here()``, a job the
+  helper has not taken yet is taken back and run on this thread, so a late or
+  descheduled helper costs about nothing; a job it took is waited for. One
+  caller at a time uses the helper (a try-lock); another one, or any caller
+  while the helper is not running, falls back to the next way.
+- ``ON_TWO_THREADS`` (``create`` and ``join`` in scope, the addresses of
+  pthread_create and pthread_join, ``warpmorph.solve.subtrees.pthread_addresses``,
+  since a kernel cannot include system headers): a new POSIX thread for the
+  job, joined after ``here()`` (10-56 us a phase on this project's 2-core
+  VM). Where no thread starts (``create`` is 0 or ``pthread_create`` fails)
+  ``job(arg)`` runs on this one after ``here()``.
+
+Either way ``job(arg)`` and ``here()`` each run exactly once, and the caller
+returns only after both are done. CPU only: put them inside
 ``#if !defined(__CUDA_ARCH__)``.
 """
 
-ON_TWO_THREADS = r"""
-    auto on_two_threads = [&](void* (*job)(void*), void* arg, auto&& here) {
+import warp as wp
+
+#: The helper's control block (``warpmorph.solve.worker`` allocates it as 16
+#: int64, zeroed). ``state``: 0 free, 1 a job posted, 2 taken by the helper,
+#: 3 done; ``seq``: the futex word, bumped on every post and on stop;
+#: ``alive``: 1 while the helper's loop runs; ``owner``: the callers' try-lock;
+#: ``spin``: pause instructions the helper spins before it sleeps;
+#: ``futex``: the futex system call's number; ``served``: jobs the helper ran.
+_CONTROL = r"""
+    struct WorkerControl {
+        int32_t state, seq, sleeping, stop, alive, owner, spin, futex;
+        int64_t served, taken_back;
+        void* (*job)(void*); void* arg;
+        long (*syscall_fn)(long, ...); int32_t (*yield_fn)();
+        int64_t pad[2];
+    };
+    auto cpu_relax = [] {
+#if defined(__x86_64__) || defined(__i386__)
+        __builtin_ia32_pause();
+#elif defined(__aarch64__)
+        asm volatile("yield");
+#endif
+    };
+"""
+
+_PTHREAD = r"""
         typedef int32_t (*create_t)(unsigned long*, const void*, void* (*)(void*), void*);
         typedef int32_t (*join_t)(unsigned long, void**);
         unsigned long helper = 0;
         const bool forked = create != 0 && ((create_t)create)(&helper, nullptr, job, arg) == 0;
         here();
         if (forked) ((join_t)join)(helper, nullptr); else job(arg);
+"""
+
+ON_TWO_THREADS = r"""
+    auto on_two_threads = [&](void* (*job)(void*), void* arg, auto&& here) {
+""" + _PTHREAD + r"""
     };
 """
+
+ON_TWO_THREADS_WORKER = _CONTROL + r"""
+    auto on_two_threads = [&](void* (*job)(void*), void* arg, auto&& here) {
+        WorkerControl* w = (WorkerControl*)worker;
+        int32_t free_ = 0;
+        if (w != nullptr && __atomic_load_n(&w->alive, __ATOMIC_ACQUIRE) == 1
+                && __atomic_compare_exchange_n(&w->owner, &free_, 1, false, __ATOMIC_ACQUIRE, __ATOMIC_RELAXED)) {
+            w->job = job;
+            w->arg = arg;
+            __atomic_store_n(&w->state, 1, __ATOMIC_SEQ_CST);
+            __atomic_add_fetch(&w->seq, 1, __ATOMIC_SEQ_CST);
+            if (__atomic_load_n(&w->sleeping, __ATOMIC_SEQ_CST) != 0)
+                w->syscall_fn((long)w->futex, &w->seq, 1L | 128L, 1L, nullptr, nullptr, 0L);  // FUTEX_WAKE_PRIVATE, one
+            here();
+            int32_t posted = 1;
+            if (__atomic_compare_exchange_n(&w->state, &posted, 0, false, __ATOMIC_ACQ_REL, __ATOMIC_ACQUIRE)) {
+                w->taken_back += 1;
+                job(arg);  // not taken yet: run it here (the helper was late or descheduled)
+            } else {
+                for (long long spins = 0; __atomic_load_n(&w->state, __ATOMIC_ACQUIRE) != 3; ++spins) {
+                    if (spins < 20000) cpu_relax(); else w->yield_fn();  // descheduled helper: give the core up
+                }
+                __atomic_store_n(&w->state, 0, __ATOMIC_RELAXED);
+            }
+            __atomic_store_n(&w->owner, 0, __ATOMIC_RELEASE);
+            return;
+        }
+""" + _PTHREAD + r"""
+    };
+"""
+
+_WORKER_LOOP = r"""
+#if !defined(__CUDA_ARCH__)
+""" + _CONTROL + r"""
+    WorkerControl* w = (WorkerControl*)control;
+    __atomic_store_n(&w->alive, 1, __ATOMIC_RELEASE);
+    int32_t idle = 0;
+    for (;;) {
+        const int32_t seen = __atomic_load_n(&w->seq, __ATOMIC_ACQUIRE);
+        if (__atomic_load_n(&w->stop, __ATOMIC_ACQUIRE) != 0) break;
+        int32_t posted = 1;
+        if (__atomic_load_n(&w->state, __ATOMIC_ACQUIRE) == 1
+                && __atomic_compare_exchange_n(&w->state, &posted, 2, false, __ATOMIC_ACQ_REL, __ATOMIC_ACQUIRE)) {
+            w->job(w->arg);
+            w->served += 1;
+            __atomic_store_n(&w->state, 3, __ATOMIC_RELEASE);
+            idle = 0;
+            continue;
+        }
+        if (idle < w->spin) {  // the next phase of a frame comes within microseconds
+            ++idle;
+            cpu_relax();
+            continue;
+        }
+        __atomic_store_n(&w->sleeping, 1, __ATOMIC_SEQ_CST);
+        if (__atomic_load_n(&w->state, __ATOMIC_SEQ_CST) != 1 && __atomic_load_n(&w->stop, __ATOMIC_SEQ_CST) == 0)
+            // FUTEX_WAIT_PRIVATE while seq is still seen
+            w->syscall_fn((long)w->futex, &w->seq, 0L | 128L, (long)seen, nullptr, nullptr, 0L);
+        __atomic_store_n(&w->sleeping, 0, __ATOMIC_SEQ_CST);
+        idle = 0;
+    }
+    __atomic_store_n(&w->alive, 0, __ATOMIC_RELEASE);
+#endif
+"""
+
+
+@wp.func_native(_WORKER_LOOP)
+def _worker_loop(control: wp.uint64): ...
+
+
+@wp.kernel(enable_backward=False)
+def worker_loop_kernel(control: wp.uint64):  # address of the control block (``warpmorph.solve.worker``)
+    """The helper thread's loop: runs the jobs posted to ``control`` until its
+    ``stop`` is set (launched with dim 1 on the CPU from the helper's own
+    Python thread; the launch releases the GIL while it runs)."""
+    _worker_loop(control)

@@ -13,6 +13,7 @@ from warpmorph import shapes
 from warpmorph.frame import stages as frame_stages
 from warpmorph.frame.gather import face_split
 from warpmorph.reference import ReferenceARAP
+from warpmorph.solve import worker
 from warpmorph.solve.subtrees import pthread_addresses
 
 IN_RANGE = [[0.37], [0.0, 0.2, 0.5, 0.9, 1.0]]
@@ -154,8 +155,8 @@ def rodrigues(axis, angle):
     ], 1)
 
 
-@pytest.mark.parametrize("threads", [1, 2])
-def test_native_face_loop_rotates_like_numpy_at_any_angle(threads):
+@pytest.mark.parametrize("threads, helper_thread", [(1, False), (2, False), (2, True)])
+def test_native_face_loop_rotates_like_numpy_at_any_angle(threads, helper_thread):
     """Each share a row of its own, no anchors: rhs is R(t angle) ((1-t) c + t S c)
     itself, checked for angles over many turns, both signs, quadrant
     boundaries and angles large enough to go to libm."""
@@ -169,6 +170,7 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle(threads):
     coef = rng.standard_normal((f, rows, 3))
     stretched = rng.standard_normal((f, rows, 3))
     create, join = pthread_addresses() if threads == 2 else (0, 0)  # two: the second set on a second thread
+    helper = worker.address() if helper_thread else 0
     no_rows = wp.zeros(0, dtype=wp.int32, device="cpu")  # no anchor pulls on any row
     no_pull = wp.zeros(0, dtype=wp.vec3d, device="cpu")
     for times, times_b in (([1.0], [0.5]), ([0.0, 0.25, 0.8, 1.0], [0.1, 0.3, 0.5]), ([0.1, 0.3, 0.5], [0.9])):
@@ -179,7 +181,7 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle(threads):
                           wp.array(axis, dtype=wp.vec3d, device="cpu"), wp.array(angle, dtype=wp.float64, device="cpu"),
                           wp.array(coef, dtype=wp.vec3d, device="cpu"), wp.array(stretched, dtype=wp.vec3d, device="cpu"),
                           wp.array(np.arange(f * rows, dtype=np.int32), dtype=wp.int32, device="cpu"),
-                          no_rows, no_pull, no_pull, threads, wp.uint64(create), wp.uint64(join),
+                          no_rows, no_pull, no_pull, threads, wp.uint64(create), wp.uint64(join), wp.uint64(helper),
                           wp.array(np.asarray(times_b), dtype=wp.float64, device="cpu"), 0, no_rows, no_rows],
                   outputs=[sets[0][1], sets[1][1], no_pull], device="cpu")
         if threads == 1:  # the second set is not touched
@@ -205,7 +207,7 @@ def test_a_slot_of_a_fixed_unknown_is_skipped():
     rhs = wp.empty((2, 1), dtype=wp.vec3d, device="cpu")
     wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
               inputs=[times, axis, angle, coef, coef, rows, pulled, source, target, 1, wp.uint64(0), wp.uint64(0),
-                      times, 0, rows, rows],
+                      wp.uint64(0), times, 0, rows, rows],
               outputs=[rhs, rhs, source], device="cpu")
     share = rodrigues(np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))[0] @ np.ones(3)
     pull = 0.5 * np.array([1.0, 2.0, 3.0]) + 0.5 * np.array([-2.0, 0.5, 4.0])

@@ -255,6 +255,7 @@ class ARAPMorph:
         self._n_free = anchored.n_free
         self._local = threading.local()
         self._two_sets = True  # a CPU batch as two sets of frames, one a thread, where that pays (_frame_pair)
+        self._threads = frame_stages.cpu_threads() if d.is_cpu else 1  # read once: the CPU loops' threads
         self._refiner = None
         if short_arcs is not None:
             with self._timed("branch_check"):
@@ -270,7 +271,7 @@ class ARAPMorph:
                                                     device=d, **refine_options)
         if d.is_cpu:  # the first batch of this thread finds its chunk's buffers made and paged in
             self._buffers(self.BATCH_CHUNK).rhs.zero_()
-            if frame_stages.cpu_threads() == 2 and self._refiner is None:  # and the second thread's set (not refined)
+            if self._threads == 2 and self._refiner is None:  # and the second thread's set (not refined)
                 self._buffers(self.BATCH_CHUNK, second=True).rhs.zero_()
 
     @contextlib.contextmanager
@@ -358,7 +359,8 @@ class ARAPMorph:
                 buffers = cache[key] = self._buffers(chunk, second).prefix(k)
             else:
                 f = self.faces.shape[0]
-                buffers = cache[key] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
+                buffers = cache[key] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device,
+                                                    self._threads)
         return buffers
 
     def _chunk_size(self, times):
@@ -460,7 +462,7 @@ class ARAPMorph:
         out = check_out(out, (times.size, self.n_vertices, 3))
         step = self._chunk_size(times)
         if (self.device.is_cpu and self._refiner is None and self._two_sets
-                and frame_stages.pair_pays(self.faces.shape[0], times)):
+                and frame_stages.pair_pays(self.faces.shape[0], times, self._threads, step)):
             step *= 2  # two chunks at once, one a thread (this pays even with the other core busy: bench/NOTES.md)
             for start in range(0, times.size, step):
                 self._frame_pair(times[start:start + step], out[start:start + step])

@@ -20,6 +20,7 @@ import numpy as np
 import warp as wp
 
 from ..kernels import frame as frame_kernels
+from ..solve import worker
 from ..solve.subtrees import cpu_threads, pthread_addresses
 from ..solve.timed_choice import TimedChoice
 
@@ -52,11 +53,14 @@ class FrameBuffers:
     deferred : (d,) vec3d, scratch of a one-frame face loop split over two
         CPU threads (``GatherPlan.defer_row``), made on first use, or None
     split_choice : TimedChoice, one or two threads for that face loop
+    threads : int, threads the CPU loops of this set may use (1 or 2; read
+        once, when the set is made: ``cpu_threads()`` unless given)
     """
 
-    def __init__(self, k, n_faces, rows, n_free, n_vertices, device):
+    def __init__(self, k, n_faces, rows, n_free, n_vertices, device, threads=None):
         on_gpu = device.is_cuda
         self.k = k
+        self.threads = 1 if on_gpu else (cpu_threads() if threads is None else threads)
         self.times_host = wp.empty(k, dtype=wp.float64, device="cpu", pinned=on_gpu)
         self.times_view = self.times_host.numpy()  # made once: numpy() costs microseconds a frame
         self.times = wp.empty(k, dtype=wp.float64, device=device) if on_gpu else self.times_host
@@ -95,6 +99,7 @@ class FrameBuffers:
             raise ValueError(f"a prefix of {k} frames of a CPU buffer set for {self.k}")
         view = object.__new__(FrameBuffers)
         view.k = k
+        view.threads = self.threads
         view.times_host = view.times = wp.array(ptr=self.times_host.ptr, dtype=wp.float64, shape=(k,), device="cpu")
         view.times_view = self.times_view[:k]
         view._contrib_shape = (self._contrib_shape[0], k)
@@ -140,12 +145,14 @@ def upload_times(buffers, device):
         wp.copy(buffers.times, buffers.times_host)
 
 
-def pair_pays(n_faces, times):
+def pair_pays(n_faces, times, threads, chunk):
     """Whether the CPU frames of ``times`` ((k,) float64) run as two sets, one
-    a thread: k > 1, every time in [0, 1], two threads allowed and faces
-    times frames at least ``FACE_PARALLEL_WORK``."""
+    a thread, at most ``chunk`` frames a set: k > 1, every time in [0, 1],
+    ``threads`` 2 and faces times the frames of the first pair (at most two
+    chunks) at least ``FACE_PARALLEL_WORK``."""
     k = times.shape[0]
-    return k > 1 and n_faces * k >= FACE_PARALLEL_WORK and cpu_threads() == 2 and in_unit_range(times)
+    return (k > 1 and threads == 2 and n_faces * min(k, 2 * chunk) >= FACE_PARALLEL_WORK
+            and in_unit_range(times))
 
 
 def face_rhs(faces, plan, buffers, device, second=None):
@@ -154,7 +161,7 @@ def face_rhs(faces, plan, buffers, device, second=None):
     a second FrameBuffers (CPU, times in [0, 1]) made on a second thread."""
     if device.is_cpu and buffers.times_in_unit_range():
         if (second is None and buffers.k == 1 and plan.split_face > 0 and faces.coef.shape[0] >= FACE_SPLIT_FACES
-                and cpu_threads() == 2):  # one frame's faces on one or two threads, whichever was faster lately
+                and buffers.threads == 2):  # one frame's faces on one or two threads, whichever was faster lately
             buffers.split_choice.timed(lambda threads: _face_launch(faces, plan, buffers, None, threads == 2).launch())
             return
         _face_launch(faces, plan, buffers, second, False).launch()
@@ -175,6 +182,7 @@ def _face_launch(faces, plan, buffers, second, split):
     recorded = buffers.launches.get(key)
     if recorded is None or not _same(recorded[1], (second, faces, plan)):
         create, join = pthread_addresses() if second is not None or split else (0, 0)
+        helper = worker.address() if second is not None or split else 0
         other = buffers if second is None else second
         if split and (buffers.deferred is None or buffers.deferred.shape[0] < plan.defer_row.shape[0]):
             buffers.deferred = wp.empty(max(plan.defer_row.shape[0], 1), dtype=wp.vec3d, device="cpu")
@@ -182,7 +190,8 @@ def _face_launch(faces, plan, buffers, second, split):
                            inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
                                    plan.slot_row, plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target,
                                    2 if second is not None or split else 1, wp.uint64(create), wp.uint64(join),
-                                   other.times, plan.split_face if split else 0, plan.defer_slot, plan.defer_row],
+                                   wp.uint64(helper), other.times, plan.split_face if split else 0, plan.defer_slot,
+                                   plan.defer_row],
                            outputs=[buffers.rhs, other.rhs, buffers.deferred if split else plan.anchor_row_source],
                            device="cpu", record_cmd=True)  # (the last output is not touched without a split)
         recorded = buffers.launches[key] = (launch, (second, faces, plan))
@@ -215,20 +224,21 @@ def scatter(plan, buffers, source, target, scale, offset, points_out, device, se
         recorded = buffers.launches.get("scatter")
         if recorded is None or not _same(recorded[2], (second, plan, source, target, scale, offset)):
             create, join = pthread_addresses() if second is not None else (0, 0)
+            helper = worker.address() if second is not None else 0
             other = buffers if second is None else second
             launch = wp.launch(frame_kernels.cpu_scatter_solution_kernel, dim=1,
                                inputs=[buffers.times, buffers.rhs, plan.solution_row, source, target, wp.float64(scale),
                                        wp.vec3d(*offset), 1 if second is None else 2, wp.uint64(create),
-                                       wp.uint64(join), other.times, other.rhs],
+                                       wp.uint64(join), wp.uint64(helper), other.times, other.rhs],
                                outputs=[points_out, other_points], device=device, record_cmd=True)
             recorded = buffers.launches["scatter"] = [None, launch, (second, plan, source, target, scale, offset),
                                                       points_out, other_points]
         launch = recorded[1]
-        if recorded[3] is not points_out:  # the output of this call (index 12 of the kernel's arguments)
-            launch.set_param_at_index(12, points_out)
+        if recorded[3] is not points_out:  # the output of this call (index 13 of the kernel's arguments)
+            launch.set_param_at_index(13, points_out)
             recorded[3] = points_out
         if recorded[4] is not other_points:
-            launch.set_param_at_index(13, other_points)
+            launch.set_param_at_index(14, other_points)
             recorded[4] = other_points
         launch.launch()
         return

@@ -1,15 +1,16 @@
 """``"sequential"`` (0.2's CPU default): SuperLU's ``L D L^T`` walked by one thread in a Warp kernel."""
 
+import scipy.sparse as sp
 import warp as wp
 
 from ..kernels import subtree_solve as ks
-from .base import Solver, _csr_of_lower, _float64, _int32
+from .base import Solver, _float64, _int32
 from .factor import LDLFactor
 
 
 class SequentialLDL(Solver):
     """SuperLU's ``L D L^T``, both substitutions in one single-thread Warp
-    kernel on the CPU (by rows forward, by columns backward).
+    kernel on the CPU (both passes by columns).
 
     Parameters
     ----------
@@ -23,11 +24,12 @@ class SequentialLDL(Solver):
         factor = LDLFactor(matrix)
         self.factor = factor
         self.size, self.position, self.factor_nnz = factor.size, factor.position, factor.nnz
-        rows = _csr_of_lower(factor.lower)
+        lower = sp.csc_matrix(factor.lower)
+        lower.sort_indices()  # the forward pass walks each column's rows in increasing order
         cpu = self.device
         self._inputs = [
-            _int32(rows.indptr, cpu), _int32(rows.indices, cpu), _float64(rows.data, cpu),
-            _int32(factor.lower.indptr, cpu), _int32(factor.lower.indices, cpu), _float64(factor.lower.data, cpu),
+            _int32([0], cpu), _int32([], cpu), _float64([], cpu),  # no top rows
+            _int32(lower.indptr, cpu), _int32(lower.indices, cpu), _float64(lower.data, cpu),
             _float64(1.0 / factor.diag, cpu), _int32([], cpu), 0, _int32([], cpu),  # no split: one thread
         ]
 
@@ -35,5 +37,5 @@ class SequentialLDL(Solver):
         m, k = rhs.shape
         flat = wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * m * k,), device=self.device)
         wp.launch(ks.split_solve_kernel, dim=1,
-                  inputs=self._inputs + [1, wp.uint64(0), wp.uint64(0), 3 * k, flat, 0, flat],
+                  inputs=self._inputs + [1, wp.uint64(0), wp.uint64(0), wp.uint64(0), 3 * k, flat, 0, flat],
                   device=self.device)

@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from ..kernels import subtree_solve as ks
+from . import worker
 from .base import Solver, _csr_of_lower, _float64, _int32
 from .supernodes import find_supernodes, postordered
 from .timed_choice import TimedChoice
@@ -113,10 +114,11 @@ class SubtreeLDL(Solver):
         top_cols = np.concatenate([np.arange(supernodes.start[k], supernodes.start[k + 1]) for k in top]
                                   or [np.zeros(0, np.int64)])
         self.parallel_share = 1.0 - float(columns[top_cols].sum() / max(columns.sum(), 1))
-        by_rows = _csr_of_lower(lower)
+        top_rows = _csr_of_lower(lower)[top_cols]  # the forward pass's top rows gather (kernels/subtree_solve.py)
+        lower.sort_indices()
         cpu = self.device
         self._inputs = [
-            _int32(by_rows.indptr, cpu), _int32(by_rows.indices, cpu), _float64(by_rows.data, cpu),
+            _int32(top_rows.indptr, cpu), _int32(top_rows.indices, cpu), _float64(top_rows.data, cpu),
             _int32(lower.indptr, cpu), _int32(lower.indices, cpu), _float64(lower.data, cpu),
             _float64(1.0 / diag, cpu), _int32(supernodes.start[ranges].ravel(), cpu), int(split),
             _int32(top_cols, cpu),
@@ -134,8 +136,8 @@ class SubtreeLDL(Solver):
 
     def _solve(self, rhs, threads):
         k = rhs.shape[1]
-        self._launch((rhs.ptr, rhs.shape, threads), lambda: [threads, wp.uint64(self._create), wp.uint64(self._join),
-                                                              3 * k, _flat(rhs), 0, _flat(rhs)])
+        self._launch((rhs.ptr, rhs.shape, threads), lambda: [*self._thread_arguments(threads), 3 * k, _flat(rhs), 0,
+                                                              _flat(rhs)])
 
     def solve_pair(self, rhs, rhs_b):
         """``solve(rhs)`` and ``solve(rhs_b)`` ((m, k) and (m, kb) vec3d), each
@@ -148,10 +150,15 @@ class SubtreeLDL(Solver):
 
         def run(threads):
             self._launch((rhs.ptr, rhs.shape, rhs_b.ptr, rhs_b.shape, threads),
-                         lambda: [threads, wp.uint64(self._create), wp.uint64(self._join), 3 * k, _flat(rhs), 3 * kb,
-                                  _flat(rhs_b)])
+                         lambda: [*self._thread_arguments(threads), 3 * k, _flat(rhs), 3 * kb, _flat(rhs_b)])
 
         run(self.threads if self.factor_nnz * (k + kb) >= self.parallel_work else 1)
+
+    def _thread_arguments(self, threads):
+        """The kernel's threads, create, join and worker arguments (the helper
+        thread, ``warpmorph.solve.worker``, only for two threads)."""
+        helper = worker.address() if threads == 2 else 0
+        return [threads, wp.uint64(self._create), wp.uint64(self._join), wp.uint64(helper)]
 
     def _choice(self, key):
         """The TimedChoice of solves of one shape (made on first use)."""

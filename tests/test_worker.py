@@ -1,0 +1,140 @@
+"""The process-wide helper thread of the CPU kernels (warpmorph.solve.worker):
+it runs the second half of split loops, every frame stays bitwise the
+one-thread frame whether the helper, a thread per phase or no second thread
+runs it, and the thread is one per process, stops and restarts cleanly, and
+survives exceptions, Python threads, forks and interpreter exit."""
+
+import os
+import subprocess
+import sys
+import threading
+
+import numpy as np
+import pytest
+
+import warpmorph as wm
+from warpmorph import shapes
+from warpmorph.solve import worker
+
+pytestmark = pytest.mark.skipif(not worker.supported(), reason="the helper thread needs Linux on x86-64 or aarch64")
+
+
+@pytest.fixture(scope="module")
+def pose():
+    src, faces = shapes.bar(12, 3, 3)
+    return src, shapes.bend(shapes.twist(src, 0.9), 1.2), faces
+
+
+def split_morph(pose, threads):
+    """A morph whose solve and face loop always take ``threads`` threads, however small."""
+    morph = wm.ARAPMorph(*pose, device="cpu")
+    morph.solver.threads, morph.solver.adaptive, morph.solver.parallel_work = threads, False, 0
+    buffers = morph._buffers(1)
+    buffers.split_choice.fixed = threads
+    return morph
+
+
+@pytest.fixture(scope="module")
+def one_thread_frames(pose):
+    morph = split_morph(pose, 1)
+    return {t: morph(t).copy() for t in (0.2, 0.37, 0.9)}
+
+
+def helper_threads():
+    return [t for t in threading.enumerate() if t.name == "warpmorph-helper"]
+
+
+def test_the_helper_runs_the_split_halves_bitwise(pose, one_thread_frames, monkeypatch):
+    from warpmorph.frame import stages
+
+    monkeypatch.setattr(stages, "FACE_SPLIT_FACES", 0)
+    morph = split_morph(pose, 2)
+    assert morph._plan.split_face > 0
+    before = sum(worker.served())
+    for _ in range(5):
+        for t, expected in one_thread_frames.items():
+            np.testing.assert_array_equal(morph(t), expected)
+    assert worker.running() and len(helper_threads()) == 1
+    assert sum(worker.served()) - before >= 5 * 3 * 2  # each frame: a face loop and two passes of the solve
+
+
+def test_one_helper_for_many_morphs_and_none_left_after_stop(pose, one_thread_frames):
+    morphs = [split_morph(pose, 2) for _ in range(4)]
+    for morph in morphs:
+        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+    del morphs
+    assert len(helper_threads()) == 1
+    worker.stop()
+    assert not helper_threads() and not worker.running()
+    morph = split_morph(pose, 2)  # launches recorded now start it again
+    np.testing.assert_array_equal(morph(0.9), one_thread_frames[0.9])
+    assert len(helper_threads()) == 1
+
+
+def test_frames_are_right_while_the_helper_is_stopped(pose, one_thread_frames):
+    """Launches recorded with the helper's address fall back to a thread per phase while it is stopped."""
+    morph = split_morph(pose, 2)
+    morph(0.2)
+    worker.stop()
+    for t, expected in one_thread_frames.items():
+        np.testing.assert_array_equal(morph(t), expected)
+    worker.address()
+    np.testing.assert_array_equal(morph(0.2), one_thread_frames[0.2])
+
+
+def test_a_failed_call_leaves_the_helper_usable(pose, one_thread_frames):
+    morph = split_morph(pose, 2)
+    with pytest.raises(ValueError):
+        morph(float("nan"))
+    with pytest.raises(ValueError):
+        morph.batch([0.1, 0.2], out=np.empty((3, morph.n_vertices, 3)))
+    np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+    assert worker.running()
+
+
+def test_several_python_threads_share_the_helper(pose, one_thread_frames):
+    """Callers that find the helper taken start a thread of their own: every frame stays right."""
+    morph = split_morph(pose, 2)
+    errors = []
+
+    def run():
+        try:
+            for _ in range(20):
+                for t, expected in one_thread_frames.items():
+                    np.testing.assert_array_equal(morph(t), expected)
+        except Exception as exc:  # pragma: no cover - reported below
+            errors.append(exc)
+
+    threads = [threading.Thread(target=run) for _ in range(4)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join(timeout=60)
+    assert not errors and not any(thread.is_alive() for thread in threads)
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork")
+def test_a_forked_child_computes_frames_without_the_helper(pose, one_thread_frames):
+    morph = split_morph(pose, 2)
+    morph(0.37)
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:  # the child: no helper thread here; frames must still be right, and not hang
+        ok = bool(np.array_equal(morph(0.37), one_thread_frames[0.37])) and not worker.running()
+        os.write(write, b"1" if ok else b"0")
+        os._exit(0)
+    os.close(write)
+    answer = os.read(read, 1)
+    os.waitpid(pid, 0)
+    assert answer == b"1"
+    np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+
+
+def test_the_interpreter_exits_with_the_helper_running():
+    code = ("import numpy as np, warpmorph as wm; from warpmorph import shapes; from warpmorph.solve import worker\n"
+            "s, f = shapes.bar(8, 2, 2); m = wm.ARAPMorph(s, shapes.twist(s, 0.5), f, device='cpu')\n"
+            "m.solver.threads, m.solver.adaptive, m.solver.parallel_work = 2, False, 0\n"
+            "m(0.5); assert worker.running(); print('ok')\n")
+    env = dict(os.environ)
+    done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
+    assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]
