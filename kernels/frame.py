@@ -209,13 +209,24 @@ _RHS_IN_RANGE = r"""
         R[3 * stride] = y * x * C + z * s; R[4 * stride] = co + y * y * C; R[5 * stride] = y * z * C - x * s;
         R[6 * stride] = z * x * C - y * s; R[7 * stride] = z * y * C + x * s; R[8 * stride] = co + z * z * C;
     };
-    // out += A_j(t) c_k = R_j(t) ((1 - t) c_k + t S_j c_k), for c_k at cq, S_j c_k at sq
-    auto add_share = [](double* out, const double* R, int stride, double t, const double* cq, const double* sq) {
+    // the shares A_j(t) c_k = R_j(t) ((1 - t) c_k + t S_j c_k) of a face's rows into sh[3 r], r < rows:
+    // rows 1.. from c_k at cq, S_j c_k at sq (3 (rows - 1) each), row 0 as minus their sum, since a face's
+    // c_k sum to zero (its fit does not change under a translation): a third less to read a face
+    auto face_shares = [](const double* R, int stride, double t, const double* cq, const double* sq, int rows,
+                          double* sh) {
         const double u = 1.0 - t;
-        const double v0 = u * cq[0] + t * sq[0], v1 = u * cq[1] + t * sq[1], v2 = u * cq[2] + t * sq[2];
-        out[0] += R[0] * v0 + R[stride] * v1 + R[2 * stride] * v2;
-        out[1] += R[3 * stride] * v0 + R[4 * stride] * v1 + R[5 * stride] * v2;
-        out[2] += R[6 * stride] * v0 + R[7 * stride] * v1 + R[8 * stride] * v2;
+        double s0 = 0.0, s1 = 0.0, s2 = 0.0;
+        for (int r = 1; r < rows; ++r) {
+            const double* cr = cq + 3 * (r - 1);
+            const double* sr = sq + 3 * (r - 1);
+            const double v0 = u * cr[0] + t * sr[0], v1 = u * cr[1] + t * sr[1], v2 = u * cr[2] + t * sr[2];
+            const double a0 = R[0] * v0 + R[stride] * v1 + R[2 * stride] * v2;
+            const double a1 = R[3 * stride] * v0 + R[4 * stride] * v1 + R[5 * stride] * v2;
+            const double a2 = R[6 * stride] * v0 + R[7 * stride] * v1 + R[8 * stride] * v2;
+            sh[3 * r] = a0; sh[3 * r + 1] = a1; sh[3 * r + 2] = a2;
+            s0 += a0; s1 += a1; s2 += a2;
+        }
+        sh[0] = -s0; sh[1] = -s1; sh[2] = -s2;
     };
 
     const int E = 256;
@@ -230,7 +241,7 @@ _RHS_IN_RANGE = r"""
                         const int j_end, const int* __restrict__ defer, double* __restrict__ deferred) {
     // locals, not captures: the compiler then knows no store to g changes them
     const int n_faces = j_end;
-    const int rows = coef.shape[1];
+    const int rows = coef.shape[1] + 1;
     const double* __restrict__ ax = (const double*)axis.data;
     const double* __restrict__ an = angle.data;
     const double* __restrict__ c = (const double*)coef.data;
@@ -239,6 +250,7 @@ _RHS_IN_RANGE = r"""
     const int q_begin = j_begin * rows;
     double th[E], sn[E], cs[E];
     double R[9 * E];  // a block's rotations, entry i of angle e at R[i * E + e]
+    double acc[3 * E], shr[3 * 3 * E];  // a face's shares of kf frames: minus row 0's, rows 1.. (at 3 E (r - 1))
     for (int f0 = 0; f0 < k; f0 += E) {
     const int f1 = k - f0 < E ? k : f0 + E;
     const int kf = f1 - f0;
@@ -253,35 +265,54 @@ _RHS_IN_RANGE = r"""
         for (int b = 0; b < faces_here; ++b) {
             const int j = j0 + b;
             const double x = ax[3 * j], y = ax[3 * j + 1], z = ax[3 * j + 2];
+            const double* cj = c + 3LL * (rows - 1) * j;
+            const double* sj = sc + 3LL * (rows - 1) * j;
+            double sh[12];
             if (k == 1) {  // the rotation stays in registers
                 double R1[9];
                 rotation(sn[b], cs[b], x, y, z, R1, 1);
-                if (defer == nullptr) {
-                    for (int r = 0; r < rows; ++r) {
-                        const int q = j * rows + r;
-                        if (dest[q] >= 0) add_share(g + 3LL * dest[q], R1, 1, tt[0], c + 3 * q, sc + 3 * q);
-                    }
-                    continue;
-                }
+                face_shares(R1, 1, tt[0], cj, sj, rows, sh);
                 for (int r = 0; r < rows; ++r) {
                     const int q = j * rows + r;
                     if (dest[q] < 0) continue;
                     double* out = g + 3LL * dest[q];
-                    if (defer[q - q_begin] >= 0) {
+                    if (defer != nullptr && defer[q - q_begin] >= 0) {
                         out = deferred + 3LL * defer[q - q_begin];
                         out[0] = 0.0; out[1] = 0.0; out[2] = 0.0;
                     }
-                    add_share(out, R1, 1, tt[0], c + 3 * q, sc + 3 * q);
+                    out[0] += sh[3 * r]; out[1] += sh[3 * r + 1]; out[2] += sh[3 * r + 2];
                 }
                 continue;
             }
-            // kf frames: a face's row adds to kf consecutive vec3d of the row
+            // kf frames: as face_shares, frame by frame innermost (the loops vectorise over frames);
+            // a face's row adds to kf consecutive vec3d of the row
             for (int f = 0; f < kf; ++f) rotation(sn[b * kf + f], cs[b * kf + f], x, y, z, R + b * kf + f, E);
+            const double* __restrict__ Rb = R + b * kf;
+            for (int e = 0; e < 3 * kf; ++e) acc[e] = 0.0;
+            for (int r = 1; r < rows; ++r) {
+                const double c0 = cj[3 * (r - 1)], c1 = cj[3 * (r - 1) + 1], c2 = cj[3 * (r - 1) + 2];
+                const double s0 = sj[3 * (r - 1)], s1 = sj[3 * (r - 1) + 1], s2 = sj[3 * (r - 1) + 2];
+                double* __restrict__ out = shr + 3 * E * (r - 1);
+                for (int f = 0; f < kf; ++f) {
+                    const double t = tf[f], u = 1.0 - t;
+                    const double v0 = u * c0 + t * s0, v1 = u * c1 + t * s1, v2 = u * c2 + t * s2;
+                    const double a0 = Rb[f] * v0 + Rb[E + f] * v1 + Rb[2 * E + f] * v2;
+                    const double a1 = Rb[3 * E + f] * v0 + Rb[4 * E + f] * v1 + Rb[5 * E + f] * v2;
+                    const double a2 = Rb[6 * E + f] * v0 + Rb[7 * E + f] * v1 + Rb[8 * E + f] * v2;
+                    out[3 * f] = a0; out[3 * f + 1] = a1; out[3 * f + 2] = a2;
+                    acc[3 * f] += a0; acc[3 * f + 1] += a1; acc[3 * f + 2] += a2;
+                }
+            }
             for (int r = 0; r < rows; ++r) {
                 const int q = j * rows + r;
                 if (dest[q] < 0) continue;
-                double* out = g + 3LL * dest[q] * k + 3 * f0;
-                for (int f = 0; f < kf; ++f) add_share(out + 3 * f, R + b * kf + f, E, tf[f], c + 3 * q, sc + 3 * q);
+                double* __restrict__ out = g + 3LL * dest[q] * k + 3 * f0;
+                if (r == 0) {
+                    for (int e = 0; e < 3 * kf; ++e) out[e] += -acc[e];
+                } else {
+                    const double* __restrict__ in = shr + 3 * E * (r - 1);
+                    for (int e = 0; e < 3 * kf; ++e) out[e] += in[e];
+                }
             }
         }
     }
@@ -378,8 +409,8 @@ def cpu_rhs_in_range_kernel(
     times: wp.array(dtype=wp.float64),  # (k,) every one in [0, 1]
     axis: wp.array(dtype=wp.vec3d),  # (f,)
     angle: wp.array(dtype=wp.float64),  # (f,)
-    coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) c_k, contiguous
-    stretched_coef: wp.array2d(dtype=wp.vec3d),  # (f, rows) S_j c_k, contiguous
+    coef: wp.array2d(dtype=wp.vec3d),  # (f, rows - 1) c_k of the rows after the first, contiguous (they sum to 0)
+    stretched_coef: wp.array2d(dtype=wp.vec3d),  # (f, rows - 1) S_j c_k of the same rows, contiguous
     slot_row: wp.array(dtype=wp.int32),  # (f * rows,) solver row of each share, -1: a fixed unknown's
     anchor_rows: wp.array(dtype=wp.int32),  # (a,) the rows the anchors pull on
     anchor_row_source: wp.array(dtype=wp.vec3d),  # (a,) their H_fa p

@@ -169,6 +169,8 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle(threads, helper_thread
     axis /= np.linalg.norm(axis, axis=1, keepdims=True)
     coef = rng.standard_normal((f, rows, 3))
     stretched = rng.standard_normal((f, rows, 3))
+    for c in (coef, stretched):  # a face's rows sum to zero; the kernel reads all but the first
+        c[:, 0] = -c[:, 1:].sum(axis=1)
     create, join = pthread_addresses() if threads == 2 else (0, 0)  # two: the second set on a second thread
     helper = worker.address() if helper_thread else 0
     no_rows = wp.zeros(0, dtype=wp.int32, device="cpu")  # no anchor pulls on any row
@@ -179,7 +181,8 @@ def test_native_face_loop_rotates_like_numpy_at_any_angle(threads, helper_thread
         wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
                   inputs=[wp.array(np.asarray(times), dtype=wp.float64, device="cpu"),
                           wp.array(axis, dtype=wp.vec3d, device="cpu"), wp.array(angle, dtype=wp.float64, device="cpu"),
-                          wp.array(coef, dtype=wp.vec3d, device="cpu"), wp.array(stretched, dtype=wp.vec3d, device="cpu"),
+                          wp.array(coef[:, 1:].copy(), dtype=wp.vec3d, device="cpu"),
+                          wp.array(stretched[:, 1:].copy(), dtype=wp.vec3d, device="cpu"),
                           wp.array(np.arange(f * rows, dtype=np.int32), dtype=wp.int32, device="cpu"),
                           no_rows, no_pull, no_pull, threads, wp.uint64(create), wp.uint64(join), wp.uint64(helper),
                           wp.array(np.asarray(times_b), dtype=wp.float64, device="cpu"), 0, no_rows, no_rows],
@@ -199,7 +202,7 @@ def test_a_slot_of_a_fixed_unknown_is_skipped():
     times = wp.array([0.5], dtype=wp.float64, device="cpu")
     axis = wp.array([[0.0, 0.0, 1.0]], dtype=wp.vec3d, device="cpu")
     angle = wp.array([0.3], dtype=wp.float64, device="cpu")
-    coef = wp.array(np.ones((1, 3, 3)), dtype=wp.vec3d, device="cpu")
+    coef = wp.array(np.ones((1, 2, 3)), dtype=wp.vec3d, device="cpu")  # rows 1, 2; row 0 is -(1 + 1)
     rows = wp.array([1, -1, 0], dtype=wp.int32, device="cpu")
     pulled = wp.array([1], dtype=wp.int32, device="cpu")  # the anchors pull on row 1 only
     source = wp.array([[1.0, 2.0, 3.0]], dtype=wp.vec3d, device="cpu")
@@ -211,7 +214,7 @@ def test_a_slot_of_a_fixed_unknown_is_skipped():
               outputs=[rhs, rhs, source], device="cpu")
     share = rodrigues(np.array([[0.0, 0.0, 1.0]]), np.array([0.15]))[0] @ np.ones(3)
     pull = 0.5 * np.array([1.0, 2.0, 3.0]) + 0.5 * np.array([-2.0, 0.5, 4.0])
-    np.testing.assert_allclose(rhs.numpy()[:, 0], [share, share - pull], rtol=1e-15)
+    np.testing.assert_allclose(rhs.numpy()[:, 0], [share, -2.0 * share - pull], rtol=1e-15)
 
 
 @pytest.mark.parametrize("system", ["reduced", "full"])

@@ -187,7 +187,7 @@ def _face_launch(faces, plan, buffers, second, split):
         if split and (buffers.deferred is None or buffers.deferred.shape[0] < plan.defer_row.shape[0]):
             buffers.deferred = wp.empty(max(plan.defer_row.shape[0], 1), dtype=wp.vec3d, device="cpu")
         launch = wp.launch(frame_kernels.cpu_rhs_in_range_kernel, dim=1,
-                           inputs=[buffers.times, faces.axis, faces.angle, faces.coef, faces.stretched_coef,
+                           inputs=[buffers.times, faces.axis, faces.angle, *faces.tail_rows(),
                                    plan.slot_row, plan.anchor_rows, plan.anchor_row_source, plan.anchor_row_target,
                                    2 if second is not None or split else 1, wp.uint64(create), wp.uint64(join),
                                    wp.uint64(helper), other.times, plan.split_face if split else 0, plan.defer_slot,

@@ -25,7 +25,10 @@ class FaceTransforms:
     linear_blend : (f,) int32, 1 on faces that take ``(1-t) I + t A_j`` at every t
         (the robust path's treated faces: their ``angle`` is 0, ``stretch`` is ``A_j``)
     coef : (f, rows) vec3d, ``w_j c_k``, the face's coefficient rows times its weight
+        (they sum to zero over a face's rows: its fit ignores a translation)
     stretched_coef : (f, rows) vec3d, ``w_j S_j c_k``
+    coef_tail, stretched_coef_tail : (f, rows - 1) vec3d, the same without
+        the first row, contiguous (the CPU face loop's: ``tail_rows``), or None
     """
 
     axis: wp.array
@@ -37,6 +40,19 @@ class FaceTransforms:
     linear_blend: wp.array = None
     coef: wp.array = None
     stretched_coef: wp.array = None
+    coef_tail: wp.array = None
+    stretched_coef_tail: wp.array = None
+
+    def tail_rows(self):
+        """``coef_tail`` and ``stretched_coef_tail``, made on first use from
+        ``coef`` and ``stretched_coef`` (which must not change after that):
+        the CPU face loop reads these and makes the first row's share as minus
+        the sum of the others."""
+        if self.coef_tail is None:
+            self.coef_tail, self.stretched_coef_tail = (
+                wp.array(np.ascontiguousarray(a.numpy()[:, 1:]), dtype=wp.vec3d, device=a.device)
+                for a in (self.coef, self.stretched_coef))
+        return self.coef_tail, self.stretched_coef_tail
 
     def reordered(self, order):
         """The same faces in the order ``order`` ((f,) int: new face i is old face order[i])."""
