@@ -8,7 +8,8 @@ exact zeros dropped), then, interleaved so that load on the machine hits all
 alike, the median wall time of a 3-column solve (one frame) and a
 192-column solve (64 frames) of each; a whole frame beside CHOLMOD's solve;
 batch(64) per frame (into a new array each call, as a caller without ``out``
-gets it) beside a frame; and the first batch(64) of a fresh morph. CHOLMOD is timed through cholespy directly on numpy arrays (its
+gets it) beside a frame; and the first batch(64) of a fresh morph, into a
+new array and into a caller's array used before (out=). CHOLMOD is timed through cholespy directly on numpy arrays (its
 own copies only). Also: the fill of every order candidate, the stages of a
 frame (``time_stages``) and what a frame costs above their sum.
 
@@ -89,19 +90,23 @@ def fix_threads(morph, threads):
 
 def first_batch(V, T, F, ts, warm, fresh=3):
     """batch(ts) of a fresh morph, its first call, seconds per frame (median
-    of ``fresh`` morphs), and beside each a frame of the warm morph ``warm``."""
-    firsts, frames = [], []
+    of ``fresh`` morphs): into a new array (the default) and into a caller's
+    array used before (``out=``: no fresh pages); beside each a frame of the
+    warm morph ``warm``."""
+    firsts, given, frames = [], [], []
     frame_out = np.empty((V.shape[0], 3))
+    out = np.zeros((ts.size, V.shape[0], 3))
     for _ in range(fresh):
-        morph = wm.ARAPMorph(V, T, F, device="cpu")
-        start = time.perf_counter()
-        morph.batch(ts)
-        firsts.append((time.perf_counter() - start) / ts.size)
-        del morph
+        for into, times in ((None, firsts), (out, given)):
+            morph = wm.ARAPMorph(V, T, F, device="cpu")
+            start = time.perf_counter()
+            morph.batch(ts, out=into)
+            times.append((time.perf_counter() - start) / ts.size)
+            del morph
         start = time.perf_counter()
         warm(0.37, out=frame_out)
         frames.append(time.perf_counter() - start)
-    return float(np.median(firsts)), float(np.median(frames))
+    return float(np.median(firsts)), float(np.median(given)), float(np.median(frames))
 
 
 def cpu_time_stages(morph, repeats, t=0.37):
@@ -174,7 +179,8 @@ def bench(case, repeats):
     out["cholmod_beside_frames"] = frames["cholmod_raw"]
     out["frame_beside_batches"] = batches["frame"]
     out["batch64_per_frame"] = batches["batch64"] / 64
-    out["first_batch64_per_frame"], out["frame_beside_first_batches"] = first_batch(V, T, F, ts, default)
+    (out["first_batch64_per_frame"], out["first_batch64_out_per_frame"],
+     out["frame_beside_first_batches"]) = first_batch(V, T, F, ts, default)
     out["stages"] = default.time_stages(repeats=repeats)
     out["cpu_stages_1_thread"] = cpu_time_stages(one_thread, repeats)
     chosen = default.solver._choices.get(("solve", 1))  # the adaptive choice's running means, ms
@@ -196,6 +202,7 @@ def bench(case, repeats):
         "frame_1_thread_vs_cholmod_solve": out["frame_1_thread"] / out["cholmod_beside_frames"],
         "batch64_per_frame_vs_frame": out["batch64_per_frame"] / out["frame_beside_batches"],
         "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame_beside_first_batches"],
+        "first_batch64_out_per_frame_vs_frame": out["first_batch64_out_per_frame"] / out["frame_beside_first_batches"],
         "face_rhs_plus_gather_ns_per_face": 1e9 * (out["stages"]["face_rhs"] + out["stages"]["gather"]) / F.shape[0],
         "whole_minus_stages_ms": 1e3 * (out["stages"]["whole"] - stage_sum),
         "cpu_whole_minus_stages_ms": 1e3 * (cpu["whole"] - cpu_sum),
@@ -243,6 +250,8 @@ def markdown(results):
         ("**batch(64) per frame / frame** (target ≤ 0.3)",
          lambda e: f"**{e['ratios']['batch64_per_frame_vs_frame']:.2f}**"),
         ("first batch(64) of a morph / frame", lambda e: f"{e['ratios']['first_batch64_per_frame_vs_frame']:.2f}"),
+        ("the same into a caller's array (out=) / frame",
+         lambda e: f"{e['ratios']['first_batch64_out_per_frame_vs_frame']:.2f}"),
         ("per-face shares, ns a face (target ≤ 25)", lambda e: f"{e['ratios']['face_rhs_plus_gather_ns_per_face']:.1f}"),
         ("per-face shares, CPU time, ns a face", lambda e: f"{e['ratios']['cpu_face_rhs_ns_per_face']:.1f}"),
         ("frame minus its stages (target ≤ 0.3 ms)", lambda e: f"{e['ratios']['whole_minus_stages_ms']:.2f} ms"),

@@ -166,12 +166,13 @@ def test_capped_volume_term_matches_numpy_reference(sphere_pair, native):
 def test_dropped_steps_match_reference(sphere_pair, native):
     # a far too small first mu: the first steps overshoot and are dropped, then mu grows
     source, target, faces = sphere_pair
-    # 0.2's solver pinned: with this mu the only step dropped is the last, at round-off level, so whether it
-    # is dropped depends on the solve's rounding (the default "subtrees" solve takes all six)
+    # 0.2's solver pinned: the only step dropped is the last, at round-off level, so whether it is dropped
+    # depends on the rounding of the solve and of the face loop (damping x 1e-9 took all six once the CPU face
+    # loop made a face's first share from the others; x 1e-8 drops the last on both paths, 2026-12-15)
     plain = ARAPMorph(source, target, faces, device="cpu", solver="sequential")
     refined = ARAPMorph(source, target, faces, device="cpu", refine="shells", refine_iterations=6, solver="sequential")
     refined._refiner.native = native
-    refined._refiner.damping *= 1e-9
+    refined._refiner.damping *= 1e-8
     refined._refiner.cg_iterations = 8
     taken = []
     expected = reference_frame(plain, refined, 0.5, iterations=6, taken=taken)[0]
