@@ -188,6 +188,8 @@ def bench(case, repeats):
                                                           for t, v in chosen.seconds.items()}
     split = default._buffers(1).split_choice.seconds
     out["face_split_choice_ms"] = {t: None if v is None else 1e3 * v for t, v in split.items()}
+    whole = default._buffers(1).frame_choice.seconds
+    out["frame_choice_ms"] = {t: None if v is None else 1e3 * v for t, v in whole.items()}
     stage_sum = sum(out["stages"][s] for s in ("face_rhs", "gather", "solve", "scatter"))
     cpu = out["cpu_stages_1_thread"]
     cpu_sum = sum(cpu[s] for s in ("face_rhs", "gather", "solve", "scatter"))
@@ -230,8 +232,7 @@ def markdown(results):
     rows = [
         ("vertices", lambda e: f"{e['vertices']:,}"),
         ("kept out of tuning", lambda e: "yes" if e["held_out"] else "no"),
-        ("frame's solve: 1 / 2 threads, running means", lambda e: _choice(e["solve_choice_ms"])),
-        ("frame's face loop: 1 / 2 threads, running means", lambda e: _choice(e["face_split_choice_ms"])),
+        ("a frame: 1 / 2 threads, running means", lambda e: _choice(e.get("frame_choice_ms"))),
         ("order chosen (nnz of L)", lambda e: f"{e['order']} ({e['factor_nnz']['subtrees'] / 1e6:.2f}M)"),
         ("minimum degree's nnz of L", lambda e: f"{e['fill']['mmd']['nnz'] / 1e6:.2f}M"),
         ("3-column solve (default)", lambda e: f"{1e3 * e['solve_3_columns']['subtrees']:.2f} ms"),

@@ -89,8 +89,8 @@ def missing_solver(monkeypatch, error):
         solver = real(kind, matrix, device, points=points)
         solve = solver.solve
 
-        def biased(rhs):
-            solve(rhs)
+        def biased(rhs, **options):  # options: a CPU frame's threads
+            solve(rhs, **options)
             rhs.numpy()[...] += error  # on the CPU the Warp array's memory itself
 
         solver.solve = biased

@@ -341,9 +341,9 @@ def test_morph_reused_after_a_solve_raised_mid_frame(sphere, monkeypatch):
     real_solve = solver.solve
     calls = {"n": 0}
 
-    def failing_solve(rhs):
+    def failing_solve(rhs, **options):  # options: a frame's threads
         calls["n"] += 1
-        real_solve(rhs)
+        real_solve(rhs, **options)
         rhs.fill_(1e300)  # garbage in the buffers, then the interruption
         raise Interrupted
 

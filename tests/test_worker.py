@@ -138,3 +138,28 @@ def test_the_interpreter_exits_with_the_helper_running():
     env = dict(os.environ)
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120, env=env)
     assert done.returncode == 0 and done.stdout.strip().endswith("ok"), done.stderr[-2000:]
+
+
+def test_a_frame_takes_one_or_two_threads_for_all_its_stages(pose, monkeypatch):
+    """The default (adaptive) morph chooses the threads of a whole frame: two
+    threads hand the face loop and both passes to the helper, one thread hands
+    nothing, both give the same bits, and both sides get measured."""
+    from warpmorph.frame import stages
+
+    monkeypatch.setattr(stages, "FACE_SPLIT_FACES", 0)
+    morph = wm.ARAPMorph(*pose, device="cpu")
+    morph.solver.threads, morph.solver.parallel_work = 2, 0
+    assert morph.solver.adaptive
+    choice = morph._buffers(1).frame_choice
+    frames = {}
+    for threads in (2, 1):
+        choice.fixed = threads
+        morph(0.37)
+        before = sum(worker.served())
+        frames[threads] = morph(0.37).copy()
+        assert (sum(worker.served()) - before >= 3) == (threads == 2)
+    np.testing.assert_array_equal(frames[1], frames[2])
+    choice.fixed = None
+    for _ in range(6):
+        np.testing.assert_array_equal(morph(0.37), frames[1])
+    assert choice.seconds[1] is not None and choice.seconds[2] is not None

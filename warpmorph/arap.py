@@ -373,13 +373,23 @@ class ARAPMorph:
         budget = self.CUDA_BATCH_CHUNK_BYTES if self.device.is_cuda else self.BATCH_CHUNK_BYTES
         return max(1, min(self.BATCH_CHUNK, budget // (24 * f * self._rows)))
 
-    def _stages(self, buffers, points_out):
+    def _stages(self, buffers, points_out, threads=None):
         """Every stage of the frames in ``buffers``, written to ``points_out``
-        ((k, n) vec3d on the device); no host synchronisation inside."""
+        ((k, n) vec3d on the device); no host synchronisation inside. On the
+        CPU a frame whose solve chooses its threads by measurement takes one
+        or two threads for all its stages together, whichever made whole
+        frames faster lately (``FrameBuffers.frame_choice``)."""
         d = self.device
-        frame_stages.face_rhs(self._faces, self._plan, buffers, d)
+        if (threads is None and d.is_cpu and buffers.k == 1 and buffers.threads == 2 and self._refiner is None
+                and getattr(self.solver, "adaptive", False) and buffers.times_in_unit_range()):
+            buffers.frame_choice.timed(lambda threads: self._stages(buffers, points_out, threads))
+            return
+        frame_stages.face_rhs(self._faces, self._plan, buffers, d, threads=threads)
         frame_stages.gather(self._plan, buffers, d)
-        self.solver.solve(buffers.rhs)
+        if threads is None:
+            self.solver.solve(buffers.rhs)
+        else:
+            self.solver.solve(buffers.rhs, threads=threads)
         if self._refiner is not None:
             self._refiner.refine(buffers.times, buffers.rhs, points_out)
             return

@@ -52,7 +52,12 @@ class FrameBuffers:
         packs no arguments: 20-30 us a launch less)
     deferred : (d,) vec3d, scratch of a one-frame face loop split over two
         CPU threads (``GatherPlan.defer_row``), made on first use, or None
-    split_choice : TimedChoice, one or two threads for that face loop
+    split_choice : TimedChoice, one or two threads for that face loop (when
+        its threads are not given)
+    frame_choice : TimedChoice, one or two threads for every stage of a whole
+        frame together (``ARAPMorph``: a frame's stages run in turn, and the
+        helper thread one stage wakes serves the next, so the frame's wall
+        time is what the choice must weigh)
     threads : int, threads the CPU loops of this set may use (1 or 2; read
         once, when the set is made: ``cpu_threads()`` unless given)
     """
@@ -78,6 +83,7 @@ class FrameBuffers:
         self.launches = {}
         self.deferred = None
         self.split_choice = TimedChoice()
+        self.frame_choice = TimedChoice()
         self._points = (None, None)
 
     def shares(self):
@@ -155,13 +161,18 @@ def pair_pays(n_faces, times, threads, chunk):
             and in_unit_range(times))
 
 
-def face_rhs(faces, plan, buffers, device, second=None):
+def face_rhs(faces, plan, buffers, device, second=None, threads=None):
     """``A_j(t) c_k`` for each face and frame (on the CPU, for times in
     [0, 1], summed straight into ``buffers.rhs``: see ``gather``). ``second``:
-    a second FrameBuffers (CPU, times in [0, 1]) made on a second thread."""
+    a second FrameBuffers (CPU, times in [0, 1]) made on a second thread.
+    ``threads``: 1 or 2 for one frame's faces where a split may pay (None:
+    whichever ``buffers.split_choice`` measured faster lately)."""
     if device.is_cpu and buffers.times_in_unit_range():
         if (second is None and buffers.k == 1 and plan.split_face > 0 and faces.coef.shape[0] >= FACE_SPLIT_FACES
-                and buffers.threads == 2):  # one frame's faces on one or two threads, whichever was faster lately
+                and buffers.threads == 2):  # one frame's faces on one or two threads
+            if threads is not None:
+                _face_launch(faces, plan, buffers, None, threads == 2).launch()
+                return
             buffers.split_choice.timed(lambda threads: _face_launch(faces, plan, buffers, None, threads == 2).launch())
             return
         _face_launch(faces, plan, buffers, second, False).launch()

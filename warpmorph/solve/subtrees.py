@@ -124,8 +124,13 @@ class SubtreeLDL(Solver):
             _int32(top_cols, cpu),
         ]
 
-    def solve(self, rhs):
+    def solve(self, rhs, threads=None):
+        """``rhs`` ((m, k) vec3d) solved in place; ``threads`` (1 or 2) where
+        the work may split: taken as given (None: by ``adaptive``)."""
         k = rhs.shape[1]
+        if threads is not None:
+            self._solve(rhs, threads if self.threads == 2 and self.factor_nnz * k >= self.parallel_work else 1)
+            return
         if self.threads == 2 and self.factor_nnz * k >= self.parallel_work:
             if self.adaptive:  # one or two threads, whichever was faster lately: the same solution bitwise
                 self._choice(("solve", k)).timed(lambda threads: self._solve(rhs, threads))
