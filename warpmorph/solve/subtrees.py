@@ -83,7 +83,9 @@ class SubtreeLDL(Solver):
         ``threads`` threads when ``factor_nnz * k`` reaches it, else one
     adaptive : bool, default True: such a solve takes one or two threads,
         whichever was measured faster lately (``warpmorph.solve.timed_choice``;
-        both give the same solution bitwise); False: always ``threads``
+        both give the same solution bitwise), unless the caller passes them
+        (an ``ARAPMorph`` CPU frame: ``FrameBuffers.frame_choice``); False:
+        always ``threads``, and ARAPMorph's frames choose per stage
     parallel_share : float, fraction of the factor's entries in the two
         threads' subtrees (the rest, the top, runs on one thread)
     order_name : str or None, the order the factor was made in (set by make_solver)
