@@ -55,9 +55,8 @@ class FrameBuffers:
     split_choice : TimedChoice, one or two threads for that face loop (when
         its threads are not given)
     frame_choice : TimedChoice, one or two threads for every stage of a whole
-        frame together (``ARAPMorph``: a frame's stages run in turn, and the
-        helper thread one stage wakes serves the next, so the frame's wall
-        time is what the choice must weigh)
+        frame together (``ARAPMorph``: the stages share the two cores and the
+        helper thread in turn, so the frame's wall time is what is weighed)
     threads : int, threads the CPU loops of this set may use (1 or 2; read
         once, when the set is made: ``cpu_threads()`` unless given)
     """
