@@ -255,6 +255,7 @@ class ARAPMorph:
         self._n_free = anchored.n_free
         self._local = threading.local()
         self._two_sets = True  # a CPU batch as two sets of frames, one a thread, where that pays (_frame_pair)
+        self._threads = frame_stages.cpu_threads() if d.is_cpu else 1  # read once: the CPU loops' threads
         self._refiner = None
         if short_arcs is not None:
             with self._timed("branch_check"):
@@ -270,7 +271,7 @@ class ARAPMorph:
                                                     device=d, **refine_options)
         if d.is_cpu:  # the first batch of this thread finds its chunk's buffers made and paged in
             self._buffers(self.BATCH_CHUNK).rhs.zero_()
-            if frame_stages.cpu_threads() == 2 and self._refiner is None:  # and the second thread's set (not refined)
+            if self._threads == 2 and self._refiner is None:  # and the second thread's set (not refined)
                 self._buffers(self.BATCH_CHUNK, second=True).rhs.zero_()
 
     @contextlib.contextmanager
@@ -358,7 +359,8 @@ class ARAPMorph:
                 buffers = cache[key] = self._buffers(chunk, second).prefix(k)
             else:
                 f = self.faces.shape[0]
-                buffers = cache[key] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device)
+                buffers = cache[key] = FrameBuffers(k, f, self._rows, self._n_free, self.n_vertices, self.device,
+                                                    self._threads)
         return buffers
 
     def _chunk_size(self, times):
@@ -371,13 +373,23 @@ class ARAPMorph:
         budget = self.CUDA_BATCH_CHUNK_BYTES if self.device.is_cuda else self.BATCH_CHUNK_BYTES
         return max(1, min(self.BATCH_CHUNK, budget // (24 * f * self._rows)))
 
-    def _stages(self, buffers, points_out):
+    def _stages(self, buffers, points_out, threads=None):
         """Every stage of the frames in ``buffers``, written to ``points_out``
-        ((k, n) vec3d on the device); no host synchronisation inside."""
+        ((k, n) vec3d on the device); no host synchronisation inside. On the
+        CPU a frame whose solve chooses its threads by measurement takes one
+        or two threads for all its stages together, whichever made whole
+        frames faster lately (``FrameBuffers.frame_choice``)."""
         d = self.device
-        frame_stages.face_rhs(self._faces, self._plan, buffers, d)
+        if (threads is None and d.is_cpu and buffers.k == 1 and buffers.threads == 2 and self._refiner is None
+                and getattr(self.solver, "adaptive", False) and buffers.times_in_unit_range()):
+            buffers.frame_choice.timed(lambda threads: self._stages(buffers, points_out, threads))
+            return
+        frame_stages.face_rhs(self._faces, self._plan, buffers, d, threads=threads)
         frame_stages.gather(self._plan, buffers, d)
-        self.solver.solve(buffers.rhs)
+        if threads is None:
+            self.solver.solve(buffers.rhs)
+        else:
+            self.solver.solve(buffers.rhs, threads=threads)
         if self._refiner is not None:
             self._refiner.refine(buffers.times, buffers.rhs, points_out)
             return
@@ -460,7 +472,7 @@ class ARAPMorph:
         out = check_out(out, (times.size, self.n_vertices, 3))
         step = self._chunk_size(times)
         if (self.device.is_cpu and self._refiner is None and self._two_sets
-                and frame_stages.pair_pays(self.faces.shape[0], times)):
+                and frame_stages.pair_pays(self.faces.shape[0], times, self._threads, step)):
             step *= 2  # two chunks at once, one a thread (this pays even with the other core busy: bench/NOTES.md)
             for start in range(0, times.size, step):
                 self._frame_pair(times[start:start + step], out[start:start + step])
