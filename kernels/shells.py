@@ -315,6 +315,57 @@ def cg_direction_kernel(
 
 
 @wp.kernel(enable_backward=False)
+def block_inverse_kernel(
+    # inputs
+    term_grad: wp.array2d(dtype=wp.vec3d),  # (terms, k) the gradients, row by row
+    term_offsets: wp.array(dtype=wp.int32),  # (m + 1,) CSR over the rows
+    h_diagonal: wp.array(dtype=wp.float64),  # (m,) H_ii
+    damping: wp.array(dtype=wp.float64),  # (k,) mu
+    # outputs
+    inverse_out: wp.array2d(dtype=wp.mat33d),  # (m, k) (the row's 3 x 3 block of J^T J + mu H_ii I)^-1
+):
+    """The block-Jacobi part of the preconditioner (edges and hinges; no volume row). Launched over (m, k)."""
+    row, frame = wp.tid()
+    block = wp.mat33d()
+    for term in range(term_offsets[row], term_offsets[row + 1]):
+        g = term_grad[term, frame]
+        block += wp.outer(g, g)
+    d = damping[frame] * h_diagonal[row]
+    block += wp.mat33d(d, wp.float64(0.0), wp.float64(0.0), wp.float64(0.0), d, wp.float64(0.0), wp.float64(0.0),
+                       wp.float64(0.0), d)
+    inverse_out[row, frame] = wp.inverse(block)
+
+
+@wp.kernel(enable_backward=False)
+def jacobi_scale_kernel(
+    # inputs
+    block_trace: wp.array(dtype=wp.float64),  # (k,) the traces of the blocks of J^T J, summed
+    damping: wp.array(dtype=wp.float64),  # (k,) mu
+    h_trace: wp.float64,  # 3 sum H_ii
+    jacobi: wp.float64,  # the block part's weight
+    # outputs
+    scale_out: wp.array(dtype=wp.float64),  # (k,) jacobi trace(D) / trace(H): H^-1 and D^-1 on one scale
+):
+    """Launched over k."""
+    frame = wp.tid()
+    scale_out[frame] = jacobi * ratio_or_zero(block_trace[frame] + damping[frame] * h_trace, h_trace)
+
+
+@wp.kernel(enable_backward=False)
+def jacobi_add_kernel(
+    # inputs
+    inverse: wp.array2d(dtype=wp.mat33d),  # (m, k) from block_inverse_kernel
+    scale: wp.array(dtype=wp.float64),  # (k,) from jacobi_scale_kernel
+    residual: wp.array2d(dtype=wp.vec3d),  # (m, k) r
+    # in: H^-1 r; out: H^-1 r + scale D^-1 r
+    z_out: wp.array2d(dtype=wp.vec3d),  # (m, k)
+):
+    """Launched over (m, k)."""
+    row, frame = wp.tid()
+    z_out[row, frame] = z_out[row, frame] + scale[frame] * (inverse[row, frame] @ residual[row, frame])
+
+
+@wp.kernel(enable_backward=False)
 def trial_points_kernel(
     # inputs
     x: wp.array2d(dtype=wp.vec3d),  # (k, n)

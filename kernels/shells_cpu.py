@@ -77,7 +77,13 @@ _TERMS = r"""
         const int* hv; const double* th0; const double* th1; const double* hsw; const int* vf; const int* rof;
         double* eg; double* hg; double* o0; double* o1; double* r; double* buf; double* rs; double* step;
         int E, H, m, full, part, phase; double energy; double vr; const double* vg;
+        double* k0; double* k1; double* blk; double trace;  // the 3 x 3 blocks of J^T J (null: none)
 """ + _HINGE_GRADIENT + r"""
+        // a += g g^T as the six numbers xx, yy, zz, xy, xz, yz
+        static void add_outer(double* a, const double* g) {
+            a[0] += g[0] * g[0]; a[1] += g[1] * g[1]; a[2] += g[2] * g[2];
+            a[3] += g[0] * g[1]; a[4] += g[0] * g[2]; a[5] += g[1] * g[2];
+        }
 
         void terms() {
             const double two_pi = 6.28318530717958647692, pi = 3.14159265358979323846;
@@ -85,6 +91,8 @@ _TERMS = r"""
             const double u = 1.0 - t, on = (t > 0.0 && t < 1.0) ? 1.0 : 0.0;
             double* o = part ? o1 : o0;
             if (full) for (long long e = 0; e < 3LL * m; ++e) o[e] = 0.0;
+            double* k = full ? (part ? k1 : k0) : nullptr;
+            if (k) for (long long e = 0; e < 6LL * m; ++e) k[e] = 0.0;
             double acc = 0.0;
             const int elo = part ? E / 2 : 0, ehi = part ? E : E / 2;
             for (long long i = elo; i < ehi; ++i) {
@@ -104,6 +112,11 @@ _TERMS = r"""
                 const int ra = vf[a], rb = vf[b];
                 if (ra >= 0) { double* w = o + 3LL * ra; w[0] -= w0; w[1] -= w1; w[2] -= w2; }
                 if (rb >= 0) { double* w = o + 3LL * rb; w[0] += w0; w[1] += w1; w[2] += w2; }
+                if (k) {
+                    const double g[3] = {c * d0, c * d1, c * d2};
+                    if (ra >= 0) add_outer(k + 6LL * ra, g);
+                    if (rb >= 0) add_outer(k + 6LL * rb, g);
+                }
             }
             const int hlo = part ? H / 2 : 0, hhi = part ? H : H / 2;
             for (long long j = hlo; j < hhi; ++j) {
@@ -154,12 +167,19 @@ _TERMS = r"""
                     if (row < 0) continue;
                     double* w = o + 3LL * row;
                     w[0] += rj * gs[slot][0]; w[1] += rj * gs[slot][1]; w[2] += rj * gs[slot][2];
+                    if (k) add_outer(k + 6LL * row, gs[slot]);
                 }
             }
             energy = acc;
         }
-        void start() {  // rows of this half: r = -(o0 + o1), into buf in the solver's order; step = 0
+        void start() {  // rows of this half: r = -(o0 + o1), into buf in the solver's order; step = 0; blocks
             const int lo = part ? m / 2 : 0, hi = part ? m : m / 2;
+            double acc = 0.0;
+            if (blk) for (long long i = lo; i < hi; ++i) {
+                for (int q = 0; q < 6; ++q) blk[6 * i + q] = k0[6 * i + q] + k1[6 * i + q];
+                acc += blk[6 * i] + blk[6 * i + 1] + blk[6 * i + 2];
+            }
+            trace = acc;
             for (long long i = lo; i < hi; ++i) {
                 double* ri = r + 3 * i;
                 double* bi = buf + 3LL * rof[i];
@@ -181,14 +201,16 @@ _TERMS = r"""
             row_of_free.data, edge_grad_out.data, (double*)hinge_grad_out.data,
             (double*)half0.data, (double*)half1.data, (double*)cg_residual_out.data, (double*)rhs_out.data,
             (double*)solver_residual_out.data, (double*)step_out.data, (int)edges.shape[0], (int)hinge.shape[0],
-            (int)cg_residual_out.shape[0], full, 0, 0, 0.0, 0.0, nullptr};
+            (int)cg_residual_out.shape[0], full, 0, 0, 0.0, 0.0, nullptr, nullptr, nullptr, nullptr, 0.0};
     if (volume) { t0.vr = volume_residual.data[0]; t0.vg = (const double*)volume_grad.data; }
+    if (blocks) { t0.k0 = block_half0.data; t0.k1 = block_half1.data; t0.blk = block_out.data; }
     Task t1 = t0;
     t1.part = 1;
 """ + _TWO_HALVES + r"""
     run(0, threads);
     energy_out.data[0] = t0.energy + t1.energy + (volume ? t0.vr * t0.vr : 0.0);
     if (full) run(1, row_threads);
+    if (full && blocks) block_trace_out.data[0] = t0.trace + t1.trace;
 #endif
 """
 
@@ -212,10 +234,15 @@ def _terms(
     volume_grad: wp.array(dtype=wp.vec3d),
     keep: wp.array(dtype=wp.int32),
     full: int,
+    blocks: int,
     threads: int,
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    block_half0: wp.array(dtype=wp.float64),
+    block_half1: wp.array(dtype=wp.float64),
+    block_out: wp.array(dtype=wp.float64),
+    block_trace_out: wp.array(dtype=wp.float64),
     edge_grad_out: wp.array(dtype=wp.float64),
     hinge_grad_out: wp.array(dtype=wp.vec3d),
     half0: wp.array(dtype=wp.vec3d),
@@ -248,11 +275,16 @@ def terms_kernel(
     volume_grad: wp.array(dtype=wp.vec3d),  # (m,)
     keep: wp.array(dtype=wp.int32),  # (1,) 1: everything below is that of x already, left alone
     full: int,  # 1: everything below; 0: only the energy
+    blocks: int,  # 1 (with full): also the 3 x 3 diagonal blocks of J^T J (the block-Jacobi preconditioner's)
     threads: int,  # 1 or 2, for the passes over the terms
     row_threads: int,  # 1 or 2, for the passes over the rows
     create: wp.uint64,  # address of pthread_create (0: one thread)
     join: wp.uint64,  # address of pthread_join
     # outputs
+    block_half0: wp.array(dtype=wp.float64),  # (6 m,) the blocks of the first half of the terms (scratch)
+    block_half1: wp.array(dtype=wp.float64),  # (6 m,) of the second half
+    block_out: wp.array(dtype=wp.float64),  # (6 m,) each row's block of J^T J (edges and hinges): xx yy zz xy xz yz
+    block_trace_out: wp.array(dtype=wp.float64),  # (1,) the sum of their traces
     edge_grad_out: wp.array(dtype=wp.float64),  # (e,) c: d r_e / d x_b = c (x_b - x_a)
     hinge_grad_out: wp.array(dtype=wp.vec3d),  # (3 h,) the nine numbers of _HINGE_GRADIENT
     half0: wp.array(dtype=wp.vec3d),  # (m,) J^T r of the first half of the terms (scratch)
@@ -265,8 +297,8 @@ def terms_kernel(
 ):
     """Residuals, gradients, energy and ``-J^T r`` at ``x`` (dim 1, CPU)."""
     _terms(times, x, edges, l0, l1, edge_sqrt_weight, hinge, theta0, theta1, hinge_sqrt_weight, vertex_free,
-           row_of_free, volume, volume_residual, volume_grad, keep, full, threads, row_threads, create, join,
-           edge_grad_out, hinge_grad_out, half0, half1,
+           row_of_free, volume, volume_residual, volume_grad, keep, full, blocks, threads, row_threads, create, join,
+           block_half0, block_half1, block_out, block_trace_out, edge_grad_out, hinge_grad_out, half0, half1,
            energy_out, cg_residual_out, rhs_out, solver_residual_out, step_out)
 
 
@@ -275,16 +307,51 @@ _DIRECTION = r"""
     struct Task {
         const double* rs; const double* buf; const int* rof; double* p; double beta; int m, first, part, phase;
         double dot;
+        const double* r; const double* blk; const double* hd; double mu; double* inv; double s;  // blocks (null: none)
+        // z of row i (vertex order): the solve's result, plus s D^-1 r with the blocks
+        void z_of(long long i, double* z) const {
+            const double* zs = buf + 3LL * rof[i];
+            z[0] = zs[0]; z[1] = zs[1]; z[2] = zs[2];
+            if (!blk) return;
+            const double* a = inv + 6 * i;
+            const double* ri = r + 3 * i;
+            z[0] += s * (a[0] * ri[0] + a[3] * ri[1] + a[4] * ri[2]);
+            z[1] += s * (a[3] * ri[0] + a[1] * ri[1] + a[5] * ri[2]);
+            z[2] += s * (a[4] * ri[0] + a[5] * ri[1] + a[2] * ri[2]);
+        }
+        void invert(int lo, int hi) {  // inv = (blk + mu H_ii I)^-1, symmetric, by cofactors
+            for (long long i = lo; i < hi; ++i) {
+                const double* b = blk + 6 * i;
+                const double d = mu * hd[i];
+                const double xx = b[0] + d, yy = b[1] + d, zz = b[2] + d, xy = b[3], xz = b[4], yz = b[5];
+                const double cxx = yy * zz - yz * yz, cyy = xx * zz - xz * xz, czz = xx * yy - xy * xy;
+                const double cxy = xz * yz - xy * zz, cxz = xy * yz - xz * yy, cyz = xy * xz - xx * yz;
+                const double det = xx * cxx + xy * cxy + xz * cxz;
+                const double f = det > 0.0 ? 1.0 / det : 0.0;
+                double* a = inv + 6 * i;
+                a[0] = f * cxx; a[1] = f * cyy; a[2] = f * czz; a[3] = f * cxy; a[4] = f * cxz; a[5] = f * cyz;
+            }
+        }
         void go() {
             const int lo = part ? m / 2 : 0, hi = part ? m : m / 2;
             if (phase == 0) {
-                double acc = 0.0;  // r . z, both in the solver's order
-                for (long long e = 3 * lo; e < 3 * hi; ++e) acc += rs[e] * buf[e];
+                if (blk && first) invert(lo, hi);
+                double acc = 0.0;  // r . z
+                if (blk) {
+                    for (long long i = lo; i < hi; ++i) {
+                        double z[3];
+                        z_of(i, z);
+                        acc += r[3 * i] * z[0] + r[3 * i + 1] * z[1] + r[3 * i + 2] * z[2];
+                    }
+                } else {  // both in the solver's order
+                    for (long long e = 3 * lo; e < 3 * hi; ++e) acc += rs[e] * buf[e];
+                }
                 dot = acc;
                 return;
             }
             for (long long i = lo; i < hi; ++i) {
-                const double* z = buf + 3LL * rof[i];
+                double z[3];
+                z_of(i, z);
                 double* pi = p + 3 * i;
                 if (first) { pi[0] = z[0]; pi[1] = z[1]; pi[2] = z[2]; }
                 else { pi[0] = z[0] + beta * pi[0]; pi[1] = z[1] + beta * pi[1]; pi[2] = z[2] + beta * pi[2]; }
@@ -292,7 +359,13 @@ _DIRECTION = r"""
         }
     };
     Task t0{(const double*)solver_residual.data, (const double*)rhs.data, row_of_free.data, (double*)p_out.data, 0.0,
-            (int)p_out.shape[0], first, 0, 0, 0.0};
+            (int)p_out.shape[0], first, 0, 0, 0.0, nullptr, nullptr, nullptr, 0.0, nullptr, 0.0};
+    if (jacobi > 0.0) {
+        t0.r = (const double*)cg_residual.data; t0.blk = block.data; t0.hd = h_diagonal.data;
+        t0.mu = damping.data[0]; t0.inv = block_inverse.data;
+        // H^-1 and D^-1 on one scale: c = trace(D) / trace(mu-free H per coordinate), D = blocks + mu H_ii I
+        t0.s = h_trace > 0.0 ? jacobi * (block_trace.data[0] + t0.mu * h_trace) / h_trace : 0.0;
+    }
     Task t1 = t0;
     t1.part = 1;
 """ + _TWO_HALVES + r"""
@@ -312,12 +385,20 @@ def _direction(
     rhs: wp.array(dtype=wp.vec3d),
     row_of_free: wp.array(dtype=wp.int32),
     first: int,
+    jacobi: wp.float64,
+    cg_residual: wp.array(dtype=wp.vec3d),
+    block: wp.array(dtype=wp.float64),
+    block_trace: wp.array(dtype=wp.float64),
+    h_diagonal: wp.array(dtype=wp.float64),
+    h_trace: wp.float64,
+    damping: wp.array(dtype=wp.float64),
     threads: int,
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
     rz_out: wp.array(dtype=wp.float64),
     p_out: wp.array(dtype=wp.vec3d),
+    block_inverse: wp.array(dtype=wp.float64),
 ): ...
 
 
@@ -325,9 +406,16 @@ def _direction(
 def direction_kernel(
     # inputs
     solver_residual: wp.array(dtype=wp.vec3d),  # (m,) r in the solver's order
-    rhs: wp.array(dtype=wp.vec3d),  # (m,) z = H^-1 r in the solver's order (the solve's result)
+    rhs: wp.array(dtype=wp.vec3d),  # (m,) H^-1 r in the solver's order (the solve's result)
     row_of_free: wp.array(dtype=wp.int32),  # (m,)
-    first: int,  # 1: p = z (the first direction)
+    first: int,  # 1: p = z (the first direction); with the blocks, also their inverses
+    jacobi: wp.float64,  # > 0: z = H^-1 r + jacobi c D^-1 r (reference.preconditioner); 0: z = H^-1 r
+    cg_residual: wp.array(dtype=wp.vec3d),  # (m,) r in vertex order
+    block: wp.array(dtype=wp.float64),  # (6 m,) terms_kernel's blocks of J^T J
+    block_trace: wp.array(dtype=wp.float64),  # (1,) the sum of their traces
+    h_diagonal: wp.array(dtype=wp.float64),  # (m,) H_ii
+    h_trace: wp.float64,  # 3 sum H_ii
+    damping: wp.array(dtype=wp.float64),  # (1,) mu
     threads: int,
     row_threads: int,
     create: wp.uint64,
@@ -336,9 +424,11 @@ def direction_kernel(
     rz_out: wp.array(dtype=wp.float64),  # (1,)
     # outputs
     p_out: wp.array(dtype=wp.vec3d),  # (m,) z + beta p, beta = rz_new / rz
+    block_inverse: wp.array(dtype=wp.float64),  # (6 m,) (blocks + mu H_ii I)^-1, written when first is 1
 ):
     """The next conjugate direction (dim 1, CPU)."""
-    _direction(solver_residual, rhs, row_of_free, first, threads, row_threads, create, join, rz_out, p_out)
+    _direction(solver_residual, rhs, row_of_free, first, jacobi, cg_residual, block, block_trace, h_diagonal, h_trace,
+               damping, threads, row_threads, create, join, rz_out, p_out, block_inverse)
 
 
 _PRODUCT = r"""

@@ -37,7 +37,7 @@ def morphs(sphere_pair):
     return plain, refined
 
 
-def reference_frame(plain, refined, t, iterations=ITERATIONS, taken=None):
+def reference_frame(plain, refined, t, iterations=None, taken=None):
     """The numpy reference's refinement of ``plain``'s frame at ``t``, in the
     caller's coordinates, with the morph's H, free vertices and damping."""
     r = refined._refiner
@@ -50,8 +50,10 @@ def reference_frame(plain, refined, t, iterations=ITERATIONS, taken=None):
     H = sp.csr_matrix((r._h_values.numpy(), r._h_columns.numpy(), r._h_offsets.numpy()), shape=(free.size,) * 2)
     factor = splu(H.tocsc())
     start = (plain(t) - offset) / scale
+    iterations = r.iterations if iterations is None else iterations
     x = reference.refine(start, targets, t, free, H, factor.solve, iterations, r.cg_iterations, r.damping,
-                         r.bending_weight, taken, volume_weight=r.volume_weight if r.has_volume else 0.0)
+                         r.bending_weight, taken, volume_weight=r.volume_weight if r.has_volume else 0.0,
+                         jacobi=r.jacobi)
     return x * scale + offset, targets, (start, x)
 
 

@@ -91,15 +91,16 @@ def jacobian(points, targets, t, bending_weight, volume_weight=0.0):
 
 
 def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damping, bending_weight, taken=None,
-           volume_weight=0.0):
+           volume_weight=0.0, jacobi=0.0):
     """``iterations`` Levenberg-Marquardt steps from ``points`` ((n, 3), not
     changed), for 0 < t < 1 (other times: ``points`` as they are).
 
     Each step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with
-    ``cg_iterations`` of conjugate gradients preconditioned by ``H``, starting
-    at d = 0. A step that lowers the energy is taken and halves ``mu``; one
-    that does not is dropped and multiplies ``mu`` by 4. ``mu`` starts at
-    ``damping``.
+    conjugate gradients preconditioned by ``H`` plus ``jacobi`` times the
+    blocks (``preconditioner``), starting at d = 0: ``cg_iterations[0]``
+    iterations in the first step, ``cg_iterations[1]`` in each later one. A
+    step that lowers the energy is taken and halves ``mu``; one that does not
+    is dropped and multiplies ``mu`` by 4. ``mu`` starts at ``damping``.
 
     Parameters
     ----------
@@ -109,12 +110,14 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
     free : (m,) int64, the vertices that move, in the order of ``H``'s rows
     H : (m, m) scipy sparse, the ARAP matrix over ``free`` (acts per coordinate)
     H_solve : callable (m, 3) -> (m, 3), ``H^-1`` applied per coordinate
-    iterations, cg_iterations : int
+    iterations : int
+    cg_iterations : int, or (first, later) ints: CG iterations of the first step and of each later one
     damping : float, the first ``mu``
     bending_weight : float
     taken : list or None; if given, True or False is appended for each step
         (taken or dropped)
     volume_weight : float >= 0, ``w_v`` of the volume term (0: none)
+    jacobi : float >= 0, the weight of the block-Jacobi part of the preconditioner (0: ``H`` alone)
 
     Returns
     -------
@@ -123,13 +126,16 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
     x = np.array(points, dtype=np.float64)
     if not 0.0 < t < 1.0:  # the ends are the poses; outside [0, 1] the blended lengths may pass zero
         return x
+    first, later = (cg_iterations, cg_iterations) if np.ndim(cg_iterations) == 0 else cg_iterations
     cols = (3 * free[:, None] + np.arange(3)).ravel()
     mu = damping
     current = energy(x, targets, t, bending_weight, volume_weight)
-    for _ in range(iterations):
+    n_terms = targets.edges.shape[0] + targets.hinge.shape[0]
+    for step_index in range(iterations):
         r = np.concatenate(residuals(x, targets, t, bending_weight, volume_weight))
         J = jacobian(x, targets, t, bending_weight, volume_weight)[:, cols]
-        step = pcg(J, H, H_solve, -(J.T @ r).reshape(-1, 3), mu, cg_iterations)
+        solve = preconditioner(J[:n_terms], H, H_solve, mu, jacobi)
+        step = pcg(J, H, solve, -(J.T @ r).reshape(-1, 3), mu, first if step_index == 0 else later)
         trial = x.copy()
         trial[free] += step
         trial_energy = energy(trial, targets, t, bending_weight, volume_weight)
@@ -142,13 +148,35 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
     return x
 
 
-def pcg(J, H, H_solve, b, mu, iterations):
+def preconditioner(J, H, H_solve, mu, jacobi):
+    """``z = H^-1 r + jacobi c D^-1 r`` as a callable on (m, 3) arrays: ``D`` the 3 x 3
+    diagonal blocks of ``J^T J + mu H`` (``J``: the edge and hinge rows over the free
+    coordinates, no volume row; ``H`` acts per coordinate, so its blocks are
+    ``mu H_ii I``), ``c = trace(D) / (3 trace(H))`` (``H^-1`` and ``D^-1`` on one
+    scale). ``H^-1`` alone is right for the smooth part of a step, the blocks for
+    each vertex's own part (where the ARAP weights and the edges' stiffness disagree)."""
+    if jacobi == 0.0:
+        return H_solve
+    J = sp.csc_matrix(J)
+    m = H.shape[0]
+    D = np.empty((m, 3, 3))
+    for a in range(3):
+        for b in range(3):
+            D[:, a, b] = np.asarray(J[:, a::3].multiply(J[:, b::3]).sum(axis=0)).ravel()
+    h = H.diagonal()
+    D[:, [0, 1, 2], [0, 1, 2]] += mu * h[:, None]
+    scale = jacobi * np.trace(D, axis1=1, axis2=2).sum() / (3.0 * h.sum())
+    inverse = np.linalg.inv(D)
+    return lambda v: H_solve(v) + scale * np.einsum("iab,ib->ia", inverse, v)
+
+
+def pcg(J, H, M_solve, b, mu, iterations):
     """``iterations`` steps of conjugate gradients on ``(J^T J + mu H) d = b``
-    ((m, 3) per coordinate block), preconditioned by ``H``, from d = 0."""
+    ((m, 3) per coordinate block), preconditioned by ``M_solve`` ((m, 3) -> (m, 3)), from d = 0."""
     JT = J.T.tocsr()
     residual = b.copy()
     step = np.zeros_like(b)
-    z = H_solve(residual)
+    z = M_solve(residual)
     p = z.copy()
     rz = np.einsum("ij,ij->", residual, z)
     for it in range(iterations):
@@ -159,7 +187,7 @@ def pcg(J, H, H_solve, b, mu, iterations):
         if it + 1 == iterations:
             break
         residual -= alpha * q
-        z = H_solve(residual)
+        z = M_solve(residual)
         rz_new = np.einsum("ij,ij->", residual, z)
         p = z + (rz_new / rz if rz > 0 else 0.0) * p
         rz = rz_new

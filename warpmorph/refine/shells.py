@@ -63,9 +63,12 @@ from ..solve.subtrees import cpu_threads, pthread_addresses
 from .limits import MAX_ITERATIONS, MAX_WEIGHT
 from .targets import ShellTargets, ShellVolume
 
-#: Measured defaults (bench/results/shells_quality.md).
-ITERATIONS = 3
-CG_ITERATIONS = 3
+#: Measured defaults (bench/results/shells_quality.md, bench/results/shells_schedule.md): 2 steps, the
+#: first of 7 CG iterations, each later one of 2 (9 solves, as 3 steps of 3, for one pass over the terms less).
+ITERATIONS = 2
+CG_ITERATIONS = (7, 2)
+#: Weight of the block-Jacobi part of the preconditioner (``reference.preconditioner``; 0: H alone).
+JACOBI = 1.0
 BENDING_WEIGHT = 0.1
 #: An edge's weight: the least ``ARAPMorph.face_weight`` of its faces, but at least this.
 EDGE_FLOOR = 0.1
@@ -131,7 +134,7 @@ def check_options(refine, iterations, bending_weight, system, volume_weight=None
     if (isinstance(iterations, bool) or not isinstance(iterations, (int, np.integer))
             or not 1 <= iterations <= MAX_ITERATIONS):
         raise ValueError(f"refine_iterations must be an integer in [1, {MAX_ITERATIONS}], got {iterations!r}")
-    return dict(iterations=int(iterations), cg_iterations=CG_ITERATIONS,
+    return dict(iterations=int(iterations), cg_iterations=CG_ITERATIONS, jacobi=JACOBI,
                 bending_weight=_weight(bending_weight, BENDING_WEIGHT, "bending_weight"),
                 volume_weight=_weight(volume_weight, VOLUME_WEIGHT, "volume_weight"), damping=DAMPING)
 
@@ -150,6 +153,7 @@ class ShellBuffers:
     partial : (k, blocks) float64; rz, rz_new, pq, energy, trial_energy, damping : (k,) float64
     apex, apex_grad : (k, L) vec3d; volume_grad : (m, k) vec3d ((0, k) without a volume term); volume_scale : (k,)
     keep : (k,) int32, 1 where ``values`` and the gradients are those of ``x`` already; recompute : (k,) zeros
+    block_inverse : (m, k) mat33d, the block-Jacobi part; block_trace, jacobi_scale : (k,) float64
     """
 
     def __init__(self, k, n, n_edges, n_hinges, n_terms, m, device, loops=0, volume=False, triangles=0):
@@ -165,7 +169,7 @@ class ShellBuffers:
         self.term_grad = vec(n_terms, k)
         self.residual, self.z, self.p, self.q, self.step = (vec(m, k) for _ in range(5))
         self.solve = vec(m, k)  # in the solver's order
-        blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles) // int(kernels.BLOCK)))
+        blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles, n_terms) // int(kernels.BLOCK)))
         self.partial = real(k, blocks)
         self.apex, self.apex_grad = vec(k, loops), vec(k, loops)
         self.volume_grad = vec(m if volume else 0, k)
@@ -173,6 +177,8 @@ class ShellBuffers:
         self.rz, self.rz_new, self.pq, self.energy, self.trial_energy, self.damping = (real(k) for _ in range(6))
         self.keep = wp.zeros(k, dtype=wp.int32, device=device)
         self.recompute = wp.zeros(k, dtype=wp.int32, device=device)  # stays 0: every frame
+        self.block_inverse = wp.zeros((m, k), dtype=wp.mat33d, device=device)
+        self.block_trace, self.jacobi_scale = real(k), real(k)
 
 
 class NativeBuffers:
@@ -188,6 +194,8 @@ class NativeBuffers:
     solve : (m, 1) vec3d in the solver's order, the preconditioner's right-hand side; rhs : its (m,) view
     energy, trial_energy, damping, rz : (1,) float64; keep : (1,) int32 (1: the terms are x's); recompute : zeros
     volume_residual : (1,) float64; volume_grad : (m,) vec3d, the volume term's residual and gradient
+    block_half0, block_half1 : (6 m,) float64 scratch; block : (6 m,) each row's 3 x 3 block of J^T J
+        (xx yy zz xy xz yz); block_trace : (1,) their traces summed; block_inverse : (6 m,) of the blocks + mu H_ii I
     apex : (L,) vec3d; volume_half0, volume_half1 : (n + L,) vec3d, scratch of the volume
     """
 
@@ -209,6 +217,8 @@ class NativeBuffers:
         self.keep = wp.zeros(1, dtype=wp.int32, device=device)
         self.recompute = wp.zeros(1, dtype=wp.int32, device=device)
         self.volume_residual, self.volume_grad = real(1), vec(m)
+        self.block_half0, self.block_half1, self.block, self.block_inverse = (real(6 * m) for _ in range(4))
+        self.block_trace = real(1)
         self.apex, self.volume_half0, self.volume_half1 = vec(loops), vec(n + loops), vec(n + loops)
 
 
@@ -225,7 +235,9 @@ class ShellRefiner:
     free_block : (m', m') scipy sparse, ``H_ff`` over the free vertices in increasing order
     free : (m',) int64, those vertices
     solver : warpmorph.solve.base.Solver, the factorised ``H_ff``
-    iterations, cg_iterations : int >= 0 and >= 1
+    iterations : int >= 0
+    cg_iterations : int >= 1, or (first, later): CG iterations of the first step and of each later one
+    jacobi : float >= 0, weight of the block-Jacobi part of the preconditioner (0: ``H`` alone)
     bending_weight, volume_weight : float >= 0 (the volume term only where the mesh has a capped
         volume, ``targets.shell_volume``)
     device : Warp device
@@ -233,8 +245,8 @@ class ShellRefiner:
 
     def __init__(self, source_n, target_n, source, target, scale, offset, faces, face_weight, free_block, free,
                  solver, iterations, cg_iterations, bending_weight, damping, device, edge_floor=None,
-                 volume_weight=0.0):
-        self.iterations, self.cg_iterations = int(iterations), int(cg_iterations)
+                 volume_weight=0.0, jacobi=0.0):
+        self.iterations, self.cg_iterations, self.jacobi = int(iterations), cg_iterations, float(jacobi)
         self.bending_weight, self.volume_weight = float(bending_weight), float(volume_weight)
         self.solver, self.device = solver, device
         self._source, self._target, self._scale, self._offset = source, target, float(scale), offset
@@ -279,6 +291,8 @@ class ShellRefiner:
         self._h_offsets = wp.array(matrix.indptr.astype(np.int32), dtype=wp.int32, device=d)
         self._h_columns = wp.array(matrix.indices.astype(np.int32), dtype=wp.int32, device=d)
         self._h_values = wp.array(matrix.data, dtype=wp.float64, device=d)
+        self._h_diagonal = wp.array(matrix.diagonal(), dtype=wp.float64, device=d)
+        self._h_trace = 3.0 * float(matrix.diagonal().sum())
         self._no_damping = wp.empty(0, dtype=wp.float64, device=d)
         self.damping = float(damping) * _trace_ratio(source_n, targets, self.bending_weight, free, free_block)
         #: On the CPU the products and residuals run as native loops on one or
@@ -290,6 +304,11 @@ class ShellRefiner:
         self.parallel_direction_rows = PARALLEL_DIRECTION_ROWS
         self._free_vertex = wp.array(free.astype(np.int32), dtype=wp.int32, device=d)
         self._set_volume(n)
+
+    def cg_at(self, step):
+        """CG iterations of step ``step`` (0: the first) from ``cg_iterations`` (an int or (first, later))."""
+        c = self.cg_iterations
+        return int(c) if np.ndim(c) == 0 else int(c[0] if step == 0 else c[1])
 
     def _set_volume(self, n):
         """The volume term's fixed arrays (``has_volume``: the mesh has a capped volume and the weight is > 0)."""
@@ -386,7 +405,9 @@ class ShellRefiner:
         threads = [wp.uint64(create), wp.uint64(join)]
         edge_hinge = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge, self._theta0,
                       self._theta1, self._hinge_sqrt_weight, self._vertex_free, self._row_of_free]
-        term_outputs = [b.edge_grad, b.hinge_grad, b.half0, b.half1]
+        blocks = int(self.jacobi > 0.0)
+        term_outputs = [b.block_half0, b.block_half1, b.block, b.block_trace, b.edge_grad, b.hinge_grad, b.half0,
+                        b.half1]
         cg_start = [b.residual, b.rhs, b.solver_residual, b.step]
 
         volume = [int(self.has_volume), b.volume_residual, b.volume_grad]
@@ -400,24 +421,26 @@ class ShellRefiner:
                           outputs=[b.apex, b.volume_half0, b.volume_half1, b.volume_residual, b.volume_grad],
                           device=d)
             wp.launch(shells_cpu.terms_kernel, dim=1,
-                      inputs=[times, x] + edge_hinge + volume + [keep, full, terms, rows] + threads,
+                      inputs=[times, x] + edge_hinge + volume + [keep, full, blocks, terms, rows] + threads,
                       outputs=term_outputs + [energy] + cg_start, device=d)
 
         terms_at(b.x, b.keep, b.energy)
         for it in range(self.iterations):
             if it > 0:  # the last step was dropped: x's terms again (the trial's overwrote them)
                 terms_at(b.x, b.keep, b.energy)
-            for c in range(self.cg_iterations):
+            cg = self.cg_at(it)
+            for c in range(cg):
                 self.solver.solve(b.solve)
                 wp.launch(shells_cpu.direction_kernel, dim=1,
-                          inputs=[b.solver_residual, b.rhs, self._row_of_free, int(c == 0), terms,
-                                  direction_rows] + threads,
-                          outputs=[b.rz, b.p], device=d)
+                          inputs=[b.solver_residual, b.rhs, self._row_of_free, int(c == 0), wp.float64(self.jacobi),
+                                  b.residual, b.block, b.block_trace, self._h_diagonal, wp.float64(self._h_trace),
+                                  b.damping, terms, direction_rows] + threads,
+                          outputs=[b.rz, b.p, b.block_inverse], device=d)
                 wp.launch(shells_cpu.product_kernel, dim=1,
                           inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
                                   self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz,
                                   self._row_of_free, self._free_vertex, b.x, int(self.has_volume), b.volume_grad,
-                                  int(c + 1 == self.cg_iterations), terms, rows] + threads,
+                                  int(c + 1 == cg), terms, rows] + threads,
                           outputs=[b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.solver_residual, b.trial],
                           device=d)
             # the trial's terms (the next step's if it is taken); after the last step its energy only
@@ -444,7 +467,7 @@ class ShellRefiner:
             if it > 0:  # frames whose last step was dropped: x's terms again (the trial's overwrote them)
                 self._terms_at(times, b, b.x, b.keep)
             self._gradient(b)
-            self._pcg(b)
+            self._pcg(b, self.cg_at(it))
             wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_free],
                       outputs=[b.trial], device=d)
             # the trial's terms (x's are used up by now): its energy, and x's terms if the step is taken
@@ -522,31 +545,43 @@ class ShellRefiner:
             self._dot(b.volume_grad, b.p, b.values[self.n_edges + self.n_hinges], b)
         self._normal(b, b.values, 1.0, b.p, b.q)
 
-    def _precondition(self, source, out, solve_buffer):
+    def _precondition(self, source, out, b):
         """``out = H^-1 source`` ((m, k) vec3d in free-vertex order; may be the
-        same array), through ``solve_buffer`` ((m, k) in the solver's order)."""
-        wp.launch(kernels.permute_kernel, dim=source.shape, inputs=[source, self._free_of_row], outputs=[solve_buffer],
+        same array), through ``b.solve`` ((m, k) in the solver's order); plus the
+        block-Jacobi part ``jacobi c D^-1 r`` of ``r = b.residual`` (which ``source`` holds)."""
+        wp.launch(kernels.permute_kernel, dim=source.shape, inputs=[source, self._free_of_row], outputs=[b.solve],
                   device=self.device)
-        self.solver.solve(solve_buffer)
-        wp.launch(kernels.permute_kernel, dim=source.shape, inputs=[solve_buffer, self._row_of_free], outputs=[out],
+        self.solver.solve(b.solve)
+        wp.launch(kernels.permute_kernel, dim=source.shape, inputs=[b.solve, self._row_of_free], outputs=[out],
                   device=self.device)
+        if self.jacobi > 0.0:
+            wp.launch(kernels.jacobi_add_kernel, dim=source.shape, inputs=[b.block_inverse, b.jacobi_scale, b.residual],
+                      outputs=[out], device=self.device)
 
-    def _pcg(self, b):
-        """``cg_iterations`` of CG on ``(J^T J + mu H) step = b.residual``
-        preconditioned by ``H``, from step = 0."""
+    def _pcg(self, b, iterations):
+        """``iterations`` of CG on ``(J^T J + mu H) step = b.residual``
+        preconditioned by ``H`` (and the blocks), from step = 0."""
         d, k = self.device, b.step.shape[1]
         b.step.zero_()
-        self._precondition(b.residual, b.z, b.solve)
+        if self.jacobi > 0.0:
+            wp.launch(kernels.block_inverse_kernel, dim=(self.n_rows, k),
+                      inputs=[b.term_grad, self._term_offsets, self._h_diagonal, b.damping], outputs=[b.block_inverse],
+                      device=d)
+            self._dot(b.term_grad, b.term_grad, b.block_trace, b)
+            wp.launch(kernels.jacobi_scale_kernel, dim=k,
+                      inputs=[b.block_trace, b.damping, wp.float64(self._h_trace), wp.float64(self.jacobi)],
+                      outputs=[b.jacobi_scale], device=d)
+        self._precondition(b.residual, b.z, b)
         wp.copy(b.p, b.z)
         self._dot(b.residual, b.z, b.rz, b)
-        for it in range(self.cg_iterations):
+        for it in range(iterations):
             self._product(b)
             self._dot(b.p, b.q, b.pq, b)
             wp.launch(kernels.cg_step_kernel, dim=(self.n_rows, k), inputs=[b.rz, b.pq, b.p, b.q],
                       outputs=[b.step, b.residual, b.z], device=d)
-            if it + 1 == self.cg_iterations:
+            if it + 1 == iterations:
                 break
-            self._precondition(b.z, b.z, b.solve)
+            self._precondition(b.z, b.z, b)
             self._dot(b.residual, b.z, b.rz_new, b)
             wp.launch(kernels.cg_direction_kernel, dim=(self.n_rows, k), inputs=[b.rz_new, b.rz, b.z],
                       outputs=[b.p], device=d)
