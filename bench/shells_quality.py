@@ -43,6 +43,8 @@ SHARED = pathlib.Path(os.environ.get("WARPMORPH_SHARED_MESHES", ROOT.parent / "s
 TIMES = (0.25, 0.5, 0.75)
 #: Mean dihedral errors are compared as (shells + this) / (ARAP + this), radians.
 DIHEDRAL_FLOOR = 1e-4
+#: The scheme before 2026-12-15's third session: 3 steps of 3 CG iterations, preconditioned by H alone.
+PREVIOUS = (3, 3, 0.0)
 FACE_POSES = (1, 2, 3, 6, 9)
 HELD_OUT = tuple(f"face {a} -> {b}" for a, b in itertools.combinations(FACE_POSES, 2) if 9 in (a, b)) + (
     "horse poses-1 -> poses-3 mirrored",)
@@ -113,7 +115,8 @@ def frame_numbers(frames, src, tgt, faces, targets, times):
 
 
 def evaluate(src, tgt, faces, times=TIMES, configs=()):
-    """Numbers of linear, ARAP and one shells morph per (K, cg, w, edge floor, volume weight) of ``configs``."""
+    """Numbers of linear, ARAP and one shells morph per (K, cg, w, edge floor, volume weight, blocks) of
+    ``configs`` (cg: an int or (first step, later steps); blocks: the block-Jacobi weight)."""
     times = np.asarray(times, dtype=np.float64)
     targets = ShellTargets(src, tgt, faces)
     linear = [(1 - t) * src + t * tgt for t in times]
@@ -124,15 +127,15 @@ def evaluate(src, tgt, faces, times=TIMES, configs=()):
                arap=frame_numbers(arap_frames, src, tgt, faces, targets, times),
                arap_volume=volume_deviation(arap_frames[half], src, tgt, faces), shells={})
     by_weight = {}
-    for K, cg, w, floor, vw in configs:
+    for K, cg, w, floor, vw, jac in configs:
         if w not in by_weight:
             by_weight[w] = build(src, tgt, faces, refine="shells", bending_weight=w)
         morph = by_weight[w]
-        morph._refiner.iterations, morph._refiner.cg_iterations = K, cg
+        morph._refiner.iterations, morph._refiner.cg_iterations, morph._refiner.jacobi = K, cg, jac
         morph._refiner.set_edge_floor(floor)
         morph._refiner.set_volume_weight(vw)
         frames = morph.batch(times)
-        out["shells"][K, cg, w, floor, vw] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
+        out["shells"][K, cg, w, floor, vw, jac] = dict(frames=frame_numbers(frames, src, tgt, faces, targets, times),
                                               volume=volume_deviation(frames[half], src, tgt, faces))
     return out
 
@@ -182,12 +185,34 @@ def targets_table(results, key):
     return "\n".join(lines)
 
 
+def solves(K, cg):
+    """Preconditioner solves of K steps with the CG schedule ``cg`` (an int, or (first, later))."""
+    first, later = (cg, cg) if np.ndim(cg) == 0 else cg
+    return first + (K - 1) * later
+
+
+def _schedule(cg):
+    return str(cg) if np.ndim(cg) == 0 else f"{cg[0]}, then {cg[1]}"
+
+
+def counts_table(results, configs):
+    """Pairs meeting each target per config: tuning pairs, held-out pairs."""
+    names = list(targets_met(results[0][1], configs[0]))
+    lines = ["| K | CG | blocks | pairs | " + " | ".join(names) + " |", "|---:|---|---:|---|" + "---:|" * len(names)]
+    for key in configs:
+        for label, keep in (("tuning", False), ("held out", True)):
+            mets = [targets_met(r, key) for n, r in results if (n in HELD_OUT) == keep]
+            cells = [f"{sum(m[n][0] for m in mets if n in m)} of {sum(n in m for m in mets)}" for n in names]
+            lines.append(f"| {key[0]} | {_schedule(key[1])} | {key[5]:g} | {label} | " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def sweep_table(results, configs):
     """Per config, over the tuning pairs (not held out): the mean over pairs of the
     worst-over-t ratios, and how many pairs meet each target."""
-    lines = ["| K | CG | w | edge floor | volume weight | solves | mean / ARAP | p99 / ARAP | max / linear "
+    lines = ["| K | CG | blocks | w | edge floor | volume weight | solves | mean / ARAP | p99 / ARAP | max / linear "
              "| dihedral / ARAP | volume / ARAP's | pairs meeting mean, p99, max, dihedral, volume |",
-             "|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
+             "|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|---|"]
     tuning = [(n, r) for n, r in results if n not in HELD_OUT]
     for key in configs:
         mets = [targets_met(r, key) for _, r in tuning]
@@ -197,22 +222,24 @@ def sweep_table(results, configs):
         # the median: a pair whose ARAP frame holds its volume to round-off gives a ratio of two tiny numbers
         ratios.append(np.median([v[1] for v in volume]) if volume else float("nan"))
         counts = ", ".join(str(sum(m[n][0] for m in mets)) for n in names) + f", {sum(v[0] for v in volume)}"
-        K, cg, w, floor, vw = key
-        lines.append(f"| {K} | {cg} | {w:g} | {floor:g} | {vw:g} | {K * cg} | "
+        K, cg, w, floor, vw, jac = key
+        lines.append(f"| {K} | {_schedule(cg)} | {jac:g} | {w:g} | {floor:g} | {vw:g} | {solves(K, cg)} | "
                      + " | ".join(f"{v:.2f}" for v in ratios) + f" | {counts} of {len(tuning)} |")
     return "\n".join(lines)
 
 
 def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
     """ms per frame at t = 0.37: ARAP, shells at each ``refine_iterations``
-    (the default CG count; the CPU loops on ``ShellRefiner.threads``), shells
+    (the default CG schedule; the CPU loops on ``ShellRefiner.threads``), the
+    scheme before (3 steps of 3 CG iterations, H alone: ``PREVIOUS``), shells
     at the defaults with the loops on one thread, and per frame of a batch
     of 16 times in (0, 1). Medians of interleaved runs, one process; each
     ratio is the median of the ratios of the rounds (the machine is shared)."""
     lines = ["| mesh | vertices | ARAP frame | " + " | ".join(f"shells K = {k}" for k in iterations)
+             + " | before: 3 x 3, H alone"
              + f" | K = {shells.ITERATIONS}, loops on one thread | batch(16) per frame: ARAP / shells "
              "| shells set-up (extra) |",
-             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|---:|"]
+             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|---:|---:|"]
     times = np.linspace(0.05, 0.95, 16)
     for name, load in cases:
         src, tgt, faces = load()
@@ -225,12 +252,15 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
             morph(0.37, out=out)
             morph.batch(times, out=many)
         threads = r.threads
-        runs = {k: [] for k in ("arap", "one", "batch arap", "batch") + tuple(iterations)}
+        runs = {k: [] for k in ("arap", "before", "one", "batch arap", "batch") + tuple(iterations)}
         for _ in range(repeats):
             runs["arap"].append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
             for k in iterations:
                 r.iterations = k
                 runs[k].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
+            r.iterations, r.cg_iterations, r.jacobi = PREVIOUS
+            runs["before"].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
+            r.cg_iterations, r.jacobi = shells.CG_ITERATIONS, shells.JACOBI
             r.iterations, r.threads = shells.ITERATIONS, 1
             runs["one"].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
             r.threads = threads
@@ -244,7 +274,7 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
 
         ab, sb = np.array(runs["batch arap"]), np.array(runs["batch"])
         lines.append(f"| {name} | {src.shape[0]} | {1e3 * float(np.median(a)):.1f} ms | "
-                     + " | ".join(cell(k) for k in iterations) + f" | {cell('one')} "
+                     + " | ".join(cell(k) for k in iterations) + f" | {cell('before')} | {cell('one')} "
                      f"| {1e3 * float(np.median(ab)) / times.size:.1f} / "
                      f"{1e3 * float(np.median(sb)) / times.size:.0f} ms "
                      f"({float(np.median(sb / ab)):.0f}x) | {refined.setup_times['refine_setup']:.2f} s |")
@@ -273,23 +303,32 @@ def main():
     parser.add_argument("--quick", action="store_true", help="five pairs only")
     parser.add_argument("--tuning", action="store_true", help="the seven tuning pairs only (with --sweep)")
     parser.add_argument("--no-cost", action="store_true", help="skip the timing")
+    parser.add_argument("--compare", action="store_true",
+                        help="also the targets of the scheme before (3 x 3 CG iterations, H alone)")
     parser.add_argument("--out", help="also write the report (markdown) here")
     parser.add_argument("--meshes", default=str(SHARED))
     args = parser.parse_args()
     default = (shells.ITERATIONS, shells.CG_ITERATIONS, shells.BENDING_WEIGHT, shells.EDGE_FLOOR,
-               shells.VOLUME_WEIGHT)
+               shells.VOLUME_WEIGHT, shells.JACOBI)
+    w, floor, vw = shells.BENDING_WEIGHT, shells.EDGE_FLOOR, shells.VOLUME_WEIGHT
+    previous = PREVIOUS[:2] + (w, floor, vw, PREVIOUS[2])
     configs = [default]
     if args.sweep:
-        # the grid of bench/results/shells_sweep_volume.md: steps x CG iterations and the volume weight at
-        # w = 0.1, floor 0.1 (shells_sweep.md and shells_sweep_pre_seams.md swept w 0.03-0.3, floor 0.1-1,
-        # K x CG 2x2-4x4, without a volume term)
-        w, floor = shells.BENDING_WEIGHT, shells.EDGE_FLOOR
-        configs = [(K, cg, w, floor, vw) for vw in (0.0, 0.01) for K, cg in ((2, 4), (3, 3), (4, 2), (2, 3))]
-        configs += [(3, 3, w, floor, 0.02)]
-        if args.sweep_bending:  # bench/results/shells_sweep_bending.md
-            configs = [(3, 3, bw, floor, vw) for bw in (0.1, 0.15, 0.2) for vw in (0.01, 0.02)]
+        # steps, CG schedule and the block-Jacobi weight at the weights above (bench/results/shells_schedule.md);
+        # earlier grids: shells_sweep_volume.md (K x CG x volume weight), shells_sweep.md and
+        # shells_sweep_pre_seams.md (w 0.03-0.3, floor 0.1-1, K x CG 2x2-4x4, no volume term)
+        grid = [(3, 3, 0.0), (2, (7, 2), 0.0), (2, (6, 3), 0.0), (3, (6, 2), 0.0), (2, (5, 3), 0.0),
+                (3, 3, 1.0), (2, (7, 2), 0.5), (2, (7, 2), 1.0), (2, (7, 2), 2.0), (2, (6, 3), 1.0),
+                (2, (6, 2), 1.0), (2, (6, 2), 0.5), (2, (5, 3), 1.0), (2, (5, 2), 1.0), (1, 7, 1.0), (1, 9, 1.0),
+                (3, (6, 2), 1.0), (3, (5, 2), 1.0), (3, (5, 2), 0.5), (3, (4, 2), 1.0), (3, (4, 2), 0.5),
+                (3, (4, 1), 1.0), (4, (4, 1), 1.0)]
+        configs = [(K, cg, w, floor, vw, jac) for K, cg, jac in grid]
+        if args.sweep_bending:  # bench/results/shells_sweep_bending.md (before the schedule and the blocks)
+            configs = [(3, 3, bw, floor, v, 0.0) for bw in (0.1, 0.15, 0.2) for v in (0.01, 0.02)]
         if default not in configs:
             configs.append(default)
+    if args.compare and previous not in configs:
+        configs.append(previous)
     results = []
     for name, load in pairs(args.meshes, args.quick, args.tuning):
         start = time.perf_counter()
@@ -299,11 +338,14 @@ def main():
     parts = []
     if args.sweep:
         parts.append("## Sweep (tuning pairs only)\n\n" + sweep_table(results, configs))
-    parts.append(f"## Quality at the defaults K = {default[0]}, CG = {default[1]}, w = {default[2]:g}, "
-                 f"edge floor {default[3]:g}, volume weight {default[4]:g}\n\n"
+    parts.append(f"## Quality at the defaults K = {default[0]}, CG = {_schedule(default[1])}, w = {default[2]:g}, "
+                 f"edge floor {default[3]:g}, volume weight {default[4]:g}, blocks {default[5]:g}\n\n"
                  "Each cell: mean / p99 / max of the per-edge error.\n\n" + quality_table(results, default))
     parts.append("## The issue's targets (worst ratio over t = 0.25, 0.5, 0.75 in brackets)\n\n"
                  + targets_table(results, default))
+    if args.compare:
+        parts.append("## The same targets with the scheme before (3 steps of 3 CG iterations, H alone)\n\n"
+                     + targets_table(results, previous) + "\n\n" + counts_table(results, [previous, default]))
     if not args.no_cost:
         parts.append("## Cost of a frame (CPU)\n\n" + cost_table(cost_cases(args.meshes)))
     text = "\n\n".join(parts)

@@ -7,8 +7,10 @@ CUDA runs), fused into fewer passes over memory:
 - ``terms_kernel``: every edge's and hinge's residual and gradient, the
   energy and ``-J^T r``, which it also writes as the conjugate gradients'
   first residual (vertex order) and the preconditioner's right-hand side
-  (the solver's order);
-- ``direction_kernel``: after a solve, ``r . z`` and the next direction;
+  (the solver's order); and each row's 3 x 3 block of ``J^T J``;
+- ``direction_kernel``: after a solve, ``z`` (the solve's result plus the
+  block-Jacobi part, the blocks inverted on a step's first call), ``r . z``
+  and the next direction;
 - ``product_kernel``: ``q = (J^T J + mu H) p``, ``p . q``, the conjugate
   gradients' step, and the next right-hand side (or, after the last
   iteration, the trial positions);

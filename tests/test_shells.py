@@ -77,6 +77,25 @@ def test_jacobian_matches_finite_differences():
     assert np.abs(J - numeric).max() < 1e-7 * np.abs(numeric).max()
 
 
+def test_reference_preconditioner_is_h_inverse_plus_the_dense_blocks():
+    # the blocks from the dense Gauss-Newton matrix (no volume row), against reference.preconditioner's
+    vertices, faces = shapes.icosphere(1)
+    rng = np.random.default_rng(5)
+    targets = ShellTargets(vertices, shapes.twist(vertices, 1.0), faces)
+    x = vertices + 0.02 * rng.standard_normal(vertices.shape)
+    J = reference.jacobian(x, targets, 0.3, 0.5)  # edges and hinges
+    m, mu, jacobi = vertices.shape[0], 0.3, 1.5
+    L = np.diag(rng.uniform(2.0, 3.0, m)) - 0.1  # some SPD matrix acting per coordinate
+    A = (J.T @ J).toarray() + mu * np.kron(L, np.eye(3))
+    blocks = np.stack([A[3 * i:3 * i + 3, 3 * i:3 * i + 3] for i in range(m)])
+    scale = jacobi * np.trace(A) / (3.0 * np.trace(L))
+    v = rng.standard_normal((m, 3))
+    expected = np.linalg.solve(L, v) + scale * np.einsum("iab,ib->ia", np.linalg.inv(blocks), v)
+    solve = reference.preconditioner(J, sp.csr_matrix(L), lambda b: np.linalg.solve(L, b), mu, jacobi)
+    assert np.abs(solve(v) - expected).max() < 1e-12 * np.abs(expected).max()
+    assert reference.preconditioner(J, sp.csr_matrix(L), np.negative, mu, 0.0) is np.negative
+
+
 def test_capped_volume_is_the_quality_measure_and_its_gradient():
     vertices, faces = shapes.icosphere(2)
     rng = np.random.default_rng(5)
@@ -179,6 +198,24 @@ def test_dropped_steps_match_reference(sphere_pair, native):
     expected = reference_frame(plain, refined, 0.5, iterations=6, taken=taken)[0]
     assert False in taken and True in taken, taken
     assert np.abs(refined(0.5) - expected).max() < 1e-9 * np.abs(expected).max()
+
+
+@pytest.mark.parametrize("native", [True, False], ids=["native-loops", "per-thread-kernels"])
+def test_block_jacobi_part_and_schedule_match_reference(sphere_pair, native):
+    # the preconditioner H alone and H plus the blocks, a schedule of (first, later) CG iterations: each as the
+    # reference has it, and the blocks change the frame (so the comparison sees them)
+    source, target, faces = sphere_pair
+    plain = ARAPMorph(source, target, faces, device="cpu")
+    refined = ARAPMorph(source, target, faces, device="cpu", refine="shells", refine_iterations=3)
+    r = refined._refiner
+    r.native, r.cg_iterations = native, (4, 2)
+    frames = {}
+    for jacobi in (0.0, 2.0):
+        r.jacobi = jacobi
+        frames[jacobi] = refined(0.6)
+        expected = reference_frame(plain, refined, 0.6)[0]
+        assert np.abs(frames[jacobi] - expected).max() < 1e-9 * np.abs(expected).max()
+    assert np.abs(frames[0.0] - frames[2.0]).max() > 1e-6
 
 
 def test_batch_matches_reference_and_single_frames(morphs):

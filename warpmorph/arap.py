@@ -91,7 +91,8 @@ class ARAPMorph:
         the blended edge lengths and dihedral angles of the poses
         (``warpmorph.refine.shells``; needs ``system="reduced"``)
     refine_iterations : int >= 1 or None (``shells.ITERATIONS``), damped
-        Gauss-Newton steps per frame
+        Gauss-Newton steps per frame (the first of ``shells.CG_ITERATIONS[0]``
+        conjugate-gradient iterations, each later one of ``[1]``)
     bending_weight : float >= 0 or None (``shells.BENDING_WEIGHT``), weight of
         the dihedral-angle term against the edge-length term
     volume_weight : float >= 0 or None (``shells.VOLUME_WEIGHT``), weight of

@@ -1,7 +1,8 @@
 """A plain numpy/scipy version of the shell-space refinement, independent of
 the Warp kernels: its own residuals, explicit sparse Jacobians, the same
 damped Gauss-Newton step solved by the same preconditioned conjugate
-gradients. The tests compare the kernels with it, and its Jacobians with
+gradients (``H`` plus the blocks, on the schedule of CG iterations of
+``refine``). The tests compare the kernels with it, and its Jacobians with
 finite differences. The rest lengths and angles (``ShellTargets``) are
 shared with the kernels' path.
 

@@ -26,11 +26,16 @@ those of any one shape). Its row of the Jacobian is dense: a rank-one term
 in the products.
 
 A step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with a
-fixed number of conjugate-gradient iterations preconditioned by the ARAP
-matrix ``H`` (its factor is already there: one ARAP back-substitution per
-CG iteration, no factorisation per frame). ``H`` acts on each coordinate
-alone; the Gauss-Newton matrix couples them, so ``H`` preconditions each
-coordinate block of it. A step that lowers the energy is taken and halves
+fixed number of conjugate-gradient iterations (``CG_ITERATIONS``: more in the
+first step than in the later ones) preconditioned by the ARAP matrix ``H``
+(its factor is already there: one ARAP back-substitution per CG iteration, no
+factorisation per frame), and where ``JACOBI`` > 0 a block-Jacobi part: ``z = H^-1 r + w c D^-1
+r`` with ``D`` the 3 x 3 diagonal blocks of ``J^T J + mu H`` (edges and
+hinges), ``c = trace(D) / trace(H)`` and ``w = JACOBI``
+(``reference.preconditioner``; off by default: ``JACOBI``). ``H^-1`` carries
+the smooth part of a step, the blocks each vertex's own part, where ARAP's
+weights and the edges' stiffness disagree. ``H`` acts on each coordinate alone; the Gauss-Newton
+matrix couples them. A step that lowers the energy is taken and halves
 ``mu``; one that does not is dropped and multiplies ``mu`` by 4, per frame,
 on the device (no host round trip, no data-dependent launch count).
 
@@ -64,11 +69,14 @@ from .limits import MAX_ITERATIONS, MAX_WEIGHT
 from .targets import ShellTargets, ShellVolume
 
 #: Measured defaults (bench/results/shells_quality.md, bench/results/shells_schedule.md): 2 steps, the
-#: first of 7 CG iterations, each later one of 2 (9 solves, as 3 steps of 3, for one pass over the terms less).
+#: first of 7 CG iterations, each later one of 2: 9 solves as 3 steps of 3 were, one pass over the terms
+#: less, and on the 15 pairs of bench/shells_quality.py every target met on as many pairs or more.
 ITERATIONS = 2
 CG_ITERATIONS = (7, 2)
-#: Weight of the block-Jacobi part of the preconditioner (``reference.preconditioner``; 0: H alone).
-JACOBI = 1.0
+#: Weight of the block-Jacobi part of the preconditioner (``reference.preconditioner``; 0: H alone). Off:
+#: at 1 it met the dihedral target on 2-3 pairs more but let single edges overshoot (max over linear's on
+#: one more pair) and the mean edge error fell behind (bench/results/shells_schedule.md).
+JACOBI = 0.0
 BENDING_WEIGHT = 0.1
 #: An edge's weight: the least ``ARAPMorph.face_weight`` of its faces, but at least this.
 EDGE_FLOOR = 0.1
@@ -153,10 +161,10 @@ class ShellBuffers:
     partial : (k, blocks) float64; rz, rz_new, pq, energy, trial_energy, damping : (k,) float64
     apex, apex_grad : (k, L) vec3d; volume_grad : (m, k) vec3d ((0, k) without a volume term); volume_scale : (k,)
     keep : (k,) int32, 1 where ``values`` and the gradients are those of ``x`` already; recompute : (k,) zeros
-    block_inverse : (m, k) mat33d, the block-Jacobi part; block_trace, jacobi_scale : (k,) float64
+    block_inverse : (m, k) mat33d ((0, k) without blocks), the block-Jacobi part; block_trace, jacobi_scale : (k,)
     """
 
-    def __init__(self, k, n, n_edges, n_hinges, n_terms, m, device, loops=0, volume=False, triangles=0):
+    def __init__(self, k, n, n_edges, n_hinges, n_terms, m, device, loops=0, volume=False, triangles=0, blocks=False):
         def vec(*shape):
             return wp.zeros(shape, dtype=wp.vec3d, device=device)
 
@@ -177,7 +185,7 @@ class ShellBuffers:
         self.rz, self.rz_new, self.pq, self.energy, self.trial_energy, self.damping = (real(k) for _ in range(6))
         self.keep = wp.zeros(k, dtype=wp.int32, device=device)
         self.recompute = wp.zeros(k, dtype=wp.int32, device=device)  # stays 0: every frame
-        self.block_inverse = wp.zeros((m, k), dtype=wp.mat33d, device=device)
+        self.block_inverse = wp.zeros((m if blocks else 0, k), dtype=wp.mat33d, device=device)
         self.block_trace, self.jacobi_scale = real(k), real(k)
 
 
@@ -196,10 +204,11 @@ class NativeBuffers:
     volume_residual : (1,) float64; volume_grad : (m,) vec3d, the volume term's residual and gradient
     block_half0, block_half1 : (6 m,) float64 scratch; block : (6 m,) each row's 3 x 3 block of J^T J
         (xx yy zz xy xz yz); block_trace : (1,) their traces summed; block_inverse : (6 m,) of the blocks + mu H_ii I
+        (the four (0,) without blocks)
     apex : (L,) vec3d; volume_half0, volume_half1 : (n + L,) vec3d, scratch of the volume
     """
 
-    def __init__(self, n, n_edges, n_hinges, m, loops, device):
+    def __init__(self, n, n_edges, n_hinges, m, loops, device, blocks=False):
         def vec(*shape):
             return wp.zeros(shape, dtype=wp.vec3d, device=device)
 
@@ -217,7 +226,8 @@ class NativeBuffers:
         self.keep = wp.zeros(1, dtype=wp.int32, device=device)
         self.recompute = wp.zeros(1, dtype=wp.int32, device=device)
         self.volume_residual, self.volume_grad = real(1), vec(m)
-        self.block_half0, self.block_half1, self.block, self.block_inverse = (real(6 * m) for _ in range(4))
+        self.block_half0, self.block_half1, self.block, self.block_inverse = (real(6 * m if blocks else 0)
+                                                                               for _ in range(4))
         self.block_trace = real(1)
         self.apex, self.volume_half0, self.volume_half1 = vec(loops), vec(n + loops), vec(n + loops)
 
@@ -357,16 +367,16 @@ class ShellRefiner:
         cache = getattr(self._local, "buffers", None)
         if cache is None:
             cache = self._local.buffers = {}
-        native = self.native and k == 1
-        buffers = cache.get((k, native))
+        native, blocks = self.native and k == 1, self.jacobi > 0.0
+        buffers = cache.get((k, native, blocks))
         if buffers is None:
             if native:
                 buffers = NativeBuffers(self.n_vertices, self.n_edges, self.n_hinges, self.n_rows, self.n_loops,
-                                        self.device)
+                                        self.device, blocks)
             else:
                 buffers = ShellBuffers(k, self.n_vertices, self.n_edges, self.n_hinges, self.n_terms, self.n_rows,
-                                       self.device, self.n_loops, self.has_volume, self._triangles.shape[0])
-            cache[k, native] = buffers
+                                       self.device, self.n_loops, self.has_volume, self._triangles.shape[0], blocks)
+            cache[k, native, blocks] = buffers
         return buffers
 
     def refine(self, times, solution, points_out):
