@@ -338,6 +338,8 @@ def main():
     parts = []
     if args.sweep:
         parts.append("## Sweep (tuning pairs only)\n\n" + sweep_table(results, configs))
+        if any(n in HELD_OUT for n, _ in results):
+            parts.append("## Pairs meeting each target, tuning and held out\n\n" + counts_table(results, configs))
     parts.append(f"## Quality at the defaults K = {default[0]}, CG = {_schedule(default[1])}, w = {default[2]:g}, "
                  f"edge floor {default[3]:g}, volume weight {default[4]:g}, blocks {default[5]:g}\n\n"
                  "Each cell: mean / p99 / max of the per-edge error.\n\n" + quality_table(results, default))

@@ -280,22 +280,24 @@ def test_frames_are_deterministic_and_thread_safe(morphs):
     assert np.array_equal(refined(times[3]), serial[3])
 
 
-def test_two_threads_give_one_threads_frames_bitwise(morphs):
+@pytest.mark.parametrize("jacobi", [0.0, 1.0], ids=["H", "H-and-blocks"])
+def test_two_threads_give_one_threads_frames_bitwise(morphs, jacobi):
     # the CPU loops on two threads (forced on this small mesh) sum in the order of one thread
     plain, refined = morphs
     r = refined._refiner
     assert r.native
-    saved = r.threads, r.parallel_terms, r.parallel_rows, r.parallel_direction_rows
+    saved = r.threads, r.parallel_terms, r.parallel_rows, r.parallel_direction_rows, r.jacobi
     try:
+        r.jacobi = jacobi
         r.parallel_terms = r.parallel_rows = r.parallel_direction_rows = 0
         r.threads = 1
         one = refined.batch([0.3, 0.7])
         r.threads = 2
         two = refined.batch([0.3, 0.7])
+        expected = reference_frame(plain, refined, 0.7)[0]
     finally:
-        r.threads, r.parallel_terms, r.parallel_rows, r.parallel_direction_rows = saved
+        r.threads, r.parallel_terms, r.parallel_rows, r.parallel_direction_rows, r.jacobi = saved
     assert np.array_equal(one, two)
-    expected = reference_frame(plain, refined, 0.7)[0]
     assert np.abs(two[1] - expected).max() < 1e-9 * np.abs(expected).max()
 
 
