@@ -317,7 +317,8 @@ def main():
         # steps, CG schedule and the block-Jacobi weight at the weights above (bench/results/shells_schedule.md);
         # earlier grids: shells_sweep_volume.md (K x CG x volume weight), shells_sweep.md and
         # shells_sweep_pre_seams.md (w 0.03-0.3, floor 0.1-1, K x CG 2x2-4x4, no volume term)
-        grid = [(3, 3, 0.0), (2, (7, 2), 0.0), (2, (6, 3), 0.0), (3, (6, 2), 0.0), (2, (5, 3), 0.0),
+        grid = [(3, 3, 0.0), (2, (7, 2), 0.0), (2, (6, 3), 0.0), (2, (8, 1), 0.0), (2, (6, 2), 0.0),
+                (3, (6, 2), 0.0), (2, (5, 3), 0.0),
                 (3, 3, 1.0), (2, (7, 2), 0.5), (2, (7, 2), 1.0), (2, (7, 2), 2.0), (2, (6, 3), 1.0),
                 (2, (6, 2), 1.0), (2, (6, 2), 0.5), (2, (5, 3), 1.0), (2, (5, 2), 1.0), (1, 7, 1.0), (1, 9, 1.0),
                 (3, (6, 2), 1.0), (3, (5, 2), 1.0), (3, (5, 2), 0.5), (3, (4, 2), 1.0), (3, (4, 2), 0.5),

@@ -29,13 +29,12 @@ A step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with a
 fixed number of conjugate-gradient iterations (``CG_ITERATIONS``: more in the
 first step than in the later ones) preconditioned by the ARAP matrix ``H``
 (its factor is already there: one ARAP back-substitution per CG iteration, no
-factorisation per frame), and where ``JACOBI`` > 0 a block-Jacobi part: ``z = H^-1 r + w c D^-1
-r`` with ``D`` the 3 x 3 diagonal blocks of ``J^T J + mu H`` (edges and
-hinges), ``c = trace(D) / trace(H)`` and ``w = JACOBI``
-(``reference.preconditioner``; off by default: ``JACOBI``). ``H^-1`` carries
-the smooth part of a step, the blocks each vertex's own part, where ARAP's
-weights and the edges' stiffness disagree. ``H`` acts on each coordinate alone; the Gauss-Newton
-matrix couples them. A step that lowers the energy is taken and halves
+factorisation per frame). ``H`` acts on each coordinate alone; the
+Gauss-Newton matrix couples them. Where ``jacobi`` > 0 (``JACOBI``, off by
+default) the preconditioner has a block-Jacobi part too: ``z = H^-1 r + w c
+D^-1 r`` with ``D`` the 3 x 3 diagonal blocks of ``J^T J + mu H`` (edges and
+hinges), ``c = trace(D) / trace(H)`` and ``w = jacobi``
+(``reference.preconditioner``). A step that lowers the energy is taken and halves
 ``mu``; one that does not is dropped and multiplies ``mu`` by 4, per frame,
 on the device (no host round trip, no data-dependent launch count).
 
@@ -177,8 +176,8 @@ class ShellBuffers:
         self.term_grad = vec(n_terms, k)
         self.residual, self.z, self.p, self.q, self.step = (vec(m, k) for _ in range(5))
         self.solve = vec(m, k)  # in the solver's order
-        blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles, n_terms) // int(kernels.BLOCK)))
-        self.partial = real(k, blocks)
+        partial_blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles, n_terms) // int(kernels.BLOCK)))
+        self.partial = real(k, partial_blocks)
         self.apex, self.apex_grad = vec(k, loops), vec(k, loops)
         self.volume_grad = vec(m if volume else 0, k)
         self.volume_scale = real(k)
