@@ -78,6 +78,31 @@ def test_native_rhs_matches_the_per_thread_kernels(morph, times):
     assert relative_error(buffers.rhs.numpy(), per_thread_rhs(morph, times)) <= 1e-14
 
 
+def sliver_strip(height):
+    """Two grids of unit squares joined by a row of faces ``height`` thin (frames
+    of condition number about 1 / height), bent and twisted."""
+    xs, ys = np.arange(8.0), [-2.0, -1.0, 0.0, height, 1.0 + height, 2.0 + height]
+    src = np.array([[x + (0.3 if y == height else 0.0), y, 0.05 * np.sin(x + y)] for y in ys for x in xs])
+    quads = [(r * 8 + i, r * 8 + i + 1, (r + 1) * 8 + i, (r + 1) * 8 + i + 1) for r in range(5) for i in range(7)]
+    faces = np.array([f for a, b, c, d in quads for f in ((a, b, d), (a, d, c))])
+    return src, shapes.bend(shapes.twist(src, 0.7), 0.8), faces
+
+
+@pytest.mark.parametrize("robust", [True, False])
+@pytest.mark.parametrize("system", ["reduced", "full"])
+def test_a_faces_rows_sum_to_zero_so_its_first_share_is_minus_the_others(robust, system):
+    """The native loop reads a face's rows 1.. and makes row 0's share as minus
+    their sum: right only while every face's rows (seed and edge-measured terms,
+    slivers, the extra vertex eliminated or not) sum to zero to round-off."""
+    morph = wm.ARAPMorph(*sliver_strip(1e-6), device="cpu", robust=robust, system=system)
+    assert robust == bool((morph.face_weight < 1.0).any())  # robust: the slivers partly on their edges
+    for rows in (morph._faces.coef.numpy(), morph._faces.stretched_coef.numpy()):
+        largest = np.abs(rows).max(axis=(1, 2))
+        assert (np.abs(rows.sum(axis=1)).max(axis=1) <= 4e-15 * largest).all()
+    times = IN_RANGE[1]
+    assert relative_error(cpu_stage_rhs(morph, times).rhs.numpy(), per_thread_rhs(morph, times)) <= 1e-14
+
+
 @pytest.mark.parametrize("times", IN_RANGE)
 def test_a_second_set_of_frames_on_a_second_thread(morph, times):
     """face_rhs with a second set: each set's g is the one it gets alone, bitwise."""

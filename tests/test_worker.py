@@ -4,10 +4,12 @@ one-thread frame whether the helper, a thread per phase or no second thread
 runs it, and the thread is one per process, stops and restarts cleanly, and
 survives exceptions, Python threads, forks and interpreter exit."""
 
+import ctypes
 import os
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -44,18 +46,29 @@ def helper_threads():
     return [t for t in threading.enumerate() if t.name == "warpmorph-helper"]
 
 
+def handoffs():
+    """Split phases handed to the helper so far: each one it ran or its caller took back."""
+    return sum(worker.served())
+
+
 def test_the_helper_runs_the_split_halves_bitwise(pose, one_thread_frames, monkeypatch):
     from warpmorph.frame import stages
 
     monkeypatch.setattr(stages, "FACE_SPLIT_FACES", 0)
     morph = split_morph(pose, 2)
     assert morph._plan.split_face > 0
-    before = sum(worker.served())
+    before = handoffs()
     for _ in range(5):
         for t, expected in one_thread_frames.items():
             np.testing.assert_array_equal(morph(t), expected)
     assert worker.running() and len(helper_threads()) == 1
-    assert sum(worker.served()) - before >= 5 * 3 * 2  # each frame: a face loop and two passes of the solve
+    assert handoffs() - before == 5 * 3 * 3  # each frame: a face loop and two passes of the solve
+    # which of them the helper runs depends on the load (a late helper's job is taken back): run
+    # frames until it has run some (at once on a quiet machine), checking each
+    ran, deadline = worker.served()[0], time.monotonic() + 10.0
+    while worker.served()[0] == ran and time.monotonic() < deadline:
+        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+    assert worker.served()[0] > ran
 
 
 def test_one_helper_for_many_morphs_and_none_left_after_stop(pose, one_thread_frames):
@@ -69,6 +82,30 @@ def test_one_helper_for_many_morphs_and_none_left_after_stop(pose, one_thread_fr
     morph = split_morph(pose, 2)  # launches recorded now start it again
     np.testing.assert_array_equal(morph(0.9), one_thread_frames[0.9])
     assert len(helper_threads()) == 1
+
+
+def test_a_job_posted_as_the_helper_stops_is_run_by_the_next():
+    """A caller that posted its half just as the helper stopped holds the
+    control block: a restart must leave its claim, and the new helper runs the
+    job (here posted by hand, a ctypes function) or the caller takes it back."""
+    worker.address()
+    worker.stop()
+    ran = []
+    job = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_void_p)(lambda arg: ran.append(arg))
+    control = worker._control
+    words = control[:4].view(np.int32)
+    words[worker._OWNER] = 1  # as a caller's try-lock
+    control[worker._JOB], control[worker._ARG] = ctypes.cast(job, ctypes.c_void_p).value, 7
+    words[worker._STATE] = 1  # posted
+    try:
+        worker.address()
+        deadline = time.monotonic() + 10.0
+        while words[worker._STATE] != 3 and time.monotonic() < deadline:
+            time.sleep(1e-3)
+        assert words[worker._STATE] == 3 and ran == [7] and worker.running()
+    finally:  # released as its caller would
+        words[worker._STATE] = 0
+        words[worker._OWNER] = 0
 
 
 def test_frames_are_right_while_the_helper_is_stopped(pose, one_thread_frames):
@@ -155,9 +192,9 @@ def test_a_frame_takes_one_or_two_threads_for_all_its_stages(pose, monkeypatch):
     for threads in (2, 1):
         choice.fixed = threads
         morph(0.37)
-        before = sum(worker.served())
+        before = handoffs()
         frames[threads] = morph(0.37).copy()
-        assert (sum(worker.served()) - before >= 3) == (threads == 2)
+        assert handoffs() - before == (3 if threads == 2 else 0)
     np.testing.assert_array_equal(frames[1], frames[2])
     choice.fixed = None
     for _ in range(6):

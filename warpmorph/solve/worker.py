@@ -22,6 +22,7 @@ import ctypes
 import os
 import platform
 import threading
+import time
 
 import numpy as np
 import warp as wp
@@ -34,6 +35,10 @@ FUTEX = {"x86_64": 202, "amd64": 202, "aarch64": 98, "arm64": 98}
 #: 110 us on this project's Xeon (11 ns a pause, measured), more than the
 #: gap between the phases of one frame.
 SPIN = 10000
+#: Seconds ``address()`` waits at most for a new helper's loop to run (it
+#: needs the GIL once, to enter its launch), and ``stop()`` between wakes.
+START_WAIT = 5.0
+STOP_WAKE = 0.05
 #: int32 slots of the control block (kernels/native_threads.py, WorkerControl)
 _STATE, _SEQ, _SLEEPING, _STOP, _ALIVE, _OWNER, _SPIN, _FUTEX = range(8)
 #: int64 slots
@@ -63,8 +68,8 @@ def supported():
 def address():
     """The address of the helper's control block for the kernels' ``worker``
     argument, starting the helper if it is not running; 0 where it cannot run."""
-    global _thread
-    if _thread is not None and _thread.is_alive():
+    thread = _thread  # read once: stop() may clear it meanwhile
+    if thread is not None and thread.is_alive():
         return _control.ctypes.data
     if not supported():
         return 0
@@ -78,7 +83,10 @@ def _start():
     global _thread
     _, syscall, sched_yield = _libc()
     words = _control[:4].view(np.int32)
-    _control[:] = 0
+    # state and owner are left as they are: a caller that posted its half as
+    # the last helper stopped still holds them, and takes its job back or
+    # finds it run by this helper (zeros in a new process and in a fork's child)
+    words[_STOP] = 0
     words[_SPIN] = SPIN
     words[_FUTEX] = FUTEX[platform.machine().lower()]
     _control[_SYSCALL], _control[_YIELD] = syscall, sched_yield
@@ -88,15 +96,20 @@ def _start():
     _held[:] = [launch, kernel.module.load(cpu)]  # compiled and loaded here, not on the helper's thread
     _thread = threading.Thread(target=launch.launch, name="warpmorph-helper", daemon=True)
     _thread.start()
+    deadline = time.monotonic() + START_WAIT  # running once address() returns: the next split uses it
+    while words[_ALIVE] != 1 and _thread.is_alive() and time.monotonic() < deadline:
+        time.sleep(1e-4)
 
 
 def running():
     """Whether the helper's loop is running now."""
-    return _thread is not None and _thread.is_alive() and int(_control[:4].view(np.int32)[_ALIVE]) == 1
+    thread = _thread
+    return thread is not None and thread.is_alive() and int(_control[:4].view(np.int32)[_ALIVE]) == 1
 
 
 def served():
-    """Jobs the helper has run, and jobs the callers took back (since it started)."""
+    """Jobs the helpers of this process have run, and jobs their callers took
+    back. Every split phase handed to a helper counts in one of them."""
     return int(_control[_SERVED]), int(_control[_TAKEN_BACK])
 
 
@@ -110,11 +123,12 @@ def stop():
             return
         words = _control[:4].view(np.int32)
         words[_STOP] = 1
-        words[_SEQ] += 1
         libc = _libc()[0]
-        libc.syscall(ctypes.c_long(words[_FUTEX]), ctypes.c_void_p(_control.ctypes.data + 4 * _SEQ),
-                     ctypes.c_long(_WAKE), ctypes.c_long(1), None, None, ctypes.c_long(0))
-        thread.join()
+        while thread.is_alive():  # woken again until it ends: these plain stores are not ordered for its loads
+            words[_SEQ] += 1
+            libc.syscall(ctypes.c_long(words[_FUTEX]), ctypes.c_void_p(_control.ctypes.data + 4 * _SEQ),
+                         ctypes.c_long(_WAKE), ctypes.c_long(1), None, None, ctypes.c_long(0))
+            thread.join(STOP_WAKE)
         _thread = None
         words[_STOP] = 0
 
