@@ -6,6 +6,8 @@ survives exceptions, Python threads, forks and interpreter exit."""
 
 import ctypes
 import os
+import select
+import signal
 import subprocess
 import sys
 import threading
@@ -142,7 +144,7 @@ def test_several_python_threads_share_the_helper(pose, one_thread_frames):
         except Exception as exc:  # pragma: no cover - reported below
             errors.append(exc)
 
-    threads = [threading.Thread(target=run) for _ in range(4)]
+    threads = [threading.Thread(target=run, daemon=True) for _ in range(4)]  # a hang fails, not blocks the run
     for thread in threads:
         thread.start()
     for thread in threads:
@@ -161,8 +163,12 @@ def test_a_forked_child_computes_frames_without_the_helper(pose, one_thread_fram
         os.write(write, b"1" if ok else b"0")
         os._exit(0)
     os.close(write)
-    answer = os.read(read, 1)
+    ready, _, _ = select.select([read], [], [], 60.0)  # a hung child fails the test, not the run
+    answer = os.read(read, 1) if ready else b"hung"
+    if not ready:
+        os.kill(pid, signal.SIGKILL)
     os.waitpid(pid, 0)
+    os.close(read)
     assert answer == b"1"
     np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
 
