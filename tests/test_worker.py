@@ -163,14 +163,36 @@ def test_a_forked_child_computes_frames_without_the_helper(pose, one_thread_fram
         os.write(write, b"1" if ok else b"0")
         os._exit(0)
     os.close(write)
-    ready, _, _ = select.select([read], [], [], 60.0)  # a hung child fails the test, not the run
+    assert child_answer(pid, read) == b"1"  # a hung child fails the test, not the run
+    np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+
+
+def child_answer(pid, read, seconds=60.0):
+    """The one byte a forked child writes to ``read``, or b"hung" (the child is then killed)."""
+    ready, _, _ = select.select([read], [], [], seconds)
     answer = os.read(read, 1) if ready else b"hung"
     if not ready:
         os.kill(pid, signal.SIGKILL)
     os.waitpid(pid, 0)
     os.close(read)
-    assert answer == b"1"
-    np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+    return answer
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork")
+def test_a_child_forked_while_the_helper_starts_or_stops_can_start_its_own(pose, one_thread_frames):
+    """The parent's start/stop lock, held by another of its threads at the
+    fork, must not be held in the child: there the first frame starts a helper."""
+    worker.stop()
+    read, write = os.pipe()
+    with worker._lock:  # as a thread of the parent in stop() or in a start
+        pid = os.fork()
+        if pid == 0:
+            morph = split_morph(pose, 2)
+            ok = bool(np.array_equal(morph(0.37), one_thread_frames[0.37])) and worker.running()
+            os.write(write, b"1" if ok else b"0")
+            os._exit(0)
+    os.close(write)
+    assert child_answer(pid, read) == b"1"
 
 
 def test_the_interpreter_exits_with_the_helper_running():

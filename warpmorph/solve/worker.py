@@ -136,8 +136,9 @@ def stop():
 def _after_fork_in_child():
     """The helper's thread is not in the child: mark it stopped (kernels then
     start a thread per phase) until ``address()`` starts one."""
-    global _thread
+    global _thread, _lock
     _thread = None
+    _lock = threading.Lock()  # another thread of the parent may have held it (in stop() or a start)
     _control[:4] = 0  # alive, owner, state 0
 
 
