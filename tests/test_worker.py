@@ -121,6 +121,20 @@ def test_frames_are_right_while_the_helper_is_stopped(pose, one_thread_frames):
     np.testing.assert_array_equal(morph(0.2), one_thread_frames[0.2])
 
 
+def test_where_no_thread_can_start_frames_take_a_thread_per_phase(pose, one_thread_frames, monkeypatch):
+    """At interpreter shutdown or at a thread limit, starting the helper fails: address() is then 0."""
+    worker.stop()
+
+    def refuse(thread):
+        raise RuntimeError("can't create new thread at interpreter shutdown")
+
+    monkeypatch.setattr(threading.Thread, "start", refuse)
+    assert worker.address() == 0
+    morph = split_morph(pose, 2)
+    np.testing.assert_array_equal(morph(0.9), one_thread_frames[0.9])
+    assert not worker.running()
+
+
 def test_a_failed_call_leaves_the_helper_usable(pose, one_thread_frames):
     morph = split_morph(pose, 2)
     with pytest.raises(ValueError):

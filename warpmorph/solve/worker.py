@@ -75,7 +75,10 @@ def address():
         return 0
     with _lock:
         if _thread is None or not _thread.is_alive():
-            _start()
+            try:
+                _start()
+            except RuntimeError:  # no thread can start (interpreter shutdown, thread limits): a thread per phase
+                return 0
     return _control.ctypes.data
 
 
