@@ -4,10 +4,14 @@ one-thread frame whether the helper, a thread per phase or no second thread
 runs it, and the thread is one per process, stops and restarts cleanly, and
 survives exceptions, Python threads, forks and interpreter exit."""
 
+import ctypes
 import os
+import select
+import signal
 import subprocess
 import sys
 import threading
+import time
 
 import numpy as np
 import pytest
@@ -44,18 +48,29 @@ def helper_threads():
     return [t for t in threading.enumerate() if t.name == "warpmorph-helper"]
 
 
+def handoffs():
+    """Split phases handed to the helper so far: each one it ran or its caller took back."""
+    return sum(worker.served())
+
+
 def test_the_helper_runs_the_split_halves_bitwise(pose, one_thread_frames, monkeypatch):
     from warpmorph.frame import stages
 
     monkeypatch.setattr(stages, "FACE_SPLIT_FACES", 0)
     morph = split_morph(pose, 2)
     assert morph._plan.split_face > 0
-    before = sum(worker.served())
+    before = handoffs()
     for _ in range(5):
         for t, expected in one_thread_frames.items():
             np.testing.assert_array_equal(morph(t), expected)
     assert worker.running() and len(helper_threads()) == 1
-    assert sum(worker.served()) - before >= 5 * 3 * 2  # each frame: a face loop and two passes of the solve
+    assert handoffs() - before == 5 * 3 * 3  # each frame: a face loop and two passes of the solve
+    # which of them the helper runs depends on the load (a late helper's job is taken back): run
+    # frames until it has run some (at once on a quiet machine), checking each
+    ran, deadline = worker.served()[0], time.monotonic() + 10.0
+    while worker.served()[0] == ran and time.monotonic() < deadline:
+        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+    assert worker.served()[0] > ran
 
 
 def test_one_helper_for_many_morphs_and_none_left_after_stop(pose, one_thread_frames):
@@ -71,6 +86,30 @@ def test_one_helper_for_many_morphs_and_none_left_after_stop(pose, one_thread_fr
     assert len(helper_threads()) == 1
 
 
+def test_a_job_posted_as_the_helper_stops_is_run_by_the_next():
+    """A caller that posted its half just as the helper stopped holds the
+    control block: a restart must leave its claim, and the new helper runs the
+    job (here posted by hand, a ctypes function) or the caller takes it back."""
+    worker.address()
+    worker.stop()
+    ran = []
+    job = ctypes.CFUNCTYPE(ctypes.c_void_p, ctypes.c_void_p)(lambda arg: ran.append(arg))
+    control = worker._control
+    words = control[:4].view(np.int32)
+    words[worker._OWNER] = 1  # as a caller's try-lock
+    control[worker._JOB], control[worker._ARG] = ctypes.cast(job, ctypes.c_void_p).value, 7
+    words[worker._STATE] = 1  # posted
+    try:
+        worker.address()
+        deadline = time.monotonic() + 10.0
+        while words[worker._STATE] != 3 and time.monotonic() < deadline:
+            time.sleep(1e-3)
+        assert words[worker._STATE] == 3 and ran == [7] and worker.running()
+    finally:  # released as its caller would
+        words[worker._STATE] = 0
+        words[worker._OWNER] = 0
+
+
 def test_frames_are_right_while_the_helper_is_stopped(pose, one_thread_frames):
     """Launches recorded with the helper's address fall back to a thread per phase while it is stopped."""
     morph = split_morph(pose, 2)
@@ -80,6 +119,20 @@ def test_frames_are_right_while_the_helper_is_stopped(pose, one_thread_frames):
         np.testing.assert_array_equal(morph(t), expected)
     worker.address()
     np.testing.assert_array_equal(morph(0.2), one_thread_frames[0.2])
+
+
+def test_where_no_thread_can_start_frames_take_a_thread_per_phase(pose, one_thread_frames, monkeypatch):
+    """At interpreter shutdown or at a thread limit, starting the helper fails: address() is then 0."""
+    worker.stop()
+
+    def refuse(thread):
+        raise RuntimeError("can't create new thread at interpreter shutdown")
+
+    monkeypatch.setattr(threading.Thread, "start", refuse)
+    assert worker.address() == 0
+    morph = split_morph(pose, 2)
+    np.testing.assert_array_equal(morph(0.9), one_thread_frames[0.9])
+    assert not worker.running()
 
 
 def test_a_failed_call_leaves_the_helper_usable(pose, one_thread_frames):
@@ -105,7 +158,7 @@ def test_several_python_threads_share_the_helper(pose, one_thread_frames):
         except Exception as exc:  # pragma: no cover - reported below
             errors.append(exc)
 
-    threads = [threading.Thread(target=run) for _ in range(4)]
+    threads = [threading.Thread(target=run, daemon=True) for _ in range(4)]  # a hang fails, not blocks the run
     for thread in threads:
         thread.start()
     for thread in threads:
@@ -124,10 +177,36 @@ def test_a_forked_child_computes_frames_without_the_helper(pose, one_thread_fram
         os.write(write, b"1" if ok else b"0")
         os._exit(0)
     os.close(write)
-    answer = os.read(read, 1)
-    os.waitpid(pid, 0)
-    assert answer == b"1"
+    assert child_answer(pid, read) == b"1"  # a hung child fails the test, not the run
     np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+
+
+def child_answer(pid, read, seconds=60.0):
+    """The one byte a forked child writes to ``read``, or b"hung" (the child is then killed)."""
+    ready, _, _ = select.select([read], [], [], seconds)
+    answer = os.read(read, 1) if ready else b"hung"
+    if not ready:
+        os.kill(pid, signal.SIGKILL)
+    os.waitpid(pid, 0)
+    os.close(read)
+    return answer
+
+
+@pytest.mark.skipif(not hasattr(os, "fork"), reason="no fork")
+def test_a_child_forked_while_the_helper_starts_or_stops_can_start_its_own(pose, one_thread_frames):
+    """The parent's start/stop lock, held by another of its threads at the
+    fork, must not be held in the child: there the first frame starts a helper."""
+    worker.stop()
+    read, write = os.pipe()
+    with worker._lock:  # as a thread of the parent in stop() or in a start
+        pid = os.fork()
+        if pid == 0:
+            morph = split_morph(pose, 2)
+            ok = bool(np.array_equal(morph(0.37), one_thread_frames[0.37])) and worker.running()
+            os.write(write, b"1" if ok else b"0")
+            os._exit(0)
+    os.close(write)
+    assert child_answer(pid, read) == b"1"
 
 
 def test_the_interpreter_exits_with_the_helper_running():
@@ -155,9 +234,9 @@ def test_a_frame_takes_one_or_two_threads_for_all_its_stages(pose, monkeypatch):
     for threads in (2, 1):
         choice.fixed = threads
         morph(0.37)
-        before = sum(worker.served())
+        before = handoffs()
         frames[threads] = morph(0.37).copy()
-        assert (sum(worker.served()) - before >= 3) == (threads == 2)
+        assert handoffs() - before == (3 if threads == 2 else 0)
     np.testing.assert_array_equal(frames[1], frames[2])
     choice.fixed = None
     for _ in range(6):
