@@ -14,6 +14,11 @@ class Solver:
     position : (m,) int32, row of the right-hand side (and solution) that
         unknown i occupies
     factor_nnz : int, nonzeros of the factor below the diagonal
+    adaptive : bool (optional, False if absent), a CPU solver whose work may
+        split over two threads: its ``solve`` also takes ``threads`` (1 or 2,
+        or None to choose by measured time), which a frame passes when it
+        chooses the threads for all its stages together; the solution is the
+        same bitwise either way
     """
 
     name = None
