@@ -2,9 +2,10 @@
 preconditioner's solve, timed alone (ms, medians of interleaved rounds in one process) on the meshes of
 ``shells_quality.cost_cases``, on one thread and on two.
 
-A frame at the defaults (K = 3 steps x 3 CG iterations) runs 9 solves, 9 products, 9 directions,
-3 full passes over the terms and one for the energy only, and 4 volume passes (fewer terms passes where
-a step is taken: the trial's are the next step's).
+A frame at the defaults (K = 2 steps, of 7 and then 2 CG iterations: ``shells.CG_ITERATIONS``) runs 9
+solves, 9 products, 9 directions, 2 full passes over the terms (3 where the first step is dropped: the
+trial's are the next step's where it is taken) and one for the energy only, and 3 or 4 volume passes.
+(Until the third session of 2026-12-15: 3 steps of 3, 3 full passes, bench/results/shells_passes.md.)
 
     python bench/shells_passes.py            # every cost case
     python bench/shells_passes.py --case 0   # the face scan only

@@ -219,6 +219,20 @@ def test_block_jacobi_part_and_schedule_match_reference(sphere_pair, native):
     assert np.abs(frames[0.0] - frames[2.0]).max() > 1e-6
 
 
+def test_block_jacobi_part_in_a_batch_of_the_per_thread_kernels(sphere_pair):
+    # the CUDA path's layout (several frames at once: blocks (m, k), a scale per frame) against the reference
+    source, target, faces = sphere_pair
+    plain = ARAPMorph(source, target, faces, device="cpu")
+    refined = ARAPMorph(source, target, faces, device="cpu", refine="shells", refine_iterations=3)
+    r = refined._refiner
+    r.native, r.cg_iterations, r.jacobi = False, (4, 2), 2.0
+    times = np.array([0.3, 0.6, 0.8])
+    frames = refined.batch(times)
+    for frame, t in zip(frames, times):
+        expected = reference_frame(plain, refined, t)[0]
+        assert np.abs(frame - expected).max() < 1e-9 * np.abs(expected).max()
+
+
 def test_batch_matches_reference_and_single_frames(morphs):
     plain, refined = morphs
     times = np.array([0.2, 0.5, 0.9])

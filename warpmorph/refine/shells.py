@@ -33,7 +33,7 @@ factorisation per frame). ``H`` acts on each coordinate alone; the
 Gauss-Newton matrix couples them. Where ``jacobi`` > 0 (``JACOBI``, off by
 default) the preconditioner has a block-Jacobi part too: ``z = H^-1 r + w c
 D^-1 r`` with ``D`` the 3 x 3 diagonal blocks of ``J^T J + mu H`` (edges and
-hinges), ``c = trace(D) / trace(H)`` and ``w = jacobi``
+hinges), ``c = trace(D) / (3 trace(H))`` (``H`` per coordinate) and ``w = jacobi``
 (``reference.preconditioner``). A step that lowers the energy is taken and halves
 ``mu``; one that does not is dropped and multiplies ``mu`` by 4, per frame,
 on the device (no host round trip, no data-dependent launch count).
