@@ -99,7 +99,7 @@ def refine(points, targets, t, free, H, H_solve, iterations, cg_iterations, damp
     Each step solves ``(J^T J + mu H) d = -J^T r`` over the free vertices with
     conjugate gradients preconditioned by ``H`` plus ``jacobi`` times the
     blocks (``preconditioner``), starting at d = 0: ``cg_iterations[0]``
-    iterations in the first step, ``cg_iterations[1]`` in each later one. A
+    iterations in the first step, ``cg_iterations[1]`` in each later one (a dropped first step's retry too). A
     step that lowers the energy is taken and halves ``mu``; one that does not
     is dropped and multiplies ``mu`` by 4. ``mu`` starts at ``damping``.
 
