@@ -121,3 +121,20 @@ def test_subpackages_do_not_import_the_morph_modules():
         if not module.startswith(MAY_IMPORT_MORPHS) and other in MORPH_MODULES
     )
     assert not bad, bad
+
+
+def test_the_architecture_page_lists_every_module_of_each_subpackage():
+    # docs/architecture.md's table names each subpackage's modules in brackets: a module added or removed there
+    # without the page following it would leave a reader looking for it
+    root = pathlib.Path(__file__).resolve().parent.parent
+    page = (root / "docs" / "architecture.md").read_text(encoding="utf-8")
+    checked = 0
+    for sub in sorted(p for p in (root / "warpmorph").iterdir() if (p / "__init__.py").is_file()):
+        marker = f"`warpmorph/{sub.name}/` ("
+        if sub.name in ("cli", "data") or marker not in page:
+            continue  # cli: "per command" by design; data: no modules
+        listed = {name.strip() for name in page.split(marker, 1)[1].split(")", 1)[0].split(",")}
+        present = {p.stem for p in sub.glob("*.py") if p.stem != "__init__"}
+        assert listed == present, (sub.name, sorted(present - listed), sorted(listed - present))
+        checked += 1
+    assert checked >= 5  # setup, frame, solve, refine, io
