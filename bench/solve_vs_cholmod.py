@@ -268,12 +268,19 @@ def markdown(results):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--meshes", default="horse,face,bar,tube,sphere")
+    run_from_command_line(__doc__, bench, markdown, "horse,face,bar,tube,sphere",
+                          "bench/results/cpu/solve_vs_cholmod.json", lambda entry: entry["ratios"], argv)
+
+
+def run_from_command_line(doc, bench_case, table, meshes, out, summary, argv=None):
+    """``run_meshes`` with ``--meshes``, ``--repeats`` and ``--out`` from the
+    command line (``meshes``, 21 and ``out`` by default)."""
+    parser = argparse.ArgumentParser(description=doc, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("--meshes", default=meshes)
     parser.add_argument("--repeats", type=int, default=21)
-    parser.add_argument("--out", default="bench/results/cpu/solve_vs_cholmod.json")
+    parser.add_argument("--out", default=out)
     args = parser.parse_args(argv)
-    run_meshes(bench, markdown, args.meshes.split(","), args.repeats, args.out, lambda entry: entry["ratios"])
+    run_meshes(bench_case, table, args.meshes.split(","), args.repeats, args.out, summary)
 
 
 def run_meshes(bench_case, table, meshes, repeats, out, summary):

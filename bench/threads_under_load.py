@@ -12,7 +12,6 @@ process (``while True: pass``) keeps one core busy, then as the machine is
 again (the default must come back to two threads). Medians of wall time.
 """
 
-import argparse
 import os
 import pathlib
 import subprocess
@@ -22,7 +21,7 @@ import numpy as np
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-from solve_vs_cholmod import fix_threads, run_meshes  # noqa: E402
+from solve_vs_cholmod import fix_threads, run_from_command_line  # noqa: E402
 from timing import interleaved_medians  # noqa: E402
 
 import warpmorph as wm  # noqa: E402
@@ -76,12 +75,8 @@ def markdown(results):
 
 
 def main(argv=None):
-    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--meshes", default="horse,face,tube")
-    parser.add_argument("--repeats", type=int, default=21)
-    parser.add_argument("--out", default="bench/results/cpu/threads_under_load.json")
-    args = parser.parse_args(argv)
-    run_meshes(bench, markdown, args.meshes.split(","), args.repeats, args.out, lambda entry: entry)
+    run_from_command_line(__doc__, bench, markdown, "horse,face,tube", "bench/results/cpu/threads_under_load.json",
+                          lambda entry: entry, argv)
 
 
 if __name__ == "__main__":
