@@ -169,10 +169,14 @@ def face_rhs(faces, plan, buffers, device, second=None, threads=None):
     if device.is_cpu and buffers.times_in_unit_range():
         if (second is None and buffers.k == 1 and plan.split_face > 0 and faces.coef.shape[0] >= FACE_SPLIT_FACES
                 and buffers.threads == 2):  # one frame's faces on one or two threads
-            if threads is not None:
+
+            def run(threads):
                 _face_launch(faces, plan, buffers, None, threads == 2).launch()
-                return
-            buffers.split_choice.timed(lambda threads: _face_launch(faces, plan, buffers, None, threads == 2).launch())
+
+            if threads is None:
+                buffers.split_choice.timed(run)
+            else:
+                run(threads)
             return
         _face_launch(faces, plan, buffers, second, False).launch()
         return

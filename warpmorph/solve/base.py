@@ -49,3 +49,6 @@ def _float64(values, device):
     return wp.array(np.ascontiguousarray(values, dtype=np.float64), dtype=wp.float64, device=device)
 
 
+def _flat(rhs):
+    """(m, k) vec3d on the CPU as its (3 m k,) float64, the same memory."""
+    return wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * rhs.shape[0] * rhs.shape[1],), device="cpu")

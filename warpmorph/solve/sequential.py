@@ -4,7 +4,7 @@ import scipy.sparse as sp
 import warp as wp
 
 from ..kernels import subtree_solve as ks
-from .base import Solver, _float64, _int32
+from .base import Solver, _flat, _float64, _int32
 from .factor import LDLFactor
 
 
@@ -34,8 +34,7 @@ class SequentialLDL(Solver):
         ]
 
     def solve(self, rhs):
-        m, k = rhs.shape
-        flat = wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * m * k,), device=self.device)
+        flat = _flat(rhs)
         wp.launch(ks.split_solve_kernel, dim=1,
-                  inputs=self._inputs + [1, wp.uint64(0), wp.uint64(0), wp.uint64(0), 3 * k, flat, 0, flat],
+                  inputs=self._inputs + [1, wp.uint64(0), wp.uint64(0), wp.uint64(0), 3 * rhs.shape[1], flat, 0, flat],
                   device=self.device)

@@ -10,7 +10,7 @@ import warp as wp
 
 from ..kernels import subtree_solve as ks
 from . import worker
-from .base import Solver, _csr_of_lower, _float64, _int32
+from .base import Solver, _csr_of_lower, _flat, _float64, _int32
 from .supernodes import find_supernodes, postordered
 from .timed_choice import TimedChoice
 
@@ -130,16 +130,14 @@ class SubtreeLDL(Solver):
         """``rhs`` ((m, k) vec3d) solved in place; ``threads`` (1 or 2) where
         the work may split: taken as given (None: by ``adaptive``)."""
         k = rhs.shape[1]
-        if threads is not None:
-            self._solve(rhs, threads if self.threads == 2 and self.factor_nnz * k >= self.parallel_work else 1)
-            return
-        if self.threads == 2 and self.factor_nnz * k >= self.parallel_work:
-            if self.adaptive:  # one or two threads, whichever was faster lately: the same solution bitwise
-                self._choice(("solve", k)).timed(lambda threads: self._solve(rhs, threads))
-                return
+        if not (self.threads == 2 and self.factor_nnz * k >= self.parallel_work):
+            self._solve(rhs, 1)
+        elif threads is not None:
+            self._solve(rhs, threads)
+        elif self.adaptive:  # one or two threads, whichever was faster lately: the same solution bitwise
+            self._choice(("solve", k)).timed(lambda threads: self._solve(rhs, threads))
+        else:
             self._solve(rhs, 2)
-            return
-        self._solve(rhs, 1)
 
     def _solve(self, rhs, threads):
         k = rhs.shape[1]
@@ -188,11 +186,6 @@ class SubtreeLDL(Solver):
                                                      inputs=self._inputs + arguments(), device=self.device,
                                                      record_cmd=True)
         launch.launch()
-
-
-def _flat(rhs):
-    """(m, k) vec3d on the CPU as its (3 m k,) float64, the same memory."""
-    return wp.array(ptr=rhs.ptr, dtype=wp.float64, shape=(3 * rhs.shape[0] * rhs.shape[1],), device="cpu")
 
 
 def split_subtrees(sn, parts=2):
