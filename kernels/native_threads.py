@@ -26,19 +26,42 @@ returns only after both are done. CPU only: put them inside
 
 import warp as wp
 
-#: The helper's control block (``warpmorph.solve.worker`` allocates it as 16
+#: The helper's control block (``warpmorph.solve.worker`` allocates it as 32
 #: int64, zeroed). ``state``: 0 free, 1 a job posted, 2 taken by the helper,
 #: 3 done; ``seq``: the futex word, bumped on every post and on stop;
 #: ``alive``: 1 while the helper's loop runs; ``owner``: the callers' try-lock;
 #: ``spin``: pause instructions the helper spins before it sleeps;
-#: ``futex``: the futex system call's number; ``served``: jobs the helper ran.
+#: ``futex``: the futex system call's number; ``served``: jobs the helper ran;
+#: the placement fields (``getcpu_fn`` ... ``allowed``): a caller that finds the
+#: helper last seen on its own CPU moves it to the other CPUs of the process
+#: (``sched_setaffinity`` on the helper's thread) before it posts.
 _CONTROL = r"""
     struct WorkerControl {
         int32_t state, seq, sleeping, stop, alive, owner, spin, futex;
         int64_t served, taken_back;
         void* (*job)(void*); void* arg;
         long (*syscall_fn)(long, ...); int32_t (*yield_fn)();
-        int64_t pad[2];
+        int32_t (*getcpu_fn)();  // sched_getcpu, or null: placement not watched
+        int64_t helper_tid;  // the helper's thread id (its loop sets it)
+        int32_t helper_cpu, caller_cpu;  // where each was last seen (-1: not known)
+        int32_t affinity_nr, gettid_nr;  // sched_setaffinity's and gettid's system call numbers
+        int64_t moves;  // times a caller moved the helper off its own CPU
+        int64_t mask_words;  // 64-bit words of the allowed CPUs' mask (at most 16)
+        uint64_t allowed[16];  // the CPUs this process may use
+    };
+    // the helper off the caller's CPU: on this project's VM the scheduler often wakes it on its waker's
+    // CPU, where it only time-shares with the caller (bench/NOTES.md, fourth session)
+    auto move_helper_off = [](WorkerControl* w, int32_t here) {
+        if (here < 0 || here >= 64 * w->mask_words || w->helper_tid <= 0) return;
+        uint64_t mask[16];
+        bool any = false;
+        for (int q = 0; q < w->mask_words; ++q) mask[q] = w->allowed[q];
+        mask[here / 64] &= ~(1ULL << (here % 64));
+        for (int q = 0; q < w->mask_words; ++q) any = any || mask[q] != 0;
+        if (any && w->syscall_fn((long)w->affinity_nr, (long)w->helper_tid, (long)(8 * w->mask_words), mask) == 0) {
+            w->moves += 1;
+            __atomic_store_n(&w->helper_cpu, -1, __ATOMIC_RELAXED);
+        }
     };
     auto cpu_relax = [] {
 #if defined(__x86_64__) || defined(__i386__)
@@ -70,6 +93,11 @@ ON_TWO_THREADS_WORKER = _CONTROL + r"""
         int32_t free_ = 0;
         if (w != nullptr && __atomic_load_n(&w->alive, __ATOMIC_ACQUIRE) == 1
                 && __atomic_compare_exchange_n(&w->owner, &free_, 1, false, __ATOMIC_ACQUIRE, __ATOMIC_RELAXED)) {
+            if (w->getcpu_fn != nullptr) {
+                const int32_t here = w->getcpu_fn();
+                __atomic_store_n(&w->caller_cpu, here, __ATOMIC_RELAXED);
+                if (here == __atomic_load_n(&w->helper_cpu, __ATOMIC_RELAXED)) move_helper_off(w, here);
+            }
             w->job = job;
             w->arg = arg;
             __atomic_store_n(&w->state, 1, __ATOMIC_SEQ_CST);
@@ -98,6 +126,10 @@ _WORKER_LOOP = r"""
 #if !defined(__CUDA_ARCH__)
 """ + _CONTROL + r"""
     WorkerControl* w = (WorkerControl*)control;
+    if (w->getcpu_fn != nullptr) {
+        w->helper_tid = w->syscall_fn((long)w->gettid_nr);
+        __atomic_store_n(&w->helper_cpu, w->getcpu_fn(), __ATOMIC_RELAXED);
+    }
     __atomic_store_n(&w->alive, 1, __ATOMIC_RELEASE);
     int32_t idle = 0;
     for (;;) {
@@ -106,6 +138,7 @@ _WORKER_LOOP = r"""
         int32_t posted = 1;
         if (__atomic_load_n(&w->state, __ATOMIC_ACQUIRE) == 1
                 && __atomic_compare_exchange_n(&w->state, &posted, 2, false, __ATOMIC_ACQ_REL, __ATOMIC_ACQUIRE)) {
+            if (w->getcpu_fn != nullptr) __atomic_store_n(&w->helper_cpu, w->getcpu_fn(), __ATOMIC_RELAXED);
             w->job(w->arg);
             w->served += 1;
             __atomic_store_n(&w->state, 3, __ATOMIC_RELEASE);
@@ -115,8 +148,14 @@ _WORKER_LOOP = r"""
         if (idle < w->spin) {  // the next phase of a frame comes within microseconds
             ++idle;
             cpu_relax();
+            if ((idle & 255) == 0 && w->getcpu_fn != nullptr) {
+                const int32_t here = w->getcpu_fn();
+                __atomic_store_n(&w->helper_cpu, here, __ATOMIC_RELAXED);
+                if (here == __atomic_load_n(&w->caller_cpu, __ATOMIC_RELAXED)) idle = w->spin;  // on the caller's CPU: sleep
+            }
             continue;
         }
+        if (w->getcpu_fn != nullptr) __atomic_store_n(&w->helper_cpu, w->getcpu_fn(), __ATOMIC_RELAXED);
         __atomic_store_n(&w->sleeping, 1, __ATOMIC_SEQ_CST);
         if (__atomic_load_n(&w->state, __ATOMIC_SEQ_CST) != 1 && __atomic_load_n(&w->stop, __ATOMIC_SEQ_CST) == 0)
             // FUTEX_WAIT_PRIVATE while seq is still seen

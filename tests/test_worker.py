@@ -242,3 +242,35 @@ def test_a_frame_takes_one_or_two_threads_for_all_its_stages(pose, monkeypatch):
     for _ in range(6):
         np.testing.assert_array_equal(morph(0.37), frames[1])
     assert choice.seconds[1] is not None and choice.seconds[2] is not None
+
+
+def _thread_cpu(tid):
+    """The CPU a thread of this process last ran on (/proc)."""
+    with open(f"/proc/self/task/{tid}/stat") as stat:
+        return int(stat.read().rsplit(")", 1)[1].split()[36])
+
+
+@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+                    reason="needs two CPUs to move the helper between")
+def test_a_caller_moves_the_helper_off_its_own_cpu(pose, one_thread_frames):
+    morph = split_morph(pose, 2)
+    np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])  # the helper runs
+    helper = next(t for t in threading.enumerate() if t.name == "warpmorph-helper").native_id
+    allowed = os.sched_getaffinity(0)
+    mine = os.sched_getaffinity(0)
+    here = min(allowed)
+    try:
+        os.sched_setaffinity(0, {here})  # this thread only (Linux: pid 0 is the calling thread)
+        os.sched_setaffinity(helper, {here})  # the helper on the caller's CPU, as the VM's scheduler puts it
+        deadline = time.monotonic() + 5.0
+        while _thread_cpu(helper) != here and time.monotonic() < deadline:
+            time.sleep(0.01)
+        before = worker.moves()
+        for _ in range(3):
+            np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+        assert worker.moves() > before
+        assert here not in os.sched_getaffinity(helper)
+        assert os.sched_getaffinity(helper) <= allowed
+    finally:
+        os.sched_setaffinity(0, mine)
+        os.sched_setaffinity(helper, allowed)

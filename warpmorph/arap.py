@@ -11,6 +11,7 @@ import warp as wp
 from .errors import InvertedFacesWarning, MeshError
 from .frame import stages as frame_stages
 from .frame.gather import build_gather_plan
+from .frame.output import new_frames
 from .frame.stages import FrameBuffers
 from .kernels import face_setup
 from .kernels import frame as frame_kernels
@@ -470,7 +471,8 @@ class ARAPMorph:
         (k, n, 3) float64 numpy array: ``out``, or a new array
         """
         times = check_times(ts)
-        out = check_out(out, (times.size, self.n_vertices, 3))
+        shape = (times.size, self.n_vertices, 3)
+        out = new_frames(shape) if out is None else check_out(out, shape)  # fresh pages: small ones touch faster
         step = self._chunk_size(times)
         if (self.device.is_cpu and self._refiner is None and self._two_sets
                 and frame_stages.pair_pays(self.faces.shape[0], times, self._threads, step)):

@@ -29,8 +29,10 @@ import warp as wp
 
 from ..kernels import native_threads
 
-#: futex's system call number by machine (Linux)
+#: futex's, sched_setaffinity's and gettid's system call numbers by machine (Linux)
 FUTEX = {"x86_64": 202, "amd64": 202, "aarch64": 98, "arm64": 98}
+SET_AFFINITY = {"x86_64": 203, "amd64": 203, "aarch64": 122, "arm64": 122}
+GETTID = {"x86_64": 186, "amd64": 186, "aarch64": 178, "arm64": 178}
 #: Pause instructions the helper spins after a job before it sleeps: about
 #: 110 us on this project's Xeon (11 ns a pause, measured), more than the
 #: gap between the phases of one frame.
@@ -42,11 +44,14 @@ STOP_WAKE = 0.05
 #: int32 slots of the control block (kernels/native_threads.py, WorkerControl)
 _STATE, _SEQ, _SLEEPING, _STOP, _ALIVE, _OWNER, _SPIN, _FUTEX = range(8)
 #: int64 slots
-_SERVED, _TAKEN_BACK, _JOB, _ARG, _SYSCALL, _YIELD = range(4, 10)
+_SERVED, _TAKEN_BACK, _JOB, _ARG, _SYSCALL, _YIELD, _GETCPU, _TID = range(4, 12)
+_MOVES, _MASK_WORDS, _ALLOWED = 14, 15, 16
+#: int32 slots of int64 slots 12 and 13
+_HELPER_CPU, _CALLER_CPU, _AFFINITY_NR, _GETTID_NR = range(24, 28)
 _WAKE = 1 | 128  # FUTEX_WAKE | FUTEX_PRIVATE_FLAG
 
 _lock = threading.Lock()
-_control = np.zeros(16, dtype=np.int64)  # never freed: recorded launches hold its address
+_control = np.zeros(32, dtype=np.int64)  # never freed: recorded launches hold its address
 _thread = None
 _held = []  # the loop's launch and module: its code must stay loaded while the thread runs
 
@@ -58,6 +63,25 @@ def _libc():
                                                                                  ctypes.c_void_p).value
     except (OSError, AttributeError):
         return None, 0, 0
+
+
+def _getcpu_address():
+    """The address of libc's ``sched_getcpu`` (0 if it has none)."""
+    try:
+        return ctypes.cast(ctypes.CDLL(None).sched_getcpu, ctypes.c_void_p).value or 0
+    except (OSError, AttributeError):
+        return 0
+
+
+def _allowed_mask():
+    """The CPUs this process may use as 64-bit words (at most 16: CPUs 0-1023), or [] if unknown."""
+    cpus = os.sched_getaffinity(0) if hasattr(os, "sched_getaffinity") else set()
+    if not cpus or max(cpus) >= 1024:
+        return []
+    words = [0] * (max(cpus) // 64 + 1)
+    for cpu in cpus:
+        words[cpu // 64] |= 1 << (cpu % 64)
+    return words
 
 
 def supported():
@@ -91,8 +115,18 @@ def _start():
     # finds it run by this helper (zeros in a new process and in a fork's child)
     words[_STOP] = 0
     words[_SPIN] = SPIN
-    words[_FUTEX] = FUTEX[platform.machine().lower()]
+    machine = platform.machine().lower()
+    words[_FUTEX] = FUTEX[machine]
     _control[_SYSCALL], _control[_YIELD] = syscall, sched_yield
+    # where the helper and its callers run: a caller moves the helper off its own CPU (kernels/native_threads.py)
+    mask = _allowed_mask()
+    halves = _control.view(np.int32)
+    halves[_HELPER_CPU] = halves[_CALLER_CPU] = -1
+    halves[_AFFINITY_NR], halves[_GETTID_NR] = SET_AFFINITY[machine], GETTID[machine]
+    _control[_TID] = 0
+    _control[_MASK_WORDS] = len(mask)
+    _control[_ALLOWED:_ALLOWED + len(mask)] = np.array(mask, dtype=np.uint64).view(np.int64)
+    _control[_GETCPU] = _getcpu_address() if len(mask) > 1 or (mask and bin(mask[0]).count("1") > 1) else 0
     cpu = wp.get_device("cpu")
     kernel = native_threads.worker_loop_kernel
     launch = wp.launch(kernel, dim=1, inputs=[wp.uint64(_control.ctypes.data)], device=cpu, record_cmd=True)
@@ -114,6 +148,11 @@ def served():
     """Jobs the helpers of this process have run, and jobs their callers took
     back. Every split phase handed to a helper counts in one of them."""
     return int(_control[_SERVED]), int(_control[_TAKEN_BACK])
+
+
+def moves():
+    """Times a caller found the helper on its own CPU and moved it to another."""
+    return int(_control[_MOVES])
 
 
 def stop():
