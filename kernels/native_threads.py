@@ -46,7 +46,8 @@ _CONTROL = r"""
         int32_t helper_cpu, caller_cpu;  // where each was last seen (-1: not known)
         int32_t affinity_nr, gettid_nr;  // sched_setaffinity's and gettid's system call numbers
         int64_t moves;  // times a caller moved the helper off its own CPU
-        int64_t mask_words;  // 64-bit words of the allowed CPUs' mask (at most 16)
+        int32_t mask_words;  // 64-bit words of the allowed CPUs' mask (at most 16)
+        int32_t yield_spin;  // pauses after spin, yielding the CPU every 256, before it sleeps
         uint64_t allowed[16];  // the CPUs this process may use
     };
     // the helper off the caller's CPU: on this project's VM the scheduler often wakes it on its waker's
@@ -145,13 +146,19 @@ _WORKER_LOOP = r"""
             idle = 0;
             continue;
         }
-        if (idle < w->spin) {  // the next phase of a frame comes within microseconds
+        // the next phase of a frame comes within microseconds, the next frame often within a few milliseconds:
+        // spin, then spin yielding the CPU to anything else that runs there, then sleep
+        const int32_t spin_all = w->spin + w->yield_spin;
+        if (idle < spin_all) {
             ++idle;
             cpu_relax();
-            if ((idle & 255) == 0 && w->getcpu_fn != nullptr) {
-                const int32_t here = w->getcpu_fn();
-                __atomic_store_n(&w->helper_cpu, here, __ATOMIC_RELAXED);
-                if (here == __atomic_load_n(&w->caller_cpu, __ATOMIC_RELAXED)) idle = w->spin;  // on the caller's CPU: sleep
+            if ((idle & 255) == 0) {
+                if (w->getcpu_fn != nullptr) {
+                    const int32_t here = w->getcpu_fn();
+                    __atomic_store_n(&w->helper_cpu, here, __ATOMIC_RELAXED);
+                    if (here == __atomic_load_n(&w->caller_cpu, __ATOMIC_RELAXED)) idle = spin_all;  // the caller's CPU
+                }
+                if (idle > w->spin && idle < spin_all) w->yield_fn();
             }
             continue;
         }

@@ -11,7 +11,7 @@ import pytest
 
 import warpmorph as wm
 from warpmorph import mesh_checks, shapes
-from warpmorph.mesh_checks import MAX_ABS_TIME
+from warpmorph.mesh_checks import MAX_ABS_TIME, check_out, check_time
 from warpmorph.reference import RobustReferenceARAP
 
 MORPHS = [
@@ -560,3 +560,29 @@ def test_inputs_are_not_modified(make):
         m.batch([0.2, 1.5])
     for a, b in zip((src, tgt, faces), copies):
         np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("t", [0.25, 1, np.float64(0.75), -MAX_ABS_TIME, MAX_ABS_TIME, 0])
+def test_check_time_takes_plain_numbers_in_range_as_floats(t):
+    value = check_time(t)
+    assert type(value) is float and value == float(t)
+
+
+@pytest.mark.parametrize("t", [float("nan"), np.float64("nan"), float("inf"), -float("inf"), np.float64("-inf"),
+                               np.nextafter(MAX_ABS_TIME, np.inf), -2 * MAX_ABS_TIME, 10**400, True, np.bool_(False)])
+def test_check_time_still_refuses_what_its_fast_path_lets_by(t):
+    with pytest.raises(ValueError):
+        check_time(t)
+
+
+def test_check_out_returns_a_fitting_array_itself_and_refuses_near_misses():
+    out = np.empty((4, 3))
+    assert check_out(out, (4, 3)) is out
+    for bad in (np.empty((4, 3), dtype=">f8"), np.empty((3, 4)).T, np.empty((4, 3), dtype=np.float32),
+                np.empty((4, 4))[:, :3], np.empty((3, 3))):
+        with pytest.raises(ValueError, match="out does not fit"):
+            check_out(bad, (4, 3))
+    frozen = np.empty((4, 3))
+    frozen.flags.writeable = False
+    with pytest.raises(ValueError, match="read-only"):
+        check_out(frozen, (4, 3))

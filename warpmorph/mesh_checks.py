@@ -197,6 +197,8 @@ def check_times(ts):
 
 def check_time(t):
     """One finite time with ``|t| <= MAX_ABS_TIME``, as float (ValueError otherwise)."""
+    if type(t) in _PLAIN_TIMES and -MAX_ABS_TIME <= t <= MAX_ABS_TIME:  # NaN fails the comparison
+        return float(t)  # no numpy calls: 25-30 us of a 0.7 ms frame where its code had left the caches
     if isinstance(t, (bool, np.bool_, str, bytes)):
         raise ValueError(f"t must be a real number, got {t!r}")
     if np.ndim(t) != 0:
@@ -214,6 +216,10 @@ def check_time(t):
     return value
 
 
+_PLAIN_TIMES = (float, int, np.float64)
+_FLOAT64 = np.dtype(np.float64)
+
+
 def check_out(out, shape):
     """A caller's output array for frames of ``shape``, or a new one.
 
@@ -228,6 +234,10 @@ def check_out(out, shape):
     """
     if out is None:
         return np.empty(shape)
+    if type(out) is np.ndarray and out.dtype is _FLOAT64 and out.shape == tuple(shape):
+        flags = out.flags
+        if flags.c_contiguous and flags.writeable:
+            return out
     if not isinstance(out, np.ndarray):
         raise ValueError(f"out must be a numpy array of shape {shape} and dtype float64, got {type(out).__name__}")
     problems = []

@@ -37,6 +37,10 @@ GETTID = {"x86_64": 186, "amd64": 186, "aarch64": 178, "arm64": 178}
 #: 110 us on this project's Xeon (11 ns a pause, measured), more than the
 #: gap between the phases of one frame.
 SPIN = 10000
+#: Pauses it spins after those, yielding the CPU every 256 (to anything else
+#: runnable there), before it sleeps: waking a sleeping helper cost a frame
+#: 40-60 us here (bench/NOTES.md, fourth session).
+YIELD_SPIN = 200_000
 #: Seconds ``address()`` waits at most for a new helper's loop to run (it
 #: needs the GIL once, to enter its launch), and ``stop()`` between wakes.
 START_WAIT = 5.0
@@ -45,9 +49,10 @@ STOP_WAKE = 0.05
 _STATE, _SEQ, _SLEEPING, _STOP, _ALIVE, _OWNER, _SPIN, _FUTEX = range(8)
 #: int64 slots
 _SERVED, _TAKEN_BACK, _JOB, _ARG, _SYSCALL, _YIELD, _GETCPU, _TID = range(4, 12)
-_MOVES, _MASK_WORDS, _ALLOWED = 14, 15, 16
-#: int32 slots of int64 slots 12 and 13
+_MOVES, _ALLOWED = 14, 16
+#: int32 slots within int64 slots 12, 13 and 15 (14 is moves)
 _HELPER_CPU, _CALLER_CPU, _AFFINITY_NR, _GETTID_NR = range(24, 28)
+_MASK_WORDS, _YIELD_SPIN = 30, 31
 _WAKE = 1 | 128  # FUTEX_WAKE | FUTEX_PRIVATE_FLAG
 
 _lock = threading.Lock()
@@ -124,7 +129,7 @@ def _start():
     halves[_HELPER_CPU] = halves[_CALLER_CPU] = -1
     halves[_AFFINITY_NR], halves[_GETTID_NR] = SET_AFFINITY[machine], GETTID[machine]
     _control[_TID] = 0
-    _control[_MASK_WORDS] = len(mask)
+    halves[_MASK_WORDS], halves[_YIELD_SPIN] = len(mask), YIELD_SPIN
     _control[_ALLOWED:_ALLOWED + len(mask)] = np.array(mask, dtype=np.uint64).view(np.int64)
     _control[_GETCPU] = _getcpu_address() if len(mask) > 1 or (mask and bin(mask[0]).count("1") > 1) else 0
     cpu = wp.get_device("cpu")
