@@ -209,6 +209,9 @@ def check_time(t):
         value = float(t)
     except (TypeError, ValueError):
         raise ValueError(f"t must be a real number, got {t!r}") from None
+    except OverflowError:  # an int beyond any float
+        raise ValueError(f"t is outside the accepted range [-{MAX_ABS_TIME:g}, {MAX_ABS_TIME:g}] "
+                         "(|t| <= warpmorph.mesh_checks.MAX_ABS_TIME)") from None
     if not np.isfinite(value):
         raise ValueError(f"t must be finite, got {value}")
     if abs(value) > MAX_ABS_TIME:
