@@ -108,12 +108,16 @@ _SPLIT_SOLVE = r"""
                 }
             }
         }
+        // widths known when compiled: one frame (3) and a batch's chunk of 16 frames (48), whose rows
+        // then stay in vector registers (each entry still takes the same operations in the same order)
         void forward_columns(int lo, int hi, int limit) const {
             if (w == 3) { for (int j = lo; j < hi; ++j) push(j, limit, 3); }
+            else if (w == 48) { for (int j = lo; j < hi; ++j) push(j, limit, 48); }
             else { for (int j = lo; j < hi; ++j) push(j, limit, w); }
         }
         void backward_columns(int lo, int hi) const {
             if (w == 3) { for (int j = hi - 1; j >= lo; --j) column(j, 3); }
+            else if (w == 48) { for (int j = hi - 1; j >= lo; --j) column(j, 48); }
             else { for (int j = hi - 1; j >= lo; --j) column(j, w); }
         }
         void forward_top() const {
