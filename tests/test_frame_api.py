@@ -207,6 +207,22 @@ def test_time_stages_keys_and_values(morph):
     assert np.array_equal(morph.batch([0.37])[0], expected)
 
 
+@pytest.mark.parametrize("faster", [1, 2])
+def test_time_stages_times_the_stages_on_the_threads_of_the_whole_frame(sphere, faster, monkeypatch):
+    from warpmorph.frame import stages as frame_stages
+
+    monkeypatch.setattr(frame_stages, "cpu_threads", lambda: 2)
+    morph = ARAPMorph(*sphere, device="cpu")
+    buffers = morph._buffers(1)
+    buffers.frame_choice.seconds = {faster: 1e-6, 3 - faster: 1.0}  # whole frames measured faster on `faster`
+    seen = []
+    solve = morph.solver.solve
+    monkeypatch.setattr(morph.solver, "solve", lambda rhs, **options: (seen.append(options.get("threads")),
+                                                                         solve(rhs, **options)))
+    morph.time_stages(t=0.37, repeats=2)
+    assert seen and all(t == faster for t in seen)
+
+
 @pytest.mark.parametrize("consistent", [True, False])
 def test_setup_times_keys(sphere, consistent):
     morph = ARAPMorph(*sphere, device="cpu", consistent_rotations=consistent)

@@ -545,7 +545,10 @@ class ARAPMorph:
 
     def time_stages(self, t=0.37, repeats=7):
         """Median wall time of each stage of one frame, in seconds (for
-        benchmarks; kernels compiled first).
+        benchmarks; kernels compiled first). The stages and the whole frame
+        are timed in turn, ``repeats`` rounds, so that load on the machine
+        hits them alike; on the CPU the stages take the threads the whole
+        frame takes now (``FrameBuffers.frame_choice``).
 
         Returns
         -------
@@ -559,21 +562,25 @@ class ARAPMorph:
         self._frames(np.array([t]), out)
         buffers = self._buffers(1)
         points = buffers.points if d.is_cuda else wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
-
-        def median(fn):
-            return median_seconds(fn, repeats, d)
-
-        stages = {
-            "face_rhs": median(lambda: frame_stages.face_rhs(self._faces, self._plan, buffers, d)),
-            "gather": median(lambda: frame_stages.gather(self._plan, buffers, d)),
-            "solve": median(lambda: self.solver.solve(buffers.rhs)),
-            "scatter": median(lambda: frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev,
-                                                           self._scale, self._offset, points, d)),
-            "whole": median(lambda: self(t, out=out[0])),
+        means = buffers.frame_choice.seconds
+        threads = None if None in means.values() else (1 if means[1] <= means[2] else 2)
+        solve_options = {} if threads is None or not getattr(self.solver, "adaptive", False) else {"threads": threads}
+        fns = {
+            "face_rhs": lambda: frame_stages.face_rhs(self._faces, self._plan, buffers, d, threads=threads),
+            "gather": lambda: frame_stages.gather(self._plan, buffers, d),
+            "solve": lambda: self.solver.solve(buffers.rhs, **solve_options),
+            "scatter": lambda: frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev,
+                                                    self._scale, self._offset, points, d),
+            "whole": lambda: self(t, out=out[0]),
         }
+        runs = {name: [] for name in fns}
+        for _ in range(repeats):
+            for name, fn in fns.items():
+                runs[name].append(median_seconds(fn, 1, d))
+        stages = {name: float(np.median(r)) for name, r in runs.items()}
         if d.is_cuda:
             with _device_lock(d):
-                stages["whole_on_device"] = median(lambda: self._compute(np.array([t])))
+                stages["whole_on_device"] = median_seconds(lambda: self._compute(np.array([t])), repeats, d)
         return stages
 
     def transforms(self, t):
