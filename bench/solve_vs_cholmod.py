@@ -5,7 +5,7 @@
 For each mesh: one ARAPMorph per solver ("subtrees", the CPU default, on one
 thread and on two; "sequential", 0.2's default; "cholmod": the same H,
 exact zeros dropped), then, interleaved so that load on the machine hits all
-alike, the median wall time of a 3-column solve (one frame) and a
+alike (each round starting one callable later, so none always follows the same one), the median wall time of a 3-column solve (one frame) and a
 192-column solve (64 frames) of each; a whole frame beside CHOLMOD's solve;
 batch(64) per frame (into a new array each call, as a caller without ``out``
 gets it) beside a frame; and the first batch(64) of a fresh morph, into a
@@ -161,7 +161,7 @@ def bench(case, repeats):
         if one_thread is not default:
             fns["subtrees_1_thread"] = lambda s=one_thread.solver, r=wp.array(b, dtype=wp.vec3d, device="cpu"): s.solve(r)
         fns["cholmod_raw"] = lambda: cholmod.solve(b_flat, x_flat)
-        out[f"solve_{3 * k}_columns"] = interleaved_medians(fns, repeats if k == 1 else max(3, repeats // 3))
+        out[f"solve_{3 * k}_columns"] = interleaved_medians(fns, repeats if k == 1 else max(3, repeats // 3), rotate=True)
     ts = np.linspace(0.0, 1.0, 64)
     frame_out = np.empty((V.shape[0], 3))
     b_flat = np.ascontiguousarray(rng.standard_normal((m, 3)))
@@ -170,9 +170,9 @@ def bench(case, repeats):
     frames = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
                                   "frame_2_threads": lambda: two_threads(0.37, out=frame_out),
                                   "frame_1_thread": lambda: one_thread(0.37, out=frame_out),
-                                  "cholmod_raw": lambda: cholmod.solve(b_flat, x_flat)}, repeats)
+                                  "cholmod_raw": lambda: cholmod.solve(b_flat, x_flat)}, repeats, rotate=True)
     batches = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
-                                   "batch64": lambda: default.batch(ts)}, max(3, repeats // 3))
+                                   "batch64": lambda: default.batch(ts)}, max(3, repeats // 3), rotate=True)
     out["frame"] = frames["frame"]
     out["frame_2_threads"] = frames["frame_2_threads"]
     out["frame_1_thread"] = frames["frame_1_thread"]

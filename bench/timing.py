@@ -5,7 +5,7 @@ import time
 import numpy as np
 
 
-def interleaved_medians(fns, repeats, clock=time.perf_counter, warm_up=False):
+def interleaved_medians(fns, repeats, clock=time.perf_counter, warm_up=False, rotate=False):
     """Median seconds of each callable, all run in turn ``repeats`` times, so
     that load on the machine hits all alike.
 
@@ -16,6 +16,11 @@ def interleaved_medians(fns, repeats, clock=time.perf_counter, warm_up=False):
     clock : ``time.perf_counter`` (wall) or ``time.thread_time`` (this
         thread's CPU time: being descheduled does not count)
     warm_up : bool, run each once first
+    rotate : bool, start each round one callable later, so that none always
+        follows the same one (what ran before leaves the caches, and the CPU
+        helper thread, as it left them: a horse frame right after a
+        one-thread frame and CHOLMOD's solve took 0.05-0.1 ms more than the
+        same frame later in the round, bench/NOTES.md, fourth session)
 
     Returns
     -------
@@ -25,8 +30,11 @@ def interleaved_medians(fns, repeats, clock=time.perf_counter, warm_up=False):
         for fn in fns.values():
             fn()
     runs = {name: [] for name in fns}
-    for _ in range(repeats):
-        for name, fn in fns.items():
+    names = list(fns)
+    for r in range(repeats):
+        shift = r % len(names) if rotate and names else 0
+        for name in names[shift:] + names[:shift]:
+            fn = fns[name]
             start = clock()
             fn()
             runs[name].append(clock() - start)
