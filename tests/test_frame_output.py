@@ -32,8 +32,16 @@ def test_a_new_frames_array_is_a_plain_owned_array():
     assert out.flags.c_contiguous and out.flags.writeable and out.flags.owndata
 
 
-@pytest.mark.skipif(not sys.platform.startswith("linux"), reason="madvise advice is Linux's")
-def test_a_large_new_frames_array_is_advised_into_small_pages():
+linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="madvise advice is Linux's")
+
+
+def _advised_small(array):
+    return "nh" in (_vm_flags(array.ctypes.data + array.nbytes // 2) or [])
+
+
+@linux
+def test_a_large_new_frames_array_is_advised_into_small_pages(monkeypatch):
+    monkeypatch.setattr(output, "_last_freed", [-np.inf, 0])  # no frames array freed lately
     n = output.SMALL_PAGES_FROM // 24 + 5000  # more than the threshold: numpy itself advises huge pages
     out = output.new_frames((1, n, 3))
     middle = out.ctypes.data + out.nbytes // 2
@@ -54,3 +62,22 @@ def test_batch_into_a_new_array_equals_batch_into_a_given_one(monkeypatch):
     fresh = morph.batch(ts)
     np.testing.assert_array_equal(fresh, given)
     np.testing.assert_allclose(fresh[0], src, atol=1e-9 * np.ptp(src, axis=0).max())
+
+
+@linux
+def test_a_new_frames_array_keeps_huge_pages_just_after_a_large_one_was_freed(monkeypatch):
+    monkeypatch.setattr(output, "_last_freed", [-np.inf, 0])
+    shape = (2, output.SMALL_PAGES_FROM // 48 + 5000, 3)
+    first = output.new_frames(shape)
+    assert _advised_small(first)
+    del first  # freed now: its memory is still backed, a new array likely reuses it
+    second = output.new_frames(shape)
+    assert not _advised_small(second)
+    third = output.new_frames(shape)  # the freed memory went to `second`: nothing freed is left for this one
+    assert _advised_small(third)
+    larger = (3, shape[1], 3)
+    del third
+    assert _advised_small(output.new_frames(larger))  # more than was freed
+    monkeypatch.setattr(output, "REUSE_WINDOW", 0.0)
+    del second
+    assert _advised_small(output.new_frames(shape))  # freed too long ago
