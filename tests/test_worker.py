@@ -266,8 +266,11 @@ def test_a_caller_moves_the_helper_off_its_own_cpu(pose, one_thread_frames):
         while _thread_cpu(helper) != here and time.monotonic() < deadline:
             time.sleep(0.01)
         before = worker.moves()
-        for _ in range(3):
+        # the helper notes its CPU when it next runs (a job, its spin): then the next caller moves it
+        deadline = time.monotonic() + 10.0
+        while worker.moves() == before and time.monotonic() < deadline:
             np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+            time.sleep(0.002)
         assert worker.moves() > before
         assert here not in os.sched_getaffinity(helper)
         assert os.sched_getaffinity(helper) <= allowed
