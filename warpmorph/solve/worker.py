@@ -6,9 +6,14 @@ starting a POSIX thread per phase (``kernels/native_threads.py``,
 this project's 2-core VM, as much as the horse's whole split would save. The
 thread is a daemon Python thread whose one Warp launch (``worker_loop_kernel``,
 which releases the GIL) runs the posted jobs; after each job it spins about
-``SPIN`` pause instructions for the next phase of the frame, then sleeps on a
-futex. A job it has not taken when the caller's own half is done is taken
-back by the caller, so a busy second core costs about nothing.
+``SPIN`` pause instructions for the next phase of the frame, then
+``YIELD_SPIN`` more, yielding its CPU every 256, for the next frame, then
+sleeps on a futex. A job it has not taken when the caller's own half is done
+is taken back by the caller, so a busy second core costs about nothing. A
+caller that finds the helper last seen on its own CPU (where this VM's
+scheduler often woke it) first moves it to the process's other CPUs
+(``moves()`` counts it); the helper stops spinning when it finds itself on
+the CPU the last caller posted from.
 
 Started on the first call of ``address()``, by a launch that may use two
 threads; stopped by ``stop()``, which also runs at interpreter exit. In a
