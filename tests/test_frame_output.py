@@ -40,16 +40,14 @@ def _advised_small(array):
 
 
 @linux
-def test_a_large_new_frames_array_is_advised_into_small_pages(monkeypatch):
-    monkeypatch.setattr(output, "_last_freed", [-np.inf, 0])  # no frames array freed lately
-    n = output.SMALL_PAGES_FROM // 24 + 5000  # more than the threshold: numpy itself advises huge pages
+def test_a_large_new_frames_array_is_advised_into_small_pages():
+    # 40 MB: above glibc's largest mmap threshold, so a mapping of its own (numpy advises it huge pages)
+    n = 40 * 2**20 // 24
     out = output.new_frames((1, n, 3))
-    middle = out.ctypes.data + out.nbytes // 2
-    assert "nh" in _vm_flags(middle)  # VM_NOHUGEPAGE
-    plain = np.empty((1, n, 3))
-    assert "nh" not in (_vm_flags(plain.ctypes.data + plain.nbytes // 2) or [])
-    out[:] = 1.5  # usable as any array
-    assert float(out.sum()) == 1.5 * out.size
+    assert _advised_small(out)  # VM_NOHUGEPAGE on its mapping
+    assert not _advised_small(np.empty((1, n, 3)))  # numpy's own array keeps its huge-page advice
+    out[0, :1000] = 1.5  # usable as any array
+    assert float(out[0, :1000].sum()) == 1.5 * 3000
 
 
 def test_batch_into_a_new_array_equals_batch_into_a_given_one(monkeypatch):
@@ -63,21 +61,3 @@ def test_batch_into_a_new_array_equals_batch_into_a_given_one(monkeypatch):
     np.testing.assert_array_equal(fresh, given)
     np.testing.assert_allclose(fresh[0], src, atol=1e-9 * np.ptp(src, axis=0).max())
 
-
-@linux
-def test_a_new_frames_array_keeps_huge_pages_just_after_a_large_one_was_freed(monkeypatch):
-    monkeypatch.setattr(output, "_last_freed", [-np.inf, 0])
-    shape = (2, output.SMALL_PAGES_FROM // 48 + 5000, 3)
-    first = output.new_frames(shape)
-    assert _advised_small(first)
-    del first  # freed now: its memory is still backed, a new array likely reuses it
-    second = output.new_frames(shape)
-    assert not _advised_small(second)
-    third = output.new_frames(shape)  # the freed memory went to `second`: nothing freed is left for this one
-    assert _advised_small(third)
-    larger = (3, shape[1], 3)
-    del third
-    assert _advised_small(output.new_frames(larger))  # more than was freed
-    monkeypatch.setattr(output, "REUSE_WINDOW", 0.0)
-    del second
-    assert _advised_small(output.new_frames(shape))  # freed too long ago
