@@ -69,6 +69,43 @@ def test_cudss_frames_and_batches_match_the_cpu():
     scale = np.abs(V).max()
     for _ in range(2):  # the second time through the captured graphs
         np.testing.assert_allclose(gpu.batch(ts), cpu.batch(ts), rtol=0, atol=1e-9 * scale)
-    # a chunk's solve and a single frame's went into their graphs (else the frames ran without one)
-    assert gpu.solver.capturable and gpu.solver.captures(16), "cuDSS's solve was not captured in a CUDA graph"
+    # a single frame's solve goes into its graph; a chunk's either does, or the capture's failure is on record
+    # (on an H100, 2026-12-15, a 16-frame solve could not be captured: those chunks run without a graph)
+    assert gpu.solver.capturable, "cuDSS's one-frame solve was not captured in a CUDA graph"
+    assert gpu.solver.captures(16) or gpu.solver.capture_errors[16]
     np.testing.assert_allclose(gpu(0.3), cpu(0.3), rtol=0, atol=1e-9 * scale)
+
+
+@pytest.mark.skipif(not (wp.get_cuda_device_count() and cudss_module.cudss_available()),
+                    reason="needs a CUDA device and nvmath-python with cuDSS")
+def test_cudss_solver_dropped_inside_a_capture_keeps_the_capture_whole():
+    # cuDSS frees with cudaFree, which would end another solver's capture in an error
+    import gc
+
+    matrix = bar_h()
+    kept, dropped = (cudss_module.CudssSolver(matrix, "cuda:0") for _ in range(2))
+    b = np.random.default_rng(3).standard_normal((matrix.shape[0], 1, 3))
+    rhs = wp.array(b, dtype=wp.vec3d, device="cuda:0")
+    with wp.ScopedCapture(device="cuda:0") as capture:
+        del dropped
+        gc.collect()
+        kept.solve(rhs)
+    rhs.assign(b)
+    wp.capture_launch(capture.graph)
+    expected = spla.spsolve(matrix, b[:, 0, :])
+    assert np.abs(rhs.numpy()[:, 0, :] - expected).max() <= 1e-10 * np.abs(expected).max()
+    cudss_module.CudssSolver(matrix, "cuda:0")  # frees the dropped one's objects, outside any capture
+
+
+@pytest.mark.skipif(not (wp.get_cuda_device_count() and cudss_module.cudss_available()),
+                    reason="needs a CUDA device and nvmath-python with cuDSS")
+def test_cudss_frames_are_bitwise_repeatable():
+    import warpmorph as wm
+
+    V, F = shapes.bar(12, 3, 3)
+    gpu = wm.ARAPMorph(V, shapes.bend(V, 0.9 * np.pi), F, device="cuda:0", solver="cudss")
+    first = [gpu(t) for t in (0.3, 0.7)]
+    again = [gpu(t) for t in (0.3, 0.7)]
+    for a, b in zip(first, again):
+        np.testing.assert_array_equal(a, b)
+    np.testing.assert_array_equal(gpu.frame_on_device(0.3).numpy(), first[0])

@@ -9,7 +9,10 @@ frame's CUDA graph is tried for each number of frames when its scratch is
 made (``captures(k)``): cuDSS sizes its solve workspace by the number of
 right-hand sides and cannot allocate inside a capture, so each new ``k`` is
 solved once outside a graph first; where a capture still fails, frames of that
-size run their stages without a graph.
+size run their stages without a graph. cuDSS runs in its deterministic mode
+(the same frame twice gives the same bits, as every other solver does), and a
+solver dropped while a graph is being captured frees its cuDSS objects only
+once no capture runs (cuDSS frees with ``cudaFree``, which breaks a capture).
 
 Install: ``pip install "warpmorph[cudss]"`` (nvmath-python and
 nvidia-cudss-cu13; nvmath loads ``libcudss.so.0`` from the library path).
@@ -25,6 +28,18 @@ from ..kernels import dense_columns
 from .base import Solver, _float64, _int32
 
 _INSTALL = 'solver="cudss" needs nvmath-python and cuDSS: pip install "warpmorph[cudss]"'
+
+
+#: cuDSS objects of solvers dropped during a graph capture, freed by the next solver made or prepared
+_DROPPED = []
+_DROPPED_LOCK = threading.Lock()
+
+
+def _free_dropped():
+    with _DROPPED_LOCK:
+        dropped, _DROPPED[:] = list(_DROPPED), []
+    for free in dropped:
+        free()
 
 
 def load_cudss():
@@ -59,6 +74,7 @@ class CudssSolver(Solver):
     ----------
     capturable : bool, whether a one-frame solve can go inside a CUDA graph (tried at set-up);
         ``captures(k)`` says it for ``k`` frames
+    capture_errors : dict, for each ``k`` whose capture failed, what the capture raised
     """
 
     name = "cudss"
@@ -80,11 +96,14 @@ class CudssSolver(Solver):
         self._lock = threading.Lock()
         self._scratch = {}
         self._captures = {}
+        self.capture_errors = {}
         try:
             self._handle = cudss.create()
         except Exception as exc:
             raise ImportError(f"{_INSTALL} (cuDSS's library did not load: {exc})") from exc
+        _free_dropped()
         self._config = cudss.config_create()
+        _set_config(cudss, self._config, cudss.ConfigParam.DETERMINISTIC_MODE, 1)
         self._data = cudss.data_create(self._handle)
         cudss.set_stream(self._handle, wp.get_stream(d).cuda_stream)
         rowptr, cols, vals = self._csr
@@ -109,6 +128,7 @@ class CudssSolver(Solver):
         """Scratch matrices for ``k`` frames, and whether their solve can be
         captured (both outside any graph capture); returns cuDSS's (solution,
         right-hand side) matrix handles."""
+        _free_dropped()
         with self._lock:
             if k not in self._scratch:
                 self._make_scratch(k)
@@ -155,21 +175,35 @@ class CudssSolver(Solver):
                 self._solve(probe)
             wp.capture_launch(capture.graph)
             wp.synchronize_device(self.device)
-        except Exception:  # cuDSS synchronises or allocates in its solve: no graph
+        except Exception as exc:  # cuDSS synchronises or allocates in its solve: no graph
+            self.capture_errors[k] = f"{type(exc).__name__}: {exc}"
             return False
         return True
 
+    def _free(self):
+        cudss = self._cudss
+        for _, _, x, b in self._scratch.values():
+            cudss.matrix_destroy(x)
+            cudss.matrix_destroy(b)
+        cudss.matrix_destroy(self._matrix)
+        cudss.data_destroy(self._handle, self._data)
+        cudss.config_destroy(self._config)
+        cudss.destroy(self._handle)
+
     def __del__(self):
-        cudss = getattr(self, "_cudss", None)
-        if cudss is None or not hasattr(self, "_handle"):
+        if getattr(self, "_cudss", None) is None or not hasattr(self, "_data"):
             return
         try:
-            for _, _, x, b in self._scratch.values():
-                cudss.matrix_destroy(x)
-                cudss.matrix_destroy(b)
-            cudss.matrix_destroy(self._matrix)
-            cudss.data_destroy(self._handle, self._data)
-            cudss.config_destroy(self._config)
-            cudss.destroy(self._handle)
+            if self.device.is_capturing:  # cudaFree now would end the capture in an error
+                with _DROPPED_LOCK:
+                    _DROPPED.append(self._free)  # keeps the solver (and the arrays cuDSS points into) alive
+                return
+            self._free()
         except Exception:  # interpreter shutting down
             pass
+
+
+def _set_config(cudss, config, param, value):
+    """Set one of cuDSS's integer configuration parameters."""
+    value = np.array(value, dtype=cudss.get_config_param_dtype(param))
+    cudss.config_set(config, param, value.ctypes.data, value.itemsize)
