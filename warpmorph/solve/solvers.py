@@ -21,12 +21,19 @@ captured in a CUDA graph.
   4.9 ms (``bench/results/gpu/h100-2026-12-15.md``).
 - :class:`CudssSolver` (``"cudss"``, optional, CUDA only: ``pip install
   "warpmorph[cudss]"``): NVIDIA cuDSS, factor and solve on the GPU, on
-  request. On an H100 (issue 16, 2026-12-15) its 3-column solve took
-  0.89 ms and 2.75 ms at 200k and 1M faces. Its first run here (H100, 11:13
-  UTC) passed its tests and single frames but failed a batch (cuDSS cannot
-  allocate its workspace inside a graph capture); the fix
-  (``CudssSolver.captures``) has not run on a GPU yet, so ``"auto"`` does
-  not take cuDSS (``CUDSS_FIRST = False``) until a GPU run has checked it.
+  request. On an H100 (15:35 UTC, 2026-12-15,
+  ``bench/results/gpu/h100-2026-12-15-s4-cudss.md``) a frame on the device
+  took 0.23 ms (horse) and 0.92 ms (capped tube, 200k faces) against 0.55
+  and 3.6 ms with ``"supernodal"``; ``batch(64)`` 0.062 and 0.42 ms a frame
+  against 0.087 and 0.65 ms. A one-frame solve goes inside the frame's CUDA
+  graph; a 16-frame chunk's solve could not be captured (``ALLOC_FAILED``,
+  ``CudssSolver.capture_errors``), so such chunks run without a graph. With
+  cuDSS as ``"auto"``'s choice (15:52 UTC) its frames were not bitwise
+  repeatable (the same frame twice differed by up to 3.6e-15), and captures
+  failed (CUDA error 901) once earlier tests' morphs had been dropped, most
+  likely a solver freed by the garbage collector inside a capture (cuDSS
+  frees with ``cudaFree``). Both are addressed (cuDSS's deterministic mode;
+  frees deferred past a capture) but have not run on a GPU, so ``"auto"`` does not take cuDSS (``CUDSS_FIRST = False``).
 - :class:`CholmodSolver` (``"cholmod"``, optional: ``pip install
   "warpmorph[cholmod]"``): CHOLMOD through ``cholespy``, on the CPU.
 """
@@ -44,7 +51,7 @@ CUDA_DEFAULT = "supernodal"
 
 SOLVERS = ("auto", "subtrees", "sequential", "levels", "supernodal", "cudss", "cholmod")
 
-#: Whether "auto" on CUDA prefers cuDSS where it is installed: not until its batch path has run on a GPU
+#: Whether "auto" on CUDA prefers cuDSS where it is installed: not until its deterministic mode has run on a GPU
 #: (see the module docstring).
 CUDSS_FIRST = False
 
