@@ -26,7 +26,7 @@ returns only after both are done. CPU only: put them inside
 
 import warp as wp
 
-#: The helper's control block (``warpmorph.solve.worker`` allocates it as 32
+#: The helper's control block (``warpmorph.solve.worker`` allocates it as 33
 #: int64, zeroed). ``state``: 0 free, 1 a job posted, 2 taken by the helper,
 #: 3 done; ``seq``: the futex word, bumped on every post and on stop;
 #: ``alive``: 1 while the helper's loop runs; ``owner``: the callers' try-lock;
@@ -48,12 +48,31 @@ _CONTROL = r"""
         int64_t moves;  // times a caller moved the helper off its own CPU
         int32_t mask_words;  // 64-bit words of the allowed CPUs' mask (at most 16)
         int32_t yield_spin;  // pauses after spin, yielding the CPU every 256, before it sleeps
-        uint64_t allowed[16];  // the CPUs this process may use
+        uint64_t allowed[16];  // the CPUs the helper may be moved to (its own when it started, or as others set them)
+        int32_t getaffinity_nr;  // sched_getaffinity's system call number
+        int32_t removed;  // the CPU its last move took out of allowed (-1: none)
     };
     // the helper off the caller's CPU: on this project's VM the scheduler often wakes it on its waker's
     // CPU, where it only time-shares with the caller (bench/NOTES.md, fourth session)
     auto move_helper_off = [](WorkerControl* w, int32_t here) {
-        if (here < 0 || here >= 64 * w->mask_words || w->helper_tid <= 0) return;
+        if (here < 0 || w->helper_tid <= 0) return;
+        // the helper's CPUs now: if not what the last move left (taskset -a, a cpuset changed them), they are
+        // the CPUs it may be moved to from now on: a move never gives it a CPU others took from it
+        uint64_t now[16] = {0};
+        const long got = w->syscall_fn((long)w->getaffinity_nr, (long)w->helper_tid, 128L, now);
+        if (got <= 0 || got > 128) return;
+        bool same = true;
+        for (int q = 0; q < 16; ++q) {
+            uint64_t placed = q < w->mask_words ? w->allowed[q] : 0;
+            if (w->removed >= 0 && q == w->removed / 64) placed &= ~(1ULL << (w->removed % 64));
+            same = same && placed == now[q];
+        }
+        if (!same) {
+            for (int q = 0; q < 16; ++q) w->allowed[q] = now[q];
+            w->mask_words = (int32_t)(got / 8);
+            w->removed = -1;
+        }
+        if (here >= 64 * w->mask_words) return;
         uint64_t mask[16];
         bool any = false;
         for (int q = 0; q < w->mask_words; ++q) mask[q] = w->allowed[q];
@@ -61,6 +80,7 @@ _CONTROL = r"""
         for (int q = 0; q < w->mask_words; ++q) any = any || mask[q] != 0;
         if (any && w->syscall_fn((long)w->affinity_nr, (long)w->helper_tid, (long)(8 * w->mask_words), mask) == 0) {
             w->moves += 1;
+            w->removed = (w->allowed[here / 64] >> (here % 64)) & 1ULL ? here : -1;
             __atomic_store_n(&w->helper_cpu, -1, __ATOMIC_RELAXED);
         }
     };

@@ -244,36 +244,60 @@ def test_a_frame_takes_one_or_two_threads_for_all_its_stages(pose, monkeypatch):
     assert choice.seconds[1] is not None and choice.seconds[2] is not None
 
 
-def _thread_cpu(tid):
-    """The CPU a thread of this process last ran on (/proc)."""
-    with open(f"/proc/self/task/{tid}/stat") as stat:
-        return int(stat.read().rsplit(")", 1)[1].split()[36])
+def _seen_on(cpu):
+    """Once the helper sleeps, mark it last seen on ``cpu`` (as its loop notes it when the scheduler ran it
+    there): the next caller on ``cpu`` finds it there."""
+    words = worker._control.view(np.int32)
+    deadline = time.monotonic() + 5.0
+    while words[worker._SLEEPING] != 1 and time.monotonic() < deadline:
+        time.sleep(0.001)
+    assert words[worker._SLEEPING] == 1
+    words[worker._HELPER_CPU] = cpu
 
 
-@pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
-                    reason="needs two CPUs to move the helper between")
+two_cpus = pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
+                              reason="needs two CPUs to move the helper between")
+
+
+@two_cpus
 def test_a_caller_moves_the_helper_off_its_own_cpu(pose, one_thread_frames):
     morph = split_morph(pose, 2)
     np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])  # the helper runs
     helper = next(t for t in threading.enumerate() if t.name == "warpmorph-helper").native_id
-    allowed = os.sched_getaffinity(0)
-    mine = os.sched_getaffinity(0)
+    allowed = mine = os.sched_getaffinity(0)
     here = min(allowed)
     try:
+        os.sched_setaffinity(helper, allowed)  # wherever earlier frames moved it
         os.sched_setaffinity(0, {here})  # this thread only (Linux: pid 0 is the calling thread)
-        os.sched_setaffinity(helper, {here})  # the helper on the caller's CPU, as the VM's scheduler puts it
-        deadline = time.monotonic() + 5.0
-        while _thread_cpu(helper) != here and time.monotonic() < deadline:
-            time.sleep(0.01)
+        _seen_on(here)
         before = worker.moves()
-        # the helper notes its CPU when it next runs (a job, its spin): then the next caller moves it
-        deadline = time.monotonic() + 10.0
-        while worker.moves() == before and time.monotonic() < deadline:
-            np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
-            time.sleep(0.002)
-        assert worker.moves() > before
-        assert here not in os.sched_getaffinity(helper)
-        assert os.sched_getaffinity(helper) <= allowed
+        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+        assert worker.moves() == before + 1
+        assert os.sched_getaffinity(helper) == allowed - {here}
+    finally:
+        os.sched_setaffinity(0, mine)
+        os.sched_setaffinity(helper, allowed)
+
+
+@two_cpus
+def test_a_move_keeps_the_helper_on_the_cpus_others_left_it(pose, one_thread_frames):
+    morph = split_morph(pose, 2)
+    np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])  # the helper runs
+    helper = next(t for t in threading.enumerate() if t.name == "warpmorph-helper").native_id
+    allowed = mine = os.sched_getaffinity(0)
+    here = min(allowed)
+    try:
+        os.sched_setaffinity(helper, allowed)  # wherever earlier frames moved it
+        os.sched_setaffinity(0, {here})
+        os.sched_setaffinity(helper, {here})  # as `taskset -a -p` would: the helper may use no other CPU now
+        _seen_on(here)
+        before = worker.moves()
+        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+        assert worker.moves() == before and os.sched_getaffinity(helper) == {here}
+        os.sched_setaffinity(helper, allowed)  # given all back: moved again
+        _seen_on(here)
+        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+        assert worker.moves() == before + 1 and os.sched_getaffinity(helper) == allowed - {here}
     finally:
         os.sched_setaffinity(0, mine)
         os.sched_setaffinity(helper, allowed)

@@ -12,8 +12,9 @@ sleeps on a futex. A job it has not taken when the caller's own half is done
 is taken back by the caller, so a busy second core costs about nothing. A
 caller that finds the helper last seen on its own CPU (where this VM's
 scheduler often woke it) first moves it to the process's other CPUs
-(``moves()`` counts it); the helper stops spinning when it finds itself on
-the CPU the last caller posted from.
+(``moves()`` counts it), never to a CPU that others (``taskset -a``, a
+cpuset) have since taken from the helper; the helper stops spinning when it
+finds itself on the CPU the last caller posted from.
 
 Started on the first call of ``address()``, by a launch that may use two
 threads; stopped by ``stop()``, which also runs at interpreter exit. In a
@@ -34,9 +35,10 @@ import warp as wp
 
 from ..kernels import native_threads
 
-#: futex's, sched_setaffinity's and gettid's system call numbers by machine (Linux)
+#: futex's, sched_setaffinity's, sched_getaffinity's and gettid's system call numbers by machine (Linux)
 FUTEX = {"x86_64": 202, "amd64": 202, "aarch64": 98, "arm64": 98}
 SET_AFFINITY = {"x86_64": 203, "amd64": 203, "aarch64": 122, "arm64": 122}
+GET_AFFINITY = {"x86_64": 204, "amd64": 204, "aarch64": 123, "arm64": 123}
 GETTID = {"x86_64": 186, "amd64": 186, "aarch64": 178, "arm64": 178}
 #: Pause instructions the helper spins after a job before it sleeps: about
 #: 110 us on this project's Xeon (11 ns a pause, measured), more than the
@@ -58,10 +60,12 @@ _MOVES, _ALLOWED = 14, 16
 #: int32 slots within int64 slots 12, 13 and 15 (14 is moves)
 _HELPER_CPU, _CALLER_CPU, _AFFINITY_NR, _GETTID_NR = range(24, 28)
 _MASK_WORDS, _YIELD_SPIN = 30, 31
+#: int32 slots within int64 slot 32
+_GETAFFINITY_NR, _REMOVED = 64, 65
 _WAKE = 1 | 128  # FUTEX_WAKE | FUTEX_PRIVATE_FLAG
 
 _lock = threading.Lock()
-_control = np.zeros(32, dtype=np.int64)  # never freed: recorded launches hold its address
+_control = np.zeros(33, dtype=np.int64)  # never freed: recorded launches hold its address
 _thread = None
 _held = []  # the loop's launch and module: its code must stay loaded while the thread runs
 
@@ -135,6 +139,7 @@ def _start():
     halves[_AFFINITY_NR], halves[_GETTID_NR] = SET_AFFINITY[machine], GETTID[machine]
     _control[_TID] = 0
     halves[_MASK_WORDS], halves[_YIELD_SPIN] = len(mask), YIELD_SPIN
+    halves[_GETAFFINITY_NR], halves[_REMOVED] = GET_AFFINITY[machine], -1
     _control[_ALLOWED:_ALLOWED + len(mask)] = np.array(mask, dtype=np.uint64).view(np.int64)
     _control[_GETCPU] = _getcpu_address() if len(mask) > 1 or (mask and bin(mask[0]).count("1") > 1) else 0
     cpu = wp.get_device("cpu")
