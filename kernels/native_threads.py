@@ -176,7 +176,8 @@ _WORKER_LOOP = r"""
                 if (w->getcpu_fn != nullptr) {
                     const int32_t here = w->getcpu_fn();
                     __atomic_store_n(&w->helper_cpu, here, __ATOMIC_RELAXED);
-                    if (here == __atomic_load_n(&w->caller_cpu, __ATOMIC_RELAXED)) idle = spin_all;  // the caller's CPU
+                    // on the caller's CPU (-1 from both: sched_getcpu failed, nothing known)
+                    if (here >= 0 && here == __atomic_load_n(&w->caller_cpu, __ATOMIC_RELAXED)) idle = spin_all;
                 }
                 if (idle > w->spin && idle < spin_all) w->yield_fn();
             }

@@ -61,3 +61,25 @@ def test_batch_into_a_new_array_equals_batch_into_a_given_one(monkeypatch):
     np.testing.assert_array_equal(fresh, given)
     np.testing.assert_allclose(fresh[0], src, atol=1e-9 * np.ptp(src, axis=0).max())
 
+
+@pytest.mark.parametrize("page", [4096, 65536])
+@pytest.mark.parametrize("shape", [(1, 1, 3), (2, 500, 3), (3, 50_000, 3)])
+def test_the_advice_covers_only_whole_pages_inside_the_array(monkeypatch, page, shape):
+    calls = []
+    monkeypatch.setattr(output, "_MADVISE", lambda *args: calls.append(args) or 0)
+    monkeypatch.setattr(output, "_PAGE", page)
+    monkeypatch.setattr(output, "SMALL_PAGES_FROM", 0)
+    out = output.new_frames(shape)
+    lo, hi = out.ctypes.data, out.ctypes.data + out.nbytes
+    whole = hi // page * page - -(-lo // page) * page  # bytes of the pages wholly inside [lo, hi)
+    assert sum(length for _, length, _ in calls) == max(whole, 0)
+    for start, length, advice in calls:
+        assert advice == output.MADV_NOHUGEPAGE and length > 0
+        assert start % page == 0 and length % page == 0 and lo <= start and start + length <= hi
+
+
+
+def test_the_advice_is_in_pages_of_this_machine():
+    import mmap
+
+    assert output._PAGE == mmap.PAGESIZE  # madvise refuses a start that is not page-aligned (EINVAL)

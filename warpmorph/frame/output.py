@@ -16,6 +16,7 @@ kernel backs it. ``SMALL_PAGES_FROM = float("inf")`` keeps numpy's advice.
 """
 
 import ctypes
+import mmap
 import sys
 
 import numpy as np
@@ -24,7 +25,7 @@ import numpy as np
 MADV_NOHUGEPAGE = 15
 #: Arrays from this many bytes on get the advice (numpy advises huge pages from 4 MB on).
 SMALL_PAGES_FROM = 4 * 2**20
-_PAGE = 4096
+_PAGE = mmap.PAGESIZE  # madvise takes whole pages of this size (64 KB on some aarch64 kernels)
 
 
 def _madvise():
@@ -51,5 +52,6 @@ def new_frames(shape):
     if _MADVISE is not None and out.nbytes >= SMALL_PAGES_FROM:
         start = out.ctypes.data
         first, end = -(-start // _PAGE) * _PAGE, (start + out.nbytes) // _PAGE * _PAGE  # pages wholly inside it
-        _MADVISE(first, end - first, MADV_NOHUGEPAGE)
+        if end > first:
+            _MADVISE(first, end - first, MADV_NOHUGEPAGE)
     return out
