@@ -223,6 +223,26 @@ def test_time_stages_times_the_stages_on_the_threads_of_the_whole_frame(sphere, 
     assert seen and all(t == faster for t in seen)
 
 
+@pytest.mark.parametrize("fixed", [1, 2])
+def test_time_stages_times_the_stages_on_the_threads_a_fixed_choice_gives(sphere, fixed, monkeypatch):
+    from warpmorph.frame import stages as frame_stages
+
+    monkeypatch.setattr(frame_stages, "cpu_threads", lambda: 2)
+    morph = ARAPMorph(*sphere, device="cpu")
+    choice = morph._buffers(1).frame_choice
+    choice.seconds = {3 - fixed: 1e-6, fixed: 1.0}  # measured faster on the other side, but fixed
+    choice.fixed = fixed
+    seen = []
+    solve = morph.solver.solve
+    monkeypatch.setattr(morph.solver, "solve", lambda rhs, **options: (seen.append(options.get("threads")),
+                                                                         solve(rhs, **options)))
+    morph.time_stages(t=0.37, repeats=2)
+    assert seen and all(t == fixed for t in seen)
+    seen.clear()
+    morph.time_stages(t=1.5, repeats=2)  # outside [0, 1] a frame's solve chooses its own threads
+    assert seen and all(t is None for t in seen)
+
+
 @pytest.mark.parametrize("consistent", [True, False])
 def test_setup_times_keys(sphere, consistent):
     morph = ARAPMorph(*sphere, device="cpu", consistent_rotations=consistent)

@@ -562,9 +562,12 @@ class ARAPMorph:
         self._frames(np.array([t]), out)
         buffers = self._buffers(1)
         points = buffers.points if d.is_cuda else wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
-        means = buffers.frame_choice.seconds
-        threads = None if None in means.values() else (1 if means[1] <= means[2] else 2)
-        solve_options = {} if threads is None or not getattr(self.solver, "adaptive", False) else {"threads": threads}
+        choice, threads = buffers.frame_choice, None
+        if (d.is_cpu and buffers.threads == 2 and self._refiner is None and getattr(self.solver, "adaptive", False)
+                and buffers.times_in_unit_range()):  # a frame that takes its threads by frame_choice (_stages)
+            means = choice.seconds
+            threads = choice.fixed or (None if None in means.values() else (1 if means[1] <= means[2] else 2))
+        solve_options = {} if threads is None else {"threads": threads}
         fns = {
             "face_rhs": lambda: frame_stages.face_rhs(self._faces, self._plan, buffers, d, threads=threads),
             "gather": lambda: frame_stages.gather(self._plan, buffers, d),
