@@ -2,7 +2,7 @@
 small pages from SMALL_PAGES_FROM bytes on (Linux), and batch's frames in
 them equal to the frames written into a caller's array."""
 
-import sys
+import os
 
 import numpy as np
 import pytest
@@ -32,7 +32,8 @@ def test_a_new_frames_array_is_a_plain_owned_array():
     assert out.flags.c_contiguous and out.flags.writeable and out.flags.owndata
 
 
-linux = pytest.mark.skipif(not sys.platform.startswith("linux"), reason="madvise advice is Linux's")
+linux = pytest.mark.skipif(not os.path.isdir("/sys/kernel/mm/transparent_hugepage"),
+                           reason="huge-page advice needs Linux with transparent huge pages")
 
 
 def _advised_small(array):
