@@ -207,6 +207,15 @@ def test_time_stages_keys_and_values(morph):
     assert np.array_equal(morph.batch([0.37])[0], expected)
 
 
+def _solve_threads_seen(morph, monkeypatch):
+    """The ``threads`` each later solve of ``morph`` is called with (None: not given), in a list."""
+    seen = []
+    solve = morph.solver.solve
+    monkeypatch.setattr(morph.solver, "solve", lambda rhs, **options: (seen.append(options.get("threads")),
+                                                                         solve(rhs, **options)))
+    return seen
+
+
 @pytest.mark.parametrize("faster", [1, 2])
 def test_time_stages_times_the_stages_on_the_threads_of_the_whole_frame(sphere, faster, monkeypatch):
     from warpmorph.frame import stages as frame_stages
@@ -215,10 +224,7 @@ def test_time_stages_times_the_stages_on_the_threads_of_the_whole_frame(sphere, 
     morph = ARAPMorph(*sphere, device="cpu")
     buffers = morph._buffers(1)
     buffers.frame_choice.seconds = {faster: 1e-6, 3 - faster: 1.0}  # whole frames measured faster on `faster`
-    seen = []
-    solve = morph.solver.solve
-    monkeypatch.setattr(morph.solver, "solve", lambda rhs, **options: (seen.append(options.get("threads")),
-                                                                         solve(rhs, **options)))
+    seen = _solve_threads_seen(morph, monkeypatch)
     morph.time_stages(t=0.37, repeats=2)
     assert seen and all(t == faster for t in seen)
 
@@ -232,10 +238,7 @@ def test_time_stages_times_the_stages_on_the_threads_a_fixed_choice_gives(sphere
     choice = morph._buffers(1).frame_choice
     choice.seconds = {3 - fixed: 1e-6, fixed: 1.0}  # measured faster on the other side, but fixed
     choice.fixed = fixed
-    seen = []
-    solve = morph.solver.solve
-    monkeypatch.setattr(morph.solver, "solve", lambda rhs, **options: (seen.append(options.get("threads")),
-                                                                         solve(rhs, **options)))
+    seen = _solve_threads_seen(morph, monkeypatch)
     morph.time_stages(t=0.37, repeats=2)
     assert seen and all(t == fixed for t in seen)
     seen.clear()

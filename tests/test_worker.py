@@ -259,45 +259,47 @@ two_cpus = pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sch
                               reason="needs two CPUs to move the helper between")
 
 
-@two_cpus
-def test_a_caller_moves_the_helper_off_its_own_cpu(pose, one_thread_frames):
+@pytest.fixture
+def caller_on_one_cpu(pose, one_thread_frames):
+    """A running helper that may use every CPU of the process, and this thread on the first of them: yields
+    (frame, the helper's thread id, the CPUs, this thread's CPU); ``frame()`` checks a split frame bitwise."""
     morph = split_morph(pose, 2)
-    np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])  # the helper runs
+
+    def frame():
+        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
+
+    frame()  # the helper runs
     helper = next(t for t in threading.enumerate() if t.name == "warpmorph-helper").native_id
-    allowed = mine = os.sched_getaffinity(0)
+    allowed = os.sched_getaffinity(0)
     here = min(allowed)
     try:
         os.sched_setaffinity(helper, allowed)  # wherever earlier frames moved it
         os.sched_setaffinity(0, {here})  # this thread only (Linux: pid 0 is the calling thread)
-        _seen_on(here)
-        before = worker.moves()
-        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
-        assert worker.moves() == before + 1
-        assert os.sched_getaffinity(helper) == allowed - {here}
+        yield frame, helper, allowed, here
     finally:
-        os.sched_setaffinity(0, mine)
+        os.sched_setaffinity(0, allowed)
         os.sched_setaffinity(helper, allowed)
 
 
 @two_cpus
-def test_a_move_keeps_the_helper_on_the_cpus_others_left_it(pose, one_thread_frames):
-    morph = split_morph(pose, 2)
-    np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])  # the helper runs
-    helper = next(t for t in threading.enumerate() if t.name == "warpmorph-helper").native_id
-    allowed = mine = os.sched_getaffinity(0)
-    here = min(allowed)
-    try:
-        os.sched_setaffinity(helper, allowed)  # wherever earlier frames moved it
-        os.sched_setaffinity(0, {here})
-        os.sched_setaffinity(helper, {here})  # as `taskset -a -p` would: the helper may use no other CPU now
-        _seen_on(here)
-        before = worker.moves()
-        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
-        assert worker.moves() == before and os.sched_getaffinity(helper) == {here}
-        os.sched_setaffinity(helper, allowed)  # given all back: moved again
-        _seen_on(here)
-        np.testing.assert_array_equal(morph(0.37), one_thread_frames[0.37])
-        assert worker.moves() == before + 1 and os.sched_getaffinity(helper) == allowed - {here}
-    finally:
-        os.sched_setaffinity(0, mine)
-        os.sched_setaffinity(helper, allowed)
+def test_a_caller_moves_the_helper_off_its_own_cpu(caller_on_one_cpu):
+    frame, helper, allowed, here = caller_on_one_cpu
+    _seen_on(here)
+    before = worker.moves()
+    frame()
+    assert worker.moves() == before + 1
+    assert os.sched_getaffinity(helper) == allowed - {here}
+
+
+@two_cpus
+def test_a_move_keeps_the_helper_on_the_cpus_others_left_it(caller_on_one_cpu):
+    frame, helper, allowed, here = caller_on_one_cpu
+    os.sched_setaffinity(helper, {here})  # as `taskset -a -p` would: the helper may use no other CPU now
+    _seen_on(here)
+    before = worker.moves()
+    frame()
+    assert worker.moves() == before and os.sched_getaffinity(helper) == {here}
+    os.sched_setaffinity(helper, allowed)  # given all back: moved again
+    _seen_on(here)
+    frame()
+    assert worker.moves() == before + 1 and os.sched_getaffinity(helper) == allowed - {here}
