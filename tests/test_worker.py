@@ -303,3 +303,24 @@ def test_a_move_keeps_the_helper_on_the_cpus_others_left_it(caller_on_one_cpu):
     _seen_on(here)
     frame()
     assert worker.moves() == before + 1 and os.sched_getaffinity(helper) == allowed - {here}
+
+
+def test_yielding_spin_follows_how_far_apart_frames_start():
+    # frames 16 ms apart (a 60 fps caller) turn the helper's yielding spin off, back-to-back frames on again
+    saved = worker._gap_score, worker._last_frame, worker.yield_spin()
+    try:
+        now = 1000.0
+        for _ in range(7):  # from any score down to its floor, -3
+            now += 0.016
+            worker.note_frame(now)
+        assert worker.yield_spin() == 0
+        for _ in range(2):  # two quick frames are not yet enough
+            now += 0.0004
+            worker.note_frame(now)
+        assert worker.yield_spin() == 0
+        now += 0.0004
+        worker.note_frame(now)
+        assert worker.yield_spin() == worker.YIELD_SPIN
+    finally:
+        worker._gap_score, worker._last_frame = saved[0], saved[1]
+        worker._control.view(np.int32)[worker._YIELD_SPIN] = saved[2]

@@ -32,6 +32,7 @@ from .setup.face_data import add_coefficient_rows, affine_fits, polar_decomposit
 from .setup.normalise import normalisation
 from .setup.system import AnchoredSystem, assemble_matrix, unknown_indices
 from .setup.topology import component_anchors, face_components
+from .solve import worker
 from .solve.factor import NotPositiveDefinite
 from .solve.solvers import SOLVERS, make_solver
 
@@ -406,6 +407,7 @@ class ARAPMorph:
         buffers = self._buffers(times.shape[0])
         buffers.times_view[:] = times
         if not self.device.is_cuda:
+            worker.note_frame()
             self._stages(buffers, points_out)
             return buffers
         frame_stages.upload_times(buffers, self.device)
@@ -491,6 +493,7 @@ class ARAPMorph:
         on a thread of its own: nothing shared, so each frame is the one its
         own set alone would give (the thread-split solve's only where the
         solver has no ``solve_pair``)."""
+        worker.note_frame()
         half = (times.shape[0] + 1) // 2
         first, second = self._buffers(half), self._buffers(times.shape[0] - half, second=True)
         first.times_view[:] = times[:half]

@@ -48,6 +48,11 @@ SPIN = 10000
 #: runnable there), before it sleeps: waking a sleeping helper cost a frame
 #: 40-60 us here (bench/NOTES.md, fourth session).
 YIELD_SPIN = 200_000
+#: Seconds from one CPU frame's start to the next under which that yielding
+#: spin is kept on (``note_frame``): frames further apart (a 60 fps caller)
+#: would find the helper asleep anyway, and the spin burnt 2.4-2.7 ms of CPU
+#: a horse frame for nothing (bench/helper_spin_cpu.py, docs/performance.md).
+YIELD_GAP = 2e-3
 #: Seconds ``address()`` waits at most for a new helper's loop to run (it
 #: needs the GIL once, to enter its launch), and ``stop()`` between wakes.
 START_WAIT = 5.0
@@ -67,6 +72,8 @@ _WAKE = 1 | 128  # FUTEX_WAKE | FUTEX_PRIVATE_FLAG
 _lock = threading.Lock()
 _control = np.zeros(33, dtype=np.int64)  # never freed: recorded launches hold its address
 _thread = None
+_last_frame = 0.0  # perf_counter of the last note_frame
+_gap_score = 0  # -3..3: frames lately within YIELD_GAP of each other (>= 0: the yielding spin is on)
 _held = []  # the loop's launch and module: its code must stay loaded while the thread runs
 
 
@@ -138,7 +145,7 @@ def _start():
     halves[_HELPER_CPU] = halves[_CALLER_CPU] = -1
     halves[_AFFINITY_NR], halves[_GETTID_NR] = SET_AFFINITY[machine], GETTID[machine]
     _control[_TID] = 0
-    halves[_MASK_WORDS], halves[_YIELD_SPIN] = len(mask), YIELD_SPIN
+    halves[_MASK_WORDS], halves[_YIELD_SPIN] = len(mask), YIELD_SPIN if _gap_score >= 0 else 0
     halves[_GETAFFINITY_NR], halves[_REMOVED] = GET_AFFINITY[machine], -1
     _control[_ALLOWED:_ALLOWED + len(mask)] = np.array(mask, dtype=np.uint64).view(np.int64)
     _control[_GETCPU] = _getcpu_address() if len(mask) > 1 or (mask and bin(mask[0]).count("1") > 1) else 0
@@ -151,6 +158,27 @@ def _start():
     deadline = time.monotonic() + START_WAIT  # running once address() returns: the next split uses it
     while words[_ALIVE] != 1 and _thread.is_alive() and time.monotonic() < deadline:
         time.sleep(1e-4)
+
+
+def note_frame(now=None):
+    """A CPU frame that may use the helper starts (``now``: its
+    ``time.perf_counter()``): the helper's yielding spin stays on while frames
+    start within ``YIELD_GAP`` of each other and goes off while they start
+    further apart (three of one kind in a row turn it). Frames of a big mesh
+    take longer than the gap themselves: the wake-up they then pay (40-90 us)
+    is small beside them."""
+    global _last_frame, _gap_score
+    now = time.perf_counter() if now is None else now
+    score = max(-3, min(3, _gap_score + (1 if now - _last_frame < YIELD_GAP else -1)))
+    _last_frame = now
+    if (score >= 0) != (_gap_score >= 0):
+        _control.view(np.int32)[_YIELD_SPIN] = YIELD_SPIN if score >= 0 else 0
+    _gap_score = score
+
+
+def yield_spin():
+    """The pauses the helper now spins yielding after its plain spin (0 or ``YIELD_SPIN``)."""
+    return int(_control.view(np.int32)[_YIELD_SPIN])
 
 
 def running():
