@@ -21,8 +21,11 @@ Residuals (unitless), for a frame at time t:
 
 import warp as wp
 
-#: Rows (or terms) per partial sum of a reduction.
-BLOCK = wp.constant(256)
+#: Rows (or terms, triangles) per partial sum of a reduction: one block of REDUCE_THREADS threads on CUDA
+#: sums them, a thread every REDUCE_THREADS-th (one thread on Warp's CPU backend), then one block a frame
+#: sums the partials (not one thread over every partial).
+CHUNK = wp.constant(1024)
+REDUCE_THREADS = 256
 
 _PI = wp.constant(wp.float64(3.14159265358979323846))
 
@@ -222,39 +225,66 @@ def normal_product_kernel(
     out[row, frame] = acc
 
 
+@wp.func
+def block_total(acc: wp.float64) -> wp.float64:
+    """The sum of ``acc`` over the threads of this block (a tile reduction, in a fixed order: deterministic).
+    Every thread of the block must call it."""
+    return wp.tile_sum(wp.tile(acc))[0]
+
+
 @wp.kernel(enable_backward=False)
-def dot_partial_kernel(
+def dot_blocks_kernel(
     # inputs
-    a: wp.array2d(dtype=wp.vec3d),  # (m, k)
-    b: wp.array2d(dtype=wp.vec3d),  # (m, k)
+    a: wp.array2d(dtype=wp.vec3d),  # (count, k)
+    b: wp.array2d(dtype=wp.vec3d),  # (count, k)
     # outputs
-    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks)
+    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks) blocks = ceil(count / CHUNK)
 ):
-    """Per frame and block of BLOCK rows, ``sum a . b``. Launched over (k, blocks)."""
-    frame, block = wp.tid()
-    start = block * BLOCK
-    stop = wp.min(start + BLOCK, a.shape[0])
+    """Per frame and chunk of CHUNK rows, ``sum a . b``; the block's threads take every block_dim-th row
+    (coalesced). Launched tiled over (k, blocks)."""
+    frame, block, lane = wp.tid()
+    start = block * CHUNK
+    stop = wp.min(start + CHUNK, a.shape[0])
     acc = wp.float64(0.0)
-    for row in range(start, stop):
+    row = start + lane
+    while row < stop:
         acc += wp.dot(a[row, frame], b[row, frame])
-    partial_out[frame, block] = acc
+        row += wp.block_dim()
+    total = block_total(acc)
+    if lane == 0:
+        partial_out[frame, block] = total
 
 
 @wp.kernel(enable_backward=False)
-def square_partial_kernel(
+def square_blocks_kernel(
     # inputs
     r: wp.array2d(dtype=wp.float64),  # (count, k)
     # outputs
-    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks)
+    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks) blocks = ceil(count / CHUNK)
 ):
-    """Per frame and block of BLOCK rows, ``sum r^2``. Launched over (k, blocks)."""
-    frame, block = wp.tid()
-    start = block * BLOCK
-    stop = wp.min(start + BLOCK, r.shape[0])
+    """Per frame and chunk of CHUNK rows, ``sum r^2``. Launched tiled over (k, blocks)."""
+    frame, block, lane = wp.tid()
+    start = block * CHUNK
+    stop = wp.min(start + CHUNK, r.shape[0])
     acc = wp.float64(0.0)
-    for row in range(start, stop):
+    row = start + lane
+    while row < stop:
         acc += r[row, frame] * r[row, frame]
-    partial_out[frame, block] = acc
+        row += wp.block_dim()
+    total = block_total(acc)
+    if lane == 0:
+        partial_out[frame, block] = total
+
+
+@wp.func
+def partials_total(partial: wp.array2d(dtype=wp.float64), frame: int, lane: int) -> wp.float64:
+    """The sum of row ``frame`` of ``partial`` over this block's threads (every thread must call it)."""
+    acc = wp.float64(0.0)
+    block = lane
+    while block < partial.shape[1]:
+        acc += partial[frame, block]
+        block += wp.block_dim()
+    return block_total(acc)
 
 
 @wp.kernel(enable_backward=False)
@@ -264,12 +294,11 @@ def sum_partials_kernel(
     # outputs
     total_out: wp.array(dtype=wp.float64),  # (k,)
 ):
-    """Launched over k."""
-    frame = wp.tid()
-    acc = wp.float64(0.0)
-    for block in range(partial.shape[1]):
-        acc += partial[frame, block]
-    total_out[frame] = acc
+    """Launched tiled over k (a block per frame)."""
+    frame, lane = wp.tid()
+    total = partials_total(partial, frame, lane)
+    if lane == 0:
+        total_out[frame] = total
 
 
 @wp.func
@@ -490,14 +519,18 @@ def apex_kernel(
     # outputs
     apex_out: wp.array2d(dtype=wp.vec3d),  # (k, L)
 ):
-    """Launched over (k, L)."""
-    frame, loop = wp.tid()
+    """Launched tiled over (k, L): a block per hole, its threads split the hole's vertices."""
+    frame, loop, lane = wp.tid()
     if keep[frame] == 1:
         return
     acc = wp.vec3d()
-    for q in range(loop_offsets[loop], loop_offsets[loop + 1]):
+    q = loop_offsets[loop] + lane
+    while q < loop_offsets[loop + 1]:
         acc += x[frame, loop_vertices[q]]
-    apex_out[frame, loop] = acc / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
+        q += wp.block_dim()
+    total = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+    if lane == 0:
+        apex_out[frame, loop] = total / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
 
 
 @wp.kernel(enable_backward=False)
@@ -510,18 +543,22 @@ def volume_partial_kernel(
     # outputs
     partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks) sums of a . (b x c) (6 times the volume)
 ):
-    """Launched over (k, blocks)."""
-    frame, block = wp.tid()
+    """Per frame and chunk of CHUNK triangles. Launched tiled over (k, blocks)."""
+    frame, block, lane = wp.tid()
     if keep[frame] == 1:
         return
-    start = block * BLOCK
-    stop = wp.min(start + BLOCK, triangles.shape[0])
+    start = block * CHUNK
+    stop = wp.min(start + CHUNK, triangles.shape[0])
     acc = wp.float64(0.0)
-    for i in range(start, stop):
+    i = start + lane
+    while i < stop:
         tri = triangles[i]
         a = extended_point(x, apex, tri[0], frame)
         acc += wp.dot(a, wp.cross(extended_point(x, apex, tri[1], frame), extended_point(x, apex, tri[2], frame)))
-    partial_out[frame, block] = acc
+        i += wp.block_dim()
+    total = block_total(acc)
+    if lane == 0:
+        partial_out[frame, block] = total
 
 
 @wp.kernel(enable_backward=False)
@@ -537,33 +574,36 @@ def volume_residual_kernel(
     residual_out: wp.array(dtype=wp.float64),  # (k,) sqrt(w_v e) (V - V(t)) / V(t) (a row of the values)
     scale_out: wp.array(dtype=wp.float64),  # (k,) sqrt(w_v e) / V(t), 0 unless 0 < t < 1
 ):
-    """Launched over k."""
-    frame = wp.tid()
+    """Launched tiled over k (a block per frame)."""
+    frame, lane = wp.tid()
     if keep[frame] == 1:
         return
-    acc = wp.float64(0.0)
-    for block in range(partial.shape[1]):
-        acc += partial[frame, block]
-    t = times[frame]
-    rest = (wp.float64(1.0) - t) * v0 + t * v1
-    scale = refined(t) * volume_scale / rest
-    residual_out[frame] = scale * (acc / wp.float64(6.0) - rest)
-    scale_out[frame] = scale
+    acc = partials_total(partial, frame, lane)
+    if lane == 0:
+        t = times[frame]
+        rest = (wp.float64(1.0) - t) * v0 + t * v1
+        scale = refined(t) * volume_scale / rest
+        residual_out[frame] = scale * (acc / wp.float64(6.0) - rest)
+        scale_out[frame] = scale
 
 
 @wp.func
 def incident_gradient(x: wp.array2d(dtype=wp.vec3d), apex: wp.array2d(dtype=wp.vec3d),
                       triangles: wp.array(dtype=wp.vec3i), offsets: wp.array(dtype=wp.int32),
-                      incidence: wp.array(dtype=wp.int32), point: int, frame: int) -> wp.vec3d:
+                      incidence: wp.array(dtype=wp.int32), point: int, frame: int, first: int,
+                      step: int) -> wp.vec3d:
     """6 times d volume / d (extended) point: the cross product of the other two
-    corners, in the triangle's order, over the triangles at ``point``."""
+    corners, in the triangle's order, over the triangles at ``point`` (those
+    ``first``, ``first + step``, ... of its list)."""
     acc = wp.vec3d()
-    for q in range(offsets[point], offsets[point + 1]):
+    q = offsets[point] + first
+    while q < offsets[point + 1]:
         tri = triangles[incidence[q] // 3]
         slot = incidence[q] % 3
         b = extended_point(x, apex, tri[(slot + 1) % 3], frame)
         c = extended_point(x, apex, tri[(slot + 2) % 3], frame)
         acc += wp.cross(b, c)
+        q += step
     return acc
 
 
@@ -579,11 +619,14 @@ def apex_gradient_kernel(
     # outputs
     apex_grad_out: wp.array2d(dtype=wp.vec3d),  # (k, L), 6 times d volume / d apex
 ):
-    """Launched over (k, L)."""
-    frame, loop = wp.tid()
+    """Launched tiled over (k, L): a block per hole, its threads split the cap's triangles."""
+    frame, loop, lane = wp.tid()
     if keep[frame] == 1:
         return
-    apex_grad_out[frame, loop] = incident_gradient(x, apex, triangles, offsets, incidence, x.shape[1] + loop, frame)
+    acc = incident_gradient(x, apex, triangles, offsets, incidence, x.shape[1] + loop, frame, lane, wp.block_dim())
+    total = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+    if lane == 0:
+        apex_grad_out[frame, loop] = total
 
 
 @wp.kernel(enable_backward=False)
@@ -608,7 +651,7 @@ def volume_gradient_kernel(
     if keep[frame] == 1:
         return
     v = free_vertex[row]
-    g = incident_gradient(x, apex, triangles, offsets, incidence, v, frame)
+    g = incident_gradient(x, apex, triangles, offsets, incidence, v, frame, 0, 1)
     loop = vertex_loop[v]
     if loop >= 0:
         g += apex_grad[frame, loop] / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])

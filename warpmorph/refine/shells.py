@@ -99,6 +99,10 @@ PARALLEL_ROWS = 10_000
 #: 2-core Xeon, 2026-12-15 12:34 UTC).
 PARALLEL_DIRECTION_ROWS = 200_000
 
+#: Warp's CPU backend keeps a tile kernel's shared memory in one static variable and a CPU launch releases
+#: the GIL: the per-thread kernels' reductions (tiled) run for one thread at a time on the CPU.
+_CPU_TILE_LOCK = threading.Lock()
+
 #: The weight of a folded face (``ARAPMorph.folded_faces``) in the edge and
 #: hinge weights (the robust path gave folded faces about this much, 1e-3 on
 #: the horse, when the defaults here were measured).
@@ -176,7 +180,7 @@ class ShellBuffers:
         self.term_grad = vec(n_terms, k)
         self.residual, self.z, self.p, self.q, self.step = (vec(m, k) for _ in range(5))
         self.solve = vec(m, k)  # in the solver's order
-        partial_blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles, n_terms) // int(kernels.BLOCK)))
+        partial_blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles, n_terms) // int(kernels.CHUNK)))
         self.partial = real(k, partial_blocks)
         self.apex, self.apex_grad = vec(k, loops), vec(k, loops)
         self.volume_grad = vec(m if volume else 0, k)
@@ -395,6 +399,10 @@ class ShellRefiner:
             for f in range(times.shape[0]):
                 self._refine_native(times[f:f + 1], solution[:, f:f + 1], points_out[f:f + 1])
             return
+        if self.device.is_cpu:  # the per-thread kernels on the CPU backend (tests)
+            with _CPU_TILE_LOCK:
+                self._refine(times, solution, points_out)
+            return
         self._refine(times, solution, points_out)
 
     def _refine_native(self, times, solution, points_out):
@@ -503,34 +511,38 @@ class ShellRefiner:
                   outputs=[b.values[self.n_edges:self.n_edges + self.n_hinges], b.hinge_grad, b.term_grad], device=d)
         if not self.has_volume:
             return
-        wp.launch(kernels.apex_kernel, dim=(k, self.n_loops), inputs=[x, self._loop_offsets, self._loop_vertices, keep],
-                  outputs=[b.apex], device=d)
-        blocks = -(-self._triangles.shape[0] // int(kernels.BLOCK))
-        wp.launch(kernels.volume_partial_kernel, dim=(k, blocks), inputs=[x, b.apex, self._triangles, keep],
-                  outputs=[b.partial[:, :blocks]], device=d)
-        wp.launch(kernels.volume_residual_kernel, dim=k,
-                  inputs=[times, b.partial[:, :blocks], wp.float64(self.volume_scale), wp.float64(self.v0),
-                          wp.float64(self.v1), keep], outputs=[b.values[self.n_edges + self.n_hinges], b.volume_scale],
-                  device=d)
+        loops = [self._loop_offsets, self._loop_vertices]
+        self._tiled(kernels.apex_kernel, (k, self.n_loops), [x] + loops + [keep], [b.apex])
+        blocks = _blocks(self._triangles.shape[0])
+        self._tiled(kernels.volume_partial_kernel, (k, blocks), [x, b.apex, self._triangles, keep],
+                    [b.partial[:, :blocks]])
+        self._tiled(kernels.volume_residual_kernel, (k,),
+                    [times, b.partial[:, :blocks], wp.float64(self.volume_scale), wp.float64(self.v0),
+                     wp.float64(self.v1), keep], [b.values[self.n_edges + self.n_hinges], b.volume_scale])
         incidence = [self._triangles, self._corner_offsets, self._corners]
-        wp.launch(kernels.apex_gradient_kernel, dim=(k, self.n_loops), inputs=[x, b.apex] + incidence + [keep],
-                  outputs=[b.apex_grad], device=d)
+        self._tiled(kernels.apex_gradient_kernel, (k, self.n_loops), [x, b.apex] + incidence + [keep], [b.apex_grad])
         wp.launch(kernels.volume_gradient_kernel, dim=(self.n_rows, k),
                   inputs=[x, b.apex, b.apex_grad] + incidence + [self._loop_offsets, self._vertex_loop,
                                                                  self._free_vertex, b.volume_scale, keep],
                   outputs=[b.volume_grad], device=d)
 
+    def _tiled(self, kernel, dim, inputs, outputs):
+        wp.launch_tiled(kernel, dim=dim, inputs=inputs, outputs=outputs, block_dim=kernels.REDUCE_THREADS,
+                        device=self.device)
+
+    def _reduce(self, kernel, inputs, count, out, b):
+        """``out`` ((k,)) = the sum over ``count`` rows of what ``kernel`` sums (``*_blocks_kernel``): a
+        partial sum per chunk of rows, then one block a frame over the partials."""
+        blocks = _blocks(count)
+        partial = b.partial[:, :blocks]
+        self._tiled(kernel, (out.shape[0], blocks), inputs, [partial])
+        self._tiled(kernels.sum_partials_kernel, (out.shape[0],), [partial], [out])
+
     def _energy(self, values, out, b):
-        k = out.shape[0]
-        wp.launch(kernels.square_partial_kernel, dim=(k, b.partial.shape[1]), inputs=[values], outputs=[b.partial],
-                  device=self.device)
-        wp.launch(kernels.sum_partials_kernel, dim=k, inputs=[b.partial], outputs=[out], device=self.device)
+        self._reduce(kernels.square_blocks_kernel, [values], values.shape[0], out, b)
 
     def _dot(self, a, c, out, b):
-        k = out.shape[0]
-        wp.launch(kernels.dot_partial_kernel, dim=(k, b.partial.shape[1]), inputs=[a, c], outputs=[b.partial],
-                  device=self.device)
-        wp.launch(kernels.sum_partials_kernel, dim=k, inputs=[b.partial], outputs=[out], device=self.device)
+        self._reduce(kernels.dot_blocks_kernel, [a, c], a.shape[0], out, b)
 
     def _normal(self, b, values, sign, p, out):
         """``sign J^T values``, plus ``mu H p`` when ``p`` is given, into ``out``."""
@@ -595,6 +607,11 @@ class ShellRefiner:
             wp.launch(kernels.cg_direction_kernel, dim=(self.n_rows, k), inputs=[b.rz_new, b.rz, b.z],
                       outputs=[b.p], device=d)
             wp.copy(b.rz, b.rz_new)
+
+
+def _blocks(count):
+    """Chunks of a reduction over ``count`` rows (at least one)."""
+    return max(1, -(-int(count) // int(kernels.CHUNK)))
 
 
 def _term_lists(edges, hinge, vertex_row, m):
