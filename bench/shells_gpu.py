@@ -1,0 +1,190 @@
+"""One ``refine="shells"`` frame on a CUDA device: the frame, its kernels one by one, and CG schedules.
+
+    python bench/shells_gpu.py OUT_DIR [--meshes horse,bar-200k,tube-200k] [--solver auto] [--repeats 15]
+                               [--schedules 7-2,4-2,3-1] [--device cuda:0] [--budget 150]
+
+Per mesh (``bench/gpu.py``'s meshes), side by side in one process:
+
+- the ARAP frame and the shells frame (defaults) kept on the device, each one graph launch (medians);
+- the solver's 3-column solve alone, replayed as a graph (what each CG iteration's preconditioner costs);
+- the shells frame launched without a graph, every Warp kernel timed by CUDA events
+  (``wp.timing_begin``; the median over frames of each kernel's total in a frame, and its launch count);
+  what is not a Warp kernel (a library's solve, cuDSS) is the rest of the frame's time;
+- other CG schedules (``--schedules``: steps of FIRST-LATER CG iterations, e.g. 4-2 is 2 steps of 4 then 2)
+  on the same morph, frame on device;
+- the largest difference to the CPU's frame of the same morph (Warp's CPU backend, its native loops).
+
+Writes OUT_DIR/shells_gpu.json and OUT_DIR/shells_gpu.md after every mesh. Needs warp, numpy, scipy,
+trimesh (the horse). ``--device cpu`` dry-runs it (small meshes: ``--meshes horse,bar-20k``).
+"""
+
+import argparse
+import json
+import pathlib
+import sys
+import time
+
+import numpy as np
+import warp as wp
+
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
+
+import meshes  # noqa: E402
+
+import warpmorph as wm  # noqa: E402
+from warpmorph.runtime import median_seconds as median  # noqa: E402
+
+T_FRAME = 0.37
+CASES = {
+    "horse": meshes.horse,
+    "bar-20k": lambda: meshes.bent_bar(20_000),
+    "bar-200k": lambda: meshes.bent_bar(200_000),
+    "tube-200k": lambda: meshes.capped_tube(100_000),
+}
+START = time.perf_counter()
+
+
+def schedule(text):
+    """'7-2' -> (2, (7, 2)) steps and CG schedule; '9' -> (1, (9, 9))."""
+    parts = [int(p) for p in text.split("-")]
+    return (1, (parts[0], parts[0])) if len(parts) == 1 else (2, (parts[0], parts[1]))
+
+
+def graph_ms(fn, device, repeats):
+    fn()
+    if not device.is_cuda:
+        return 1e3 * median(fn, repeats, device)
+    with wp.ScopedCapture(device=device) as capture:
+        fn()
+    return 1e3 * median(lambda: wp.capture_launch(capture.graph), repeats, device)
+
+
+def frame_ms(morph, out, repeats, device):
+    return 1e3 * median(lambda: morph.frame_on_device(T_FRAME, out=out), repeats, device)
+
+
+def regraph(morph):
+    """Drop the morph's captured frame graph (the next frame captures a new one)."""
+    morph._buffers(1).graph = None
+
+
+def kernel_profile(morph, out, device, frames):
+    """Per Warp kernel: (launches, median ms) in one frame launched without a graph; and the frame's ms."""
+    solver = morph.solver
+    had = "captures" in vars(solver)
+    old = vars(solver).get("captures")
+    solver.captures = lambda k: False  # the stages launched one by one (arap.ARAPMorph._compute)
+    try:
+        morph.frame_on_device(T_FRAME, out=out)
+        totals, counts, whole = {}, {}, []
+        for _ in range(frames):
+            if device.is_cuda:
+                wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
+            wp.synchronize_device(device)
+            t0 = time.perf_counter()
+            morph.frame_on_device(T_FRAME, out=out)
+            wp.synchronize_device(device)
+            whole.append(1e3 * (time.perf_counter() - t0))
+            results = wp.timing_end() if device.is_cuda else []
+            frame = {}
+            for r in results:
+                frame[r.name] = frame.get(r.name, 0.0) + r.elapsed
+                counts[r.name] = counts.get(r.name, 0) + 1
+            for name, ms in frame.items():
+                totals.setdefault(name, []).append(ms)
+        table = {name: {"launches": counts[name] // frames, "ms": float(np.median(v))} for name, v in totals.items()}
+        return table, float(np.median(whole))
+    finally:
+        if had:
+            solver.captures = old
+        else:
+            del solver.captures
+        regraph(morph)
+
+
+def run_mesh(name, args, device):
+    label, V, T, F = CASES[name]()
+    res = {"mesh": label, "vertices": int(V.shape[0]), "faces": int(F.shape[0])}
+    t0 = time.perf_counter()
+    arap = wm.ARAPMorph(V, T, F, device=device, solver=args.solver)
+    res["arap_setup_s"] = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    morph = wm.ARAPMorph(V, T, F, device=device, solver=args.solver, refine="shells")
+    res["shells_setup_s"] = time.perf_counter() - t0
+    res["solver"] = type(morph.solver).__name__
+    out = wp.empty(V.shape[0], dtype=wp.vec3d, device=device)
+    arap_ms, shells_ms = [], []
+    for _ in range(3):  # interleaved rounds
+        arap_ms.append(frame_ms(arap, out, args.repeats, device))
+        shells_ms.append(frame_ms(morph, out, args.repeats, device))
+    res["arap_frame_ms"], res["shells_frame_ms"] = float(np.median(arap_ms)), float(np.median(shells_ms))
+    res["ratio"] = res["shells_frame_ms"] / res["arap_frame_ms"]
+    rhs = wp.array(np.random.default_rng(2).standard_normal((morph.solver.size, 1, 3)), dtype=wp.vec3d, device=device)
+    res["solve_ms"] = graph_ms(lambda: morph.solver.solve(rhs), device, args.repeats)
+    table, no_graph = kernel_profile(morph, out, device, args.profile_frames)
+    res["kernels"], res["frame_no_graph_ms"] = table, no_graph
+    refiner = morph._refiner
+    default = (refiner.iterations, refiner.cg_iterations)
+    res["schedules"] = {}
+    for text in args.schedules.split(","):
+        if time.perf_counter() - START > args.budget:
+            break
+        refiner.iterations, refiner.cg_iterations = schedule(text)
+        regraph(morph)
+        res["schedules"][text] = frame_ms(morph, out, args.repeats, device)
+    refiner.iterations, refiner.cg_iterations = default
+    regraph(morph)
+    if device.is_cuda and time.perf_counter() - START < args.budget:
+        cpu = wm.ARAPMorph(V, T, F, device="cpu", refine="shells")
+        res["max_abs_diff_vs_cpu"] = float(np.abs(morph(T_FRAME) - cpu(T_FRAME)).max())
+    return res
+
+
+def markdown(results):
+    lines = [f"# refine=\"shells\" on {results['device']} ({results['date']})", "",
+             "Frames kept on the device, one graph launch, medians of 3 interleaved rounds; ms.", "",
+             "| mesh | faces | solver | ARAP frame | shells frame | ratio | 3-column solve | frame, no graph | "
+             "Warp kernels, no graph | max diff vs CPU |", "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+    for r in results["meshes"]:
+        kernels_ms = sum(v["ms"] for v in r["kernels"].values())
+        diff = r.get("max_abs_diff_vs_cpu", float("nan"))
+        lines.append(f"| {r['mesh']} | {r['faces']} | {r['solver']} | {r['arap_frame_ms']:.3f} | "
+                     f"{r['shells_frame_ms']:.3f} | {r['ratio']:.1f} | {r['solve_ms']:.3f} | "
+                     f"{r['frame_no_graph_ms']:.3f} | {kernels_ms:.3f} | {diff:.1e} |")
+    for r in results["meshes"]:
+        lines += ["", f"Schedules, {r['mesh']} (steps of first-later CG iterations), shells frame ms: " +
+                  ", ".join(f"{k}: {v:.3f}" for k, v in r["schedules"].items())]
+        lines += ["", f"Kernels of one frame without a graph, {r['mesh']} (CUDA events):", "",
+                  "| kernel | launches | ms |", "|---|---:|---:|"]
+        for name, v in sorted(r["kernels"].items(), key=lambda kv: -kv[1]["ms"]):
+            lines.append(f"| {name} | {v['launches']} | {v['ms']:.3f} |")
+    return "\n".join(lines) + "\n"
+
+
+def main():
+    parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    parser.add_argument("out", type=pathlib.Path)
+    parser.add_argument("--meshes", default="horse,bar-200k,tube-200k")
+    parser.add_argument("--solver", default="auto")
+    parser.add_argument("--repeats", type=int, default=15)
+    parser.add_argument("--profile-frames", type=int, default=5)
+    parser.add_argument("--schedules", default="7-2,5-2,4-2,4-1,3-1,9")
+    parser.add_argument("--device", default="cuda:0")
+    parser.add_argument("--budget", type=float, default=150.0, help="seconds; later schedules and checks skipped")
+    args = parser.parse_args()
+    wp.config.quiet = True
+    wp.init()
+    device = wp.get_device(args.device)
+    args.out.mkdir(parents=True, exist_ok=True)
+    results = {"device": device.name if device.is_cuda else "cpu", "date": time.strftime("%Y-%m-%d %H:%M UTC",
+                                                                                         time.gmtime()),
+               "warp": wp.config.version, "meshes": []}
+    for name in args.meshes.split(","):
+        results["meshes"].append(run_mesh(name, args, device))
+        (args.out / "shells_gpu.json").write_text(json.dumps(results, indent=1))
+        (args.out / "shells_gpu.md").write_text(markdown(results))
+        print(markdown(results), flush=True)
+
+
+if __name__ == "__main__":
+    main()
