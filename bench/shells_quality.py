@@ -233,13 +233,15 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
     (the default CG schedule; the CPU loops on ``ShellRefiner.threads``), the
     scheme before (3 steps of 3 CG iterations, H alone: ``PREVIOUS``), shells
     at the defaults with the loops on one thread, and per frame of a batch
-    of 16 times in (0, 1). Medians of interleaved runs, one process; each
+    of 16 times in (0, 1); and at the defaults with a thread made per phase of
+    the loops (``ShellRefiner.helper`` False) instead of the process's helper
+    thread. Medians of interleaved runs, one process; each
     ratio is the median of the ratios of the rounds (the machine is shared)."""
     lines = ["| mesh | vertices | ARAP frame | " + " | ".join(f"shells K = {k}" for k in iterations)
              + " | before: 3 x 3, H alone"
-             + f" | K = {shells.ITERATIONS}, loops on one thread | batch(16) per frame: ARAP / shells "
-             "| shells set-up (extra) |",
-             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|---:|---:|"]
+             + f" | K = {shells.ITERATIONS}, loops on one thread | K = {shells.ITERATIONS}, a thread made per phase"
+             " | batch(16) per frame: ARAP / shells | shells set-up (extra) |",
+             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|---:|---:|---:|"]
     times = np.linspace(0.05, 0.95, 16)
     for name, load in cases:
         src, tgt, faces = load()
@@ -252,7 +254,7 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
             morph(0.37, out=out)
             morph.batch(times, out=many)
         threads = r.threads
-        runs = {k: [] for k in ("arap", "before", "one", "batch arap", "batch") + tuple(iterations)}
+        runs = {k: [] for k in ("arap", "before", "one", "made", "batch arap", "batch") + tuple(iterations)}
         for _ in range(repeats):
             runs["arap"].append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
             for k in iterations:
@@ -263,7 +265,9 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
             r.cg_iterations, r.jacobi = shells.CG_ITERATIONS, shells.JACOBI
             r.iterations, r.threads = shells.ITERATIONS, 1
             runs["one"].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
-            r.threads = threads
+            r.threads, r.helper = threads, False
+            runs["made"].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
+            r.helper = True
             runs["batch arap"].append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device))
             runs["batch"].append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device))
         a = np.array(runs["arap"])
@@ -274,7 +278,8 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
 
         ab, sb = np.array(runs["batch arap"]), np.array(runs["batch"])
         lines.append(f"| {name} | {src.shape[0]} | {1e3 * float(np.median(a)):.1f} ms | "
-                     + " | ".join(cell(k) for k in iterations) + f" | {cell('before')} | {cell('one')} "
+                     + " | ".join(cell(k) for k in iterations)
+                     + f" | {cell('before')} | {cell('one')} | {cell('made')} "
                      f"| {1e3 * float(np.median(ab)) / times.size:.1f} / "
                      f"{1e3 * float(np.median(sb)) / times.size:.0f} ms "
                      f"({float(np.median(sb / ab)):.0f}x) | {refined.setup_times['refine_setup']:.2f} s |")

@@ -24,21 +24,24 @@ two threads run the halves: the results are bitwise the same either way and
 from run to run.
 
 One frame (k = 1), every array contiguous. Edge and hinge residuals and
-gradients as in ``kernels/shells.py``. The second thread is made inside the
-kernel (``pthread_create`` and ``pthread_join`` passed in as addresses, as in
+gradients as in ``kernels/shells.py``. The second half runs on the process's
+helper thread (``warpmorph.solve.worker``: ``worker`` is its control block),
+or where that is busy or absent on a thread made inside the kernel
+(``pthread_create`` and ``pthread_join`` passed in as addresses, as in
 ``kernels/subtree_solve.py``); CPU only: the native bodies are empty when
 compiled for CUDA.
 """
 
 import warp as wp
 
-from .native_threads import ON_TWO_THREADS
+from .native_threads import ON_TWO_THREADS_WORKER
 
 # run(phase, n): Task::go() for both halves, on a second thread for the
-# second half when n > 1 and a thread can be made, else one after the other on
-# this thread. Passes over the terms take ``threads``, over the rows
-# ``row_threads`` (a pass over few rows gains less than a thread costs).
-_TWO_HALVES = ON_TWO_THREADS + r"""
+# second half when n > 1 (the process's helper thread, warpmorph.solve.worker,
+# or else a thread made for it), else one after the other on this thread.
+# Passes over the terms take ``threads``, over the rows ``row_threads`` (a
+# pass over few rows gains less than a thread costs).
+_TWO_HALVES = ON_TWO_THREADS_WORKER + r"""
     auto body = [](void* q) -> void* { ((Task*)q)->go(); return nullptr; };
     auto run = [&](int phase, int n) {
         t0.phase = phase;
@@ -241,6 +244,7 @@ def _terms(
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     block_half0: wp.array(dtype=wp.float64),
     block_half1: wp.array(dtype=wp.float64),
     block_out: wp.array(dtype=wp.float64),
@@ -282,6 +286,7 @@ def terms_kernel(
     row_threads: int,  # 1 or 2, for the passes over the rows
     create: wp.uint64,  # address of pthread_create (0: one thread)
     join: wp.uint64,  # address of pthread_join
+    worker: wp.uint64,  # the helper thread's control block (warpmorph.solve.worker.address(); 0: a thread made)
     # outputs
     block_half0: wp.array(dtype=wp.float64),  # (6 m,) the blocks of the first half of the terms (scratch)
     block_half1: wp.array(dtype=wp.float64),  # (6 m,) of the second half
@@ -300,6 +305,7 @@ def terms_kernel(
     """Residuals, gradients, energy and ``-J^T r`` at ``x`` (dim 1, CPU)."""
     _terms(times, x, edges, l0, l1, edge_sqrt_weight, hinge, theta0, theta1, hinge_sqrt_weight, vertex_free,
            row_of_free, volume, volume_residual, volume_grad, keep, full, blocks, threads, row_threads, create, join,
+           worker,
            block_half0, block_half1, block_out, block_trace_out, edge_grad_out, hinge_grad_out, half0, half1,
            energy_out, cg_residual_out, rhs_out, solver_residual_out, step_out)
 
@@ -398,6 +404,7 @@ def _direction(
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     rz_out: wp.array(dtype=wp.float64),
     p_out: wp.array(dtype=wp.vec3d),
     block_inverse: wp.array(dtype=wp.float64),
@@ -422,6 +429,7 @@ def direction_kernel(
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     # in: r . z of the last direction; out: this one's
     rz_out: wp.array(dtype=wp.float64),  # (1,)
     # outputs
@@ -430,7 +438,7 @@ def direction_kernel(
 ):
     """The next conjugate direction (dim 1, CPU)."""
     _direction(solver_residual, rhs, row_of_free, first, jacobi, cg_residual, block, block_trace, h_diagonal, h_trace,
-               damping, threads, row_threads, create, join, rz_out, p_out, block_inverse)
+               damping, threads, row_threads, create, join, worker, rz_out, p_out, block_inverse)
 
 
 _PRODUCT = r"""
@@ -569,6 +577,7 @@ def _product(
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     half0: wp.array(dtype=wp.vec3d),
     half1: wp.array(dtype=wp.vec3d),
     q_out: wp.array(dtype=wp.vec3d),
@@ -604,6 +613,7 @@ def product_kernel(
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     # scratch
     half0: wp.array(dtype=wp.vec3d),  # (m,)
     half1: wp.array(dtype=wp.vec3d),  # (m,)
@@ -617,7 +627,8 @@ def product_kernel(
 ):
     """One conjugate-gradient iteration but the preconditioner (dim 1, CPU)."""
     _product(edges, edge_grad, hinge, hinge_grad, vertex_free, p, h_offsets, h_columns, h_values, damping, rz,
-             row_of_free, free_vertex, x, volume, volume_grad, last, threads, row_threads, create, join, half0, half1,
+             row_of_free, free_vertex, x, volume, volume_grad, last, threads, row_threads, create, join, worker, half0,
+             half1,
              q_out, step_out,
              cg_residual_out, rhs_out, solver_residual_out, trial_out)
 
@@ -762,6 +773,7 @@ def _volume(
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     apex: wp.array(dtype=wp.vec3d),
     grad0: wp.array(dtype=wp.vec3d),
     grad1: wp.array(dtype=wp.vec3d),
@@ -788,6 +800,7 @@ def volume_kernel(
     row_threads: int,
     create: wp.uint64,
     join: wp.uint64,
+    worker: wp.uint64,
     # scratch
     apex: wp.array(dtype=wp.vec3d),  # (L,)
     grad0: wp.array(dtype=wp.vec3d),  # (n + L,)
@@ -798,4 +811,4 @@ def volume_kernel(
 ):
     """The volume term's residual and gradient at ``x`` (dim 1, CPU); 0 unless 0 < t < 1."""
     _volume(times, x, triangles, loop_offsets, loop_vertices, vertex_loop, free_vertex, volume_scale, v0, v1, keep,
-            threads, row_threads, create, join, apex, grad0, grad1, residual_out, gradient_out)
+            threads, row_threads, create, join, worker, apex, grad0, grad1, residual_out, gradient_out)

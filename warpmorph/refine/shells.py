@@ -63,6 +63,7 @@ import warp as wp
 from ..kernels import frame as frame_kernels
 from ..kernels import shells as kernels
 from ..kernels import shells_cpu
+from ..solve import worker
 from ..solve.subtrees import cpu_threads, pthread_addresses
 from .limits import MAX_ITERATIONS, MAX_WEIGHT
 from .targets import ShellTargets, ShellVolume
@@ -315,6 +316,9 @@ class ShellRefiner:
         self.threads = cpu_threads() if device.is_cpu else 1
         self.parallel_terms, self.parallel_rows = PARALLEL_TERMS, PARALLEL_ROWS
         self.parallel_direction_rows = PARALLEL_DIRECTION_ROWS
+        #: The CPU loops' second halves on the process's helper thread (``solve/worker.py``); False: a thread
+        #: made per phase (for benchmarks).
+        self.helper = True
         self._free_vertex = wp.array(free.astype(np.int32), dtype=wp.int32, device=d)
         self._set_volume(n)
 
@@ -419,7 +423,8 @@ class ShellRefiner:
         wp.copy(b.trial, b.x)  # the fixed vertices' trial positions, for every step
         wp.launch(kernels.start_kernel, dim=1, inputs=[wp.float64(self.damping)], outputs=[b.damping, b.keep],
                   device=d)
-        threads = [wp.uint64(create), wp.uint64(join)]
+        helper = worker.address() if self.helper and max(terms, rows, direction_rows) > 1 else 0
+        threads = [wp.uint64(create), wp.uint64(join), wp.uint64(helper)]
         edge_hinge = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge, self._theta0,
                       self._theta1, self._hinge_sqrt_weight, self._vertex_free, self._row_of_free]
         blocks = int(self.jacobi > 0.0)
