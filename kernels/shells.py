@@ -191,6 +191,51 @@ def jacobian_product_kernel(
         jp_out[i, frame] = acc
 
 
+@wp.func
+def row_sums(values: wp.array2d(dtype=wp.float64), term_grad: wp.array2d(dtype=wp.vec3d),
+             term_offsets: wp.array(dtype=wp.int32), term_value: wp.array(dtype=wp.int32),
+             h_offsets: wp.array(dtype=wp.int32), h_columns: wp.array(dtype=wp.int32),
+             h_values: wp.array(dtype=wp.float64), p: wp.array2d(dtype=wp.vec3d), damped: int, row: int, frame: int,
+             first: int, step: int):
+    """A row's ``sum term_grad * value`` and ``(H p)_row`` (0 unless ``damped``), over the entries
+    ``first``, ``first + step``, ... of its lists, in order."""
+    acc = wp.vec3d()
+    q = term_offsets[row] + first
+    while q < term_offsets[row + 1]:
+        acc += term_grad[q, frame] * values[term_value[q], frame]
+        q += step
+    hp = wp.vec3d()
+    if damped != 0:
+        q = h_offsets[row] + first
+        while q < h_offsets[row + 1]:
+            hp += h_values[q] * p[h_columns[q], frame]
+            q += step
+    return acc, hp
+
+
+@wp.func
+def normal_row(acc: wp.vec3d, hp: wp.vec3d, values: wp.array2d(dtype=wp.float64), sign: wp.float64,
+               damping: wp.array(dtype=wp.float64), volume_grad: wp.array2d(dtype=wp.vec3d), row: int,
+               frame: int) -> wp.vec3d:
+    """``sign (J^T v)_row + mu (H p)_row`` from the row's sums, with the volume row's share."""
+    if volume_grad.shape[0] > 0:
+        acc += values[values.shape[0] - 1, frame] * volume_grad[row, frame]
+    acc = sign * acc
+    if damping.shape[0] > 0:
+        acc += damping[frame] * hp
+    return acc
+
+
+@wp.func
+def heavy_row(term_offsets: wp.array(dtype=wp.int32), h_offsets: wp.array(dtype=wp.int32), row: int,
+              heavy: int) -> int:
+    """1 where a row has more than ``heavy`` entries in its lists (``heavy_normal_product_kernel``'s)."""
+    count = term_offsets[row + 1] - term_offsets[row] + h_offsets[row + 1] - h_offsets[row]
+    if count > heavy:
+        return 1
+    return 0
+
+
 @wp.kernel(enable_backward=False)
 def normal_product_kernel(
     # inputs
@@ -205,24 +250,48 @@ def normal_product_kernel(
     h_values: wp.array(dtype=wp.float64),
     p: wp.array2d(dtype=wp.vec3d),  # (m, k) the vector the damping term multiplies
     volume_grad: wp.array2d(dtype=wp.vec3d),  # (m, k) the volume row of J (its value: the last of values), or (0, k)
+    heavy: int,  # rows with more entries than this are left to heavy_normal_product_kernel
     # outputs
     out: wp.array2d(dtype=wp.vec3d),  # (m, k)
 ):
     """``sign J^T v + mu H p`` per row: each row sums its own terms in a
     fixed order (a gather, no atomics). Launched over (m, k)."""
     row, frame = wp.tid()
-    acc = wp.vec3d()
-    for q in range(term_offsets[row], term_offsets[row + 1]):
-        acc += term_grad[q, frame] * values[term_value[q], frame]
-    if volume_grad.shape[0] > 0:
-        acc += values[values.shape[0] - 1, frame] * volume_grad[row, frame]
-    acc = sign * acc
-    if damping.shape[0] > 0:
-        hp = wp.vec3d()
-        for q in range(h_offsets[row], h_offsets[row + 1]):
-            hp += h_values[q] * p[h_columns[q], frame]
-        acc += damping[frame] * hp
-    out[row, frame] = acc
+    if heavy_row(term_offsets, h_offsets, row, heavy) == 1:
+        return
+    acc, hp = row_sums(values, term_grad, term_offsets, term_value, h_offsets, h_columns, h_values, p,
+                       damping.shape[0], row, frame, 0, 1)
+    out[row, frame] = normal_row(acc, hp, values, sign, damping, volume_grad, row, frame)
+
+
+@wp.kernel(enable_backward=False)
+def heavy_normal_product_kernel(
+    # inputs: as normal_product_kernel's
+    values: wp.array2d(dtype=wp.float64),
+    term_grad: wp.array2d(dtype=wp.vec3d),
+    term_offsets: wp.array(dtype=wp.int32),
+    term_value: wp.array(dtype=wp.int32),
+    sign: wp.float64,
+    damping: wp.array(dtype=wp.float64),
+    h_offsets: wp.array(dtype=wp.int32),
+    h_columns: wp.array(dtype=wp.int32),
+    h_values: wp.array(dtype=wp.float64),
+    p: wp.array2d(dtype=wp.vec3d),
+    volume_grad: wp.array2d(dtype=wp.vec3d),
+    heavy_rows: wp.array(dtype=wp.int32),  # (r,) the rows normal_product_kernel leaves out
+    # outputs
+    out: wp.array2d(dtype=wp.vec3d),  # (m, k)
+):
+    """normal_product_kernel's rows of many entries (a fan's centre: hundreds), a block of threads per row
+    (one thread walking them would keep the whole launch waiting). Launched tiled over (r, k)."""
+    i, frame, lane = wp.tid()
+    row = heavy_rows[i]
+    acc, hp = row_sums(values, term_grad, term_offsets, term_value, h_offsets, h_columns, h_values, p,
+                       damping.shape[0], row, frame, lane, wp.block_dim())
+    acc = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+    hp = wp.tile_sum(wp.tile(hp, preserve_type=True))[0]
+    if lane == 0:
+        out[row, frame] = normal_row(acc, hp, values, sign, damping, volume_grad, row, frame)
 
 
 @wp.func
@@ -629,6 +698,18 @@ def apex_gradient_kernel(
         apex_grad_out[frame, loop] = total
 
 
+@wp.func
+def volume_row(g: wp.vec3d, apex_grad: wp.array2d(dtype=wp.vec3d), loop_offsets: wp.array(dtype=wp.int32),
+               vertex_loop: wp.array(dtype=wp.int32), scale: wp.array(dtype=wp.float64), v: int,
+               frame: int) -> wp.vec3d:
+    """The volume residual's gradient at vertex ``v`` from 6 d volume / d x_v (``g``): the apex's share
+    goes to its hole's vertices."""
+    loop = vertex_loop[v]
+    if loop >= 0:
+        g += apex_grad[frame, loop] / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
+    return (scale[frame] / wp.float64(6.0)) * g
+
+
 @wp.kernel(enable_backward=False)
 def volume_gradient_kernel(
     # inputs
@@ -643,16 +724,46 @@ def volume_gradient_kernel(
     free_vertex: wp.array(dtype=wp.int32),  # (m,)
     scale: wp.array(dtype=wp.float64),  # (k,) from volume_residual_kernel
     keep: wp.array(dtype=wp.int32),  # (k,)
+    heavy: int,  # vertices in more triangles than this are left to heavy_volume_gradient_kernel
     # outputs
     grad_out: wp.array2d(dtype=wp.vec3d),  # (m, k) the volume residual's gradient at the free vertices
 ):
-    """Launched over (m, k); the apex's share goes to its hole's vertices."""
+    """Launched over (m, k)."""
     row, frame = wp.tid()
     if keep[frame] == 1:
         return
     v = free_vertex[row]
+    if offsets[v + 1] - offsets[v] > heavy:
+        return
     g = incident_gradient(x, apex, triangles, offsets, incidence, v, frame, 0, 1)
-    loop = vertex_loop[v]
-    if loop >= 0:
-        g += apex_grad[frame, loop] / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
-    grad_out[row, frame] = (scale[frame] / wp.float64(6.0)) * g
+    grad_out[row, frame] = volume_row(g, apex_grad, loop_offsets, vertex_loop, scale, v, frame)
+
+
+@wp.kernel(enable_backward=False)
+def heavy_volume_gradient_kernel(
+    # inputs: as volume_gradient_kernel's
+    x: wp.array2d(dtype=wp.vec3d),
+    apex: wp.array2d(dtype=wp.vec3d),
+    apex_grad: wp.array2d(dtype=wp.vec3d),
+    triangles: wp.array(dtype=wp.vec3i),
+    offsets: wp.array(dtype=wp.int32),
+    incidence: wp.array(dtype=wp.int32),
+    loop_offsets: wp.array(dtype=wp.int32),
+    vertex_loop: wp.array(dtype=wp.int32),
+    free_vertex: wp.array(dtype=wp.int32),
+    scale: wp.array(dtype=wp.float64),
+    keep: wp.array(dtype=wp.int32),
+    heavy_rows: wp.array(dtype=wp.int32),  # (r,) the rows volume_gradient_kernel leaves out
+    # outputs
+    grad_out: wp.array2d(dtype=wp.vec3d),  # (m, k)
+):
+    """volume_gradient_kernel's rows in many triangles, a block of threads per row. Launched tiled over (r, k)."""
+    i, frame, lane = wp.tid()
+    if keep[frame] == 1:
+        return
+    row = heavy_rows[i]
+    v = free_vertex[row]
+    g = incident_gradient(x, apex, triangles, offsets, incidence, v, frame, lane, wp.block_dim())
+    g = wp.tile_sum(wp.tile(g, preserve_type=True))[0]
+    if lane == 0:
+        grad_out[row, frame] = volume_row(g, apex_grad, loop_offsets, vertex_loop, scale, v, frame)

@@ -219,6 +219,27 @@ def test_block_jacobi_part_and_schedule_match_reference(sphere_pair, native):
     assert np.abs(frames[0.0] - frames[2.0]).max() > 1e-6
 
 
+def test_rows_of_many_entries_summed_by_a_block_match_reference(sphere_pair):
+    # the per-thread kernels' rows past ShellRefiner.heavy (a fan's centre on CUDA) go to the kernels that sum a
+    # row with a block of threads: with the thresholds mid-way, both kinds of rows, in a batch, with
+    # a hole's apex in the volume term, against the reference
+    source, target, faces = sphere_pair
+    open_faces = np.delete(faces, [0, 1, 2, 100, 101], axis=0)
+    plain = ARAPMorph(source, target, open_faces, device="cpu")
+    refined = ARAPMorph(source, target, open_faces, device="cpu", refine="shells", volume_weight=0.5)
+    r = refined._refiner
+    r.native = False
+    counts = np.diff(r._term_offsets.numpy()) + np.diff(r._h_offsets.numpy())
+    corners = np.diff(r._corner_offsets.numpy())[r._free_vertex.numpy()]
+    r.set_heavy((counts.min() + counts.max()) // 2, (corners.min() + corners.max()) // 2)
+    assert 0 < r._heavy_rows.shape[0] < r.n_rows and 0 < r._heavy_volume_rows.shape[0] < r.n_rows
+    times = np.array([0.3, 0.7])
+    frames = refined.batch(times)
+    for frame, t in zip(frames, times):
+        expected = reference_frame(plain, refined, t)[0]
+        assert np.abs(frame - expected).max() < 1e-9 * np.abs(expected).max()
+
+
 def test_block_jacobi_part_in_a_batch_of_the_per_thread_kernels(sphere_pair):
     # the CUDA path's layout (several frames at once: blocks (m, k), a scale per frame) against the reference
     source, target, faces = sphere_pair

@@ -100,6 +100,10 @@ PARALLEL_ROWS = 10_000
 #: 2-core Xeon, 2026-12-15 12:34 UTC).
 PARALLEL_DIRECTION_ROWS = 200_000
 
+#: In the per-thread kernels (CUDA), a row with more entries to sum than this (a fan's centre: hundreds)
+#: is summed by a block of threads, not one thread (which would keep the whole launch waiting).
+HEAVY = 64
+
 #: Warp's CPU backend keeps a tile kernel's shared memory in one static variable and a CPU launch releases
 #: the GIL: the per-thread kernels' reductions (tiled) run for one thread at a time on the CPU.
 _CPU_TILE_LOCK = threading.Lock()
@@ -321,6 +325,7 @@ class ShellRefiner:
         self.helper = True
         self._free_vertex = wp.array(free.astype(np.int32), dtype=wp.int32, device=d)
         self._set_volume(n)
+        self.set_heavy(HEAVY)
 
     def cg_at(self, step):
         """CG iterations of step ``step`` (0: the first) from ``cg_iterations`` (an int or (first, later))."""
@@ -352,11 +357,25 @@ class ShellRefiner:
                                         device=d)
         self._corners = wp.array(order.astype(np.int32), dtype=wp.int32, device=d)
 
+    def set_heavy(self, entries, triangles=None):
+        """Rows of the per-thread kernels' gathers with more than ``entries`` entries (terms and ``H``'s), or
+        for the volume's gradient more than ``triangles`` triangles (default: ``entries``), are summed by a
+        block of threads each (``HEAVY``; tests set fewer, so the path runs on small meshes)."""
+        self.heavy = int(entries)
+        self.heavy_triangles = self.heavy if triangles is None else int(triangles)
+        terms = np.diff(self._term_offsets.numpy()) + np.diff(self._h_offsets.numpy())
+        corners = np.diff(self._corner_offsets.numpy())[self._free_vertex.numpy()]
+        self._heavy_rows = wp.array(np.flatnonzero(terms > self.heavy).astype(np.int32), dtype=wp.int32,
+                                    device=self.device)
+        self._heavy_volume_rows = wp.array(np.flatnonzero(corners > self.heavy_triangles).astype(np.int32),
+                                           dtype=wp.int32, device=self.device)
+
     def set_volume_weight(self, weight):
         """Another volume weight (for experiments, ``bench/shells_quality.py --sweep``; not while other
         threads refine)."""
         self.volume_weight = float(weight)
         self._set_volume(self.n_vertices)
+        self.set_heavy(self.heavy, self.heavy_triangles)
 
     def set_edge_floor(self, floor):
         """Recompute the edge weights with another floor (for experiments,
@@ -526,10 +545,13 @@ class ShellRefiner:
                      wp.float64(self.v1), keep], [b.values[self.n_edges + self.n_hinges], b.volume_scale])
         incidence = [self._triangles, self._corner_offsets, self._corners]
         self._tiled(kernels.apex_gradient_kernel, (k, self.n_loops), [x, b.apex] + incidence + [keep], [b.apex_grad])
-        wp.launch(kernels.volume_gradient_kernel, dim=(self.n_rows, k),
-                  inputs=[x, b.apex, b.apex_grad] + incidence + [self._loop_offsets, self._vertex_loop,
-                                                                 self._free_vertex, b.volume_scale, keep],
+        gradient = [x, b.apex, b.apex_grad] + incidence + [self._loop_offsets, self._vertex_loop, self._free_vertex,
+                                                           b.volume_scale, keep]
+        wp.launch(kernels.volume_gradient_kernel, dim=(self.n_rows, k), inputs=gradient + [self.heavy_triangles],
                   outputs=[b.volume_grad], device=d)
+        if self._heavy_volume_rows.shape[0]:
+            self._tiled(kernels.heavy_volume_gradient_kernel, (self._heavy_volume_rows.shape[0], k),
+                        gradient + [self._heavy_volume_rows], [b.volume_grad])
 
     def _tiled(self, kernel, dim, inputs, outputs):
         wp.launch_tiled(kernel, dim=dim, inputs=inputs, outputs=outputs, block_dim=kernels.REDUCE_THREADS,
@@ -552,10 +574,13 @@ class ShellRefiner:
     def _normal(self, b, values, sign, p, out):
         """``sign J^T values``, plus ``mu H p`` when ``p`` is given, into ``out``."""
         damping = self._no_damping if p is None else b.damping
-        wp.launch(kernels.normal_product_kernel, dim=(self.n_rows, out.shape[1]),
-                  inputs=[values, b.term_grad, self._term_offsets, self._term_value, wp.float64(sign),
-                          damping, self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p,
-                          b.volume_grad], outputs=[out], device=self.device)
+        inputs = [values, b.term_grad, self._term_offsets, self._term_value, wp.float64(sign), damping,
+                  self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p, b.volume_grad]
+        wp.launch(kernels.normal_product_kernel, dim=(self.n_rows, out.shape[1]), inputs=inputs + [self.heavy],
+                  outputs=[out], device=self.device)
+        if self._heavy_rows.shape[0]:
+            self._tiled(kernels.heavy_normal_product_kernel, (self._heavy_rows.shape[0], out.shape[1]),
+                        inputs + [self._heavy_rows], [out])
 
     def _gradient(self, b):
         """``-J^T r`` into ``b.residual``."""
