@@ -12,6 +12,8 @@ Per mesh (``bench/gpu.py``'s meshes), side by side in one process:
   what is not a Warp kernel (a library's solve, cuDSS) is the rest of the frame's time;
 - other CG schedules (``--schedules``: steps of FIRST-LATER CG iterations, e.g. 4-2 is 2 steps of 4 then 2)
   on the same morph, frame on device;
+- ``batch`` of ``--batch`` times per frame, ARAP and shells (with the copy to the host: the frames of a batch
+  share each solve's launches);
 - the largest difference to the CPU's frame of the same morph (Warp's CPU backend, its native loops).
 
 Writes OUT_DIR/shells_gpu.json and OUT_DIR/shells_gpu.md after every mesh. Needs warp, numpy, scipy,
@@ -119,6 +121,11 @@ def run_mesh(name, args, device):
         shells_ms.append(frame_ms(morph, out, args.repeats, device))
     res["arap_frame_ms"], res["shells_frame_ms"] = float(np.median(arap_ms)), float(np.median(shells_ms))
     res["ratio"] = res["shells_frame_ms"] / res["arap_frame_ms"]
+    times = np.linspace(0.05, 0.95, args.batch)
+    many = np.empty((times.size,) + V.shape)
+    for key, m in (("arap", arap), ("shells", morph)):  # the k frames of a batch share each solve's launches
+        m.batch(times, out=many)
+        res[f"{key}_batch_per_frame_ms"] = 1e3 * median(lambda: m.batch(times, out=many), 3, device) / times.size
     rhs = wp.array(np.random.default_rng(2).standard_normal((morph.solver.size, 1, 3)), dtype=wp.vec3d, device=device)
     res["solve_ms"] = graph_ms(lambda: morph.solver.solve(rhs), device, args.repeats)
     table, no_graph = kernel_profile(morph, out, device, args.profile_frames)
@@ -144,13 +151,15 @@ def markdown(results):
     lines = [f"# refine=\"shells\" on {results['device']} ({results['date']})", "",
              "Frames kept on the device, one graph launch, medians of 3 interleaved rounds; ms.", "",
              "| mesh | faces | solver | ARAP frame | shells frame | ratio | 3-column solve | frame, no graph | "
-             "Warp kernels, no graph | max diff vs CPU |", "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+             "Warp kernels, no graph | max diff vs CPU | batch per frame, ARAP / shells |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in results["meshes"]:
         kernels_ms = sum(v["ms"] for v in r["kernels"].values())
         diff = r.get("max_abs_diff_vs_cpu", float("nan"))
         lines.append(f"| {r['mesh']} | {r['faces']} | {r['solver']} | {r['arap_frame_ms']:.3f} | "
                      f"{r['shells_frame_ms']:.3f} | {r['ratio']:.1f} | {r['solve_ms']:.3f} | "
-                     f"{r['frame_no_graph_ms']:.3f} | {kernels_ms:.3f} | {diff:.1e} |")
+                     f"{r['frame_no_graph_ms']:.3f} | {kernels_ms:.3f} | {diff:.1e} | "
+                     f"{r['arap_batch_per_frame_ms']:.3f} / {r['shells_batch_per_frame_ms']:.3f} |")
     for r in results["meshes"]:
         lines += ["", f"Schedules, {r['mesh']} (steps of first-later CG iterations), shells frame ms: " +
                   ", ".join(f"{k}: {v:.3f}" for k, v in r["schedules"].items())]
@@ -168,6 +177,7 @@ def main():
     parser.add_argument("--solver", default="auto")
     parser.add_argument("--repeats", type=int, default=15)
     parser.add_argument("--profile-frames", type=int, default=5)
+    parser.add_argument("--batch", type=int, default=16, help="frames of the batch timed (with its host copy)")
     parser.add_argument("--schedules", default="7-2,5-2,4-2,4-1,3-1,9")
     parser.add_argument("--device", default="cuda:0")
     parser.add_argument("--budget", type=float, default=150.0, help="seconds; later schedules and checks skipped")
