@@ -307,6 +307,8 @@ def main():
     parser.add_argument("--sweep-bending", action="store_true", help="with --sweep: the bending and volume weights")
     parser.add_argument("--quick", action="store_true", help="five pairs only")
     parser.add_argument("--tuning", action="store_true", help="the seven tuning pairs only (with --sweep)")
+    parser.add_argument("--sweep-few-solves", action="store_true",
+                        help="with --sweep: schedules of 3 to 7 solves (a GPU frame's budget), H alone")
     parser.add_argument("--no-cost", action="store_true", help="skip the timing")
     parser.add_argument("--compare", action="store_true",
                         help="also the targets of the scheme before (3 x 3 CG iterations, H alone)")
@@ -329,6 +331,9 @@ def main():
                 (3, (6, 2), 1.0), (3, (5, 2), 1.0), (3, (5, 2), 0.5), (3, (4, 2), 1.0), (3, (4, 2), 0.5),
                 (3, (4, 1), 1.0), (4, (4, 1), 1.0)]
         configs = [(K, cg, w, floor, vw, jac) for K, cg, jac in grid]
+        if args.sweep_few_solves:  # bench/results/shells_few_solves.md: what a 5 ms GPU frame could afford
+            configs = [(K, cg, w, floor, vw, 0.0) for K, cg in ((1, 3), (2, (2, 1)), (1, 4), (2, (3, 1)),
+                                                                (2, (4, 1)), (2, (3, 2)), (2, (5, 2)))]
         if args.sweep_bending:  # bench/results/shells_sweep_bending.md (before the schedule and the blocks)
             configs = [(3, 3, bw, floor, v, 0.0) for bw in (0.1, 0.15, 0.2) for v in (0.01, 0.02)]
         if default not in configs:
