@@ -5,8 +5,8 @@ solved by conjugate gradients.
 Positions ``x`` are (k, n) vec3d in vertex order (normalised coordinates);
 vectors of the linear solve are (m, k) vec3d in the ARAP solver's row order,
 so the ARAP factor applies to them directly. Every sum runs in a fixed
-order (per-row gathers over CSR lists, per-block partial sums): the results
-are bitwise the same from run to run, with no atomics.
+order (per-row gathers over CSR lists, tile sums over fixed chunks of rows):
+the results are bitwise the same from run to run, with no atomics.
 
 Residuals (unitless), for a frame at time t:
 

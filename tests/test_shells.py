@@ -18,6 +18,7 @@ from warpmorph import ARAPMorph, MeshError, shapes
 from warpmorph.quality import edge_error_stats, edge_length_error, enclosed_volume
 from warpmorph.refine import reference, shells
 from warpmorph.refine.targets import ShellTargets, ShellVolume, dihedral_angles, hinges, shell_volume, wrap
+from warpmorph.solve import worker
 
 ITERATIONS = 3
 
@@ -318,7 +319,8 @@ def test_frames_are_deterministic_and_thread_safe(morphs):
 
 @pytest.mark.parametrize("jacobi", [0.0, 1.0], ids=["H", "H-and-blocks"])
 def test_two_threads_give_one_threads_frames_bitwise(morphs, jacobi):
-    # the CPU loops on two threads (forced on this small mesh) sum in the order of one thread
+    # the CPU loops on two threads (forced on this small mesh) sum in the order of one thread, with the second
+    # half on the process's helper thread and on a thread made per phase
     plain, refined = morphs
     r = refined._refiner
     assert r.native
@@ -329,11 +331,17 @@ def test_two_threads_give_one_threads_frames_bitwise(morphs, jacobi):
         r.threads = 1
         one = refined.batch([0.3, 0.7])
         r.threads = 2
+        jobs = sum(worker.served())
         two = refined.batch([0.3, 0.7])
+        helped = sum(worker.served()) - jobs
+        r.helper = False
+        made = refined.batch([0.3, 0.7])
         expected = reference_frame(plain, refined, 0.7)[0]
     finally:
         r.threads, r.parallel_terms, r.parallel_rows, r.parallel_direction_rows, r.jacobi = saved
-    assert np.array_equal(one, two)
+        r.helper = True
+    assert not worker.supported() or helped > 0
+    assert np.array_equal(one, two) and np.array_equal(one, made)
     assert np.abs(two[1] - expected).max() < 1e-9 * np.abs(expected).max()
 
 

@@ -45,9 +45,9 @@ product, its dot and the CG update in another; ``threads``, from
 (``kernels/shells.py``), launched
 inside the frame's CUDA graph (the buffers are made before the capture).
 The CUDA path compiles (``wp.compile_aot_module``, sm_80 and sm_90) and runs
-on the CPU backend in the tests; on an H100 (2026-12-15, before the volume
-term) its frames matched the CPU's to 7.5e-12; the volume term's kernels
-have not run on a GPU.
+on the CPU backend in the tests; on an H100 (2026-12-15, the defaults) its
+frames matched the CPU's to 8.4e-12 (docs/shells.md); its reductions as tile
+sums and the rows of many entries (``HEAVY``) have not run on a GPU yet.
 
 Anchors and vertices on their linear paths stay where ARAP puts them; t = 0
 and t = 1 return the source and the target exactly; outside [0, 1] (where
@@ -95,10 +95,10 @@ REFINEMENTS = (None, "shells")
 PARALLEL_TERMS = 20_000
 PARALLEL_ROWS = 10_000
 #: The pass after each solve (``r . z`` and the next direction) runs on one thread below this many rows:
-#: it is too short for a thread made for it (face scan, 29k rows: 0.20 ms on one thread, 0.42 ms on two;
-#: bar, 49k rows: 0.35 against 0.58 ms; 99k rows: 0.66 against 0.69 ms; kernel loops in one process,
-#: 2-core Xeon, 2026-12-15 12:34 UTC).
-PARALLEL_DIRECTION_ROWS = 200_000
+#: on two, with the helper thread (bench/shells_passes.py, 2-core Xeon, 2026-12-15 15:44 UTC): face scan,
+#: 29k rows, 0.21 ms against 0.19 on one; bar, 49k rows, 0.23 against 0.40 ms; 99k rows, 0.50 against 0.71.
+#: (With a thread made per phase, 12:34 UTC: 0.42, 0.58, 0.69 ms: two threads never paid, this was 200k.)
+PARALLEL_DIRECTION_ROWS = 40_000
 
 #: In the per-thread kernels (CUDA), a row with more entries to sum than this (a fan's centre: hundreds)
 #: is summed by a block of threads, not one thread (which would keep the whole launch waiting).
