@@ -214,6 +214,7 @@ class NativeBuffers:
         (xx yy zz xy xz yz); block_trace : (1,) their traces summed; block_inverse : (6 m,) of the blocks + mu H_ii I
         (the four (0,) without blocks)
     apex : (L,) vec3d; volume_half0, volume_half1 : (n + L,) vec3d, scratch of the volume
+    launches : the loops' recorded launches (``ShellRefiner._native``)
     """
 
     def __init__(self, n, n_edges, n_hinges, m, loops, device, blocks=False):
@@ -238,6 +239,7 @@ class NativeBuffers:
                                                                                for _ in range(4))
         self.block_trace = real(1)
         self.apex, self.volume_half0, self.volume_half1 = vec(loops), vec(n + loops), vec(n + loops)
+        self.launches = {}  # ShellRefiner._native's recorded launches
 
 
 class ShellRefiner:
@@ -455,15 +457,14 @@ class ShellRefiner:
 
         def terms_at(x, keep, energy, full=1):
             if self.has_volume:
-                wp.launch(shells_cpu.volume_kernel, dim=1,
-                          inputs=[times, x, self._triangles, self._loop_offsets, self._loop_vertices,
-                                  self._vertex_loop, self._free_vertex, wp.float64(self.volume_scale),
-                                  wp.float64(self.v0), wp.float64(self.v1), keep, terms, rows] + threads,
-                          outputs=[b.apex, b.volume_half0, b.volume_half1, b.volume_residual, b.volume_grad],
-                          device=d)
-            wp.launch(shells_cpu.terms_kernel, dim=1,
-                      inputs=[times, x] + edge_hinge + volume + [keep, full, blocks, terms, rows] + threads,
-                      outputs=term_outputs + [energy] + cg_start, device=d)
+                self._native(b, shells_cpu.volume_kernel,
+                             [times, x, self._triangles, self._loop_offsets, self._loop_vertices, self._vertex_loop,
+                              self._free_vertex, wp.float64(self.volume_scale), wp.float64(self.v0),
+                              wp.float64(self.v1), keep, terms, rows] + threads,
+                             [b.apex, b.volume_half0, b.volume_half1, b.volume_residual, b.volume_grad])
+            self._native(b, shells_cpu.terms_kernel,
+                         [times, x] + edge_hinge + volume + [keep, full, blocks, terms, rows] + threads,
+                         term_outputs + [energy] + cg_start)
 
         terms_at(b.x, b.keep, b.energy)
         for it in range(self.iterations):
@@ -472,25 +473,38 @@ class ShellRefiner:
             cg = self.cg_at(it)
             for c in range(cg):
                 self.solver.solve(b.solve)
-                wp.launch(shells_cpu.direction_kernel, dim=1,
-                          inputs=[b.solver_residual, b.rhs, self._row_of_free, int(c == 0), wp.float64(self.jacobi),
-                                  b.residual, b.block, b.block_trace, self._h_diagonal, wp.float64(self._h_trace),
-                                  b.damping, terms, direction_rows] + threads,
-                          outputs=[b.rz, b.p, b.block_inverse], device=d)
-                wp.launch(shells_cpu.product_kernel, dim=1,
-                          inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
-                                  self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz,
-                                  self._row_of_free, self._free_vertex, b.x, int(self.has_volume), b.volume_grad,
-                                  int(c + 1 == cg), terms, rows] + threads,
-                          outputs=[b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.solver_residual, b.trial],
-                          device=d)
+                self._native(b, shells_cpu.direction_kernel,
+                             [b.solver_residual, b.rhs, self._row_of_free, int(c == 0), wp.float64(self.jacobi),
+                              b.residual, b.block, b.block_trace, self._h_diagonal, wp.float64(self._h_trace),
+                              b.damping, terms, direction_rows] + threads, [b.rz, b.p, b.block_inverse])
+                self._native(b, shells_cpu.product_kernel,
+                             [self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
+                              self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz, self._row_of_free,
+                              self._free_vertex, b.x, int(self.has_volume), b.volume_grad, int(c + 1 == cg), terms,
+                              rows] + threads,
+                             [b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.solver_residual, b.trial])
             # the trial's terms (the next step's if it is taken); after the last step its energy only
             terms_at(b.trial, b.recompute, b.trial_energy, int(it + 1 < self.iterations))
-            wp.launch(shells_cpu.accept_kernel, dim=1, inputs=[b.trial_energy, b.trial],
-                      outputs=[b.x, b.energy, b.damping, b.keep], device=d)
+            self._native(b, shells_cpu.accept_kernel, [b.trial_energy, b.trial], [b.x, b.energy, b.damping, b.keep])
         wp.launch(kernels.write_frames_kernel, dim=(1, n),
                   inputs=[times, b.x2, self._source, self._target, wp.float64(self._scale), wp.vec3d(*self._offset)],
                   outputs=[points_out], device=d)
+
+    def _native(self, b, kernel, inputs, outputs):
+        """``wp.launch(kernel, dim=1, ...)`` of a CPU loop, recorded once per kernel and arguments in ``b``
+        (``NativeBuffers.launches``; a ``times`` first argument, a view per frame, set at each launch): packing
+        the 20-35 arguments took ~57 us a launch, a recorded launch ~10 us (2-core Xeon, 2026-12-15)."""
+        timed = kernel.adj.args[0].label == "times"
+        args = inputs[1:] + outputs if timed else inputs + outputs
+        key = (kernel.key,) + tuple(id(a) if isinstance(a, wp.array) else (a.value if hasattr(a, "value") else a)
+                                    for a in args)
+        entry = b.launches.get(key)
+        if entry is None:
+            launch = wp.launch(kernel, dim=1, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+            entry = b.launches[key] = (launch, args)  # the arrays held: their ids stay theirs
+        if timed:
+            entry[0].set_param_at_index(0, inputs[0])
+        entry[0].launch()
 
     def _refine(self, times, solution, points_out):
         k = times.shape[0]
