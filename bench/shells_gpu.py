@@ -3,7 +3,7 @@
     python bench/shells_gpu.py OUT_DIR [--meshes horse,bar-200k,tube-200k] [--solver auto] [--repeats 15]
                                [--schedules 7-2,4-2,3-1] [--device cuda:0] [--budget 150]
 
-Per mesh (``bench/gpu.py``'s meshes), side by side in one process:
+Per mesh (``bench/gpu.py``'s meshes: horse, bar-20k, bar-200k, tube-20k, tube-200k, ...), side by side in one process:
 
 - the ARAP frame and the shells frame (defaults) kept on the device, each one graph launch (medians);
 - the solver's 3-column solve alone, replayed as a graph (what each CG iteration's preconditioner costs);
@@ -31,18 +31,11 @@ import warp as wp
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
-import meshes  # noqa: E402
+from gpu import CASES, T_FRAME  # noqa: E402  (bench/gpu.py's meshes and frame time)
 
 import warpmorph as wm  # noqa: E402
 from warpmorph.runtime import median_seconds as median  # noqa: E402
 
-T_FRAME = 0.37
-CASES = {
-    "horse": meshes.horse,
-    "bar-20k": lambda: meshes.bent_bar(20_000),
-    "bar-200k": lambda: meshes.bent_bar(200_000),
-    "tube-200k": lambda: meshes.capped_tube(100_000),
-}
 START = time.perf_counter()
 
 
