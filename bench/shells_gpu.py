@@ -8,8 +8,8 @@ Per mesh (``bench/gpu.py``'s meshes: horse, bar-20k, bar-200k, tube-20k, tube-20
 - the ARAP frame and the shells frame (defaults) kept on the device, each one graph launch (medians);
 - the solver's 3-column solve alone, replayed as a graph (what each CG iteration's preconditioner costs);
 - the shells frame launched without a graph, every Warp kernel timed by CUDA events
-  (``wp.timing_begin``; the median over frames of each kernel's total in a frame, and its launch count);
-  what is not a Warp kernel (a library's solve, cuDSS) is the rest of the frame's time;
+  (``bench/device/shells_profile.py``'s ``kernel_table``: each kernel's total in one frame, and its launch
+  count); what is not a Warp kernel (a library's solve, cuDSS) is the rest of the frame's time;
 - other CG schedules (``--schedules``: steps of FIRST-LATER CG iterations, e.g. 4-2 is 2 steps of 4 then 2)
   on the same morph, frame on device;
 - ``batch`` of ``--batch`` times per frame, ARAP and shells (with the copy to the host: the frames of a batch
@@ -31,7 +31,9 @@ import warp as wp
 
 sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent))
 
+sys.path.insert(0, str(pathlib.Path(__file__).resolve().parent / "device"))
 from gpu import CASES, T_FRAME  # noqa: E402  (bench/gpu.py's meshes and frame time)
+from shells_profile import kernel_table  # noqa: E402  (bench/device/shells_profile.py: one uncaptured frame)
 
 import warpmorph as wm  # noqa: E402
 from warpmorph.runtime import median_seconds as median  # noqa: E402
@@ -63,40 +65,6 @@ def regraph(morph):
     morph._buffers(1).graph = None
 
 
-def kernel_profile(morph, out, device, frames):
-    """Per Warp kernel: (launches, median ms) in one frame launched without a graph; and the frame's ms."""
-    solver = morph.solver
-    had = "captures" in vars(solver)
-    old = vars(solver).get("captures")
-    solver.captures = lambda k: False  # the stages launched one by one (arap.ARAPMorph._compute)
-    try:
-        morph.frame_on_device(T_FRAME, out=out)
-        totals, counts, whole = {}, {}, []
-        for _ in range(frames):
-            if device.is_cuda:
-                wp.timing_begin(cuda_filter=wp.TIMING_KERNEL)
-            wp.synchronize_device(device)
-            t0 = time.perf_counter()
-            morph.frame_on_device(T_FRAME, out=out)
-            wp.synchronize_device(device)
-            whole.append(1e3 * (time.perf_counter() - t0))
-            results = wp.timing_end() if device.is_cuda else []
-            frame = {}
-            for r in results:
-                frame[r.name] = frame.get(r.name, 0.0) + r.elapsed
-                counts[r.name] = counts.get(r.name, 0) + 1
-            for name, ms in frame.items():
-                totals.setdefault(name, []).append(ms)
-        table = {name: {"launches": counts[name] // frames, "ms": float(np.median(v))} for name, v in totals.items()}
-        return table, float(np.median(whole))
-    finally:
-        if had:
-            solver.captures = old
-        else:
-            del solver.captures
-        regraph(morph)
-
-
 def run_mesh(name, args, device):
     label, V, T, F = CASES[name]()
     res = {"mesh": label, "vertices": int(V.shape[0]), "faces": int(F.shape[0])}
@@ -121,8 +89,13 @@ def run_mesh(name, args, device):
         res[f"{key}_batch_per_frame_ms"] = 1e3 * median(lambda: m.batch(times, out=many), 3, device) / times.size
     rhs = wp.array(np.random.default_rng(2).standard_normal((morph.solver.size, 1, 3)), dtype=wp.vec3d, device=device)
     res["solve_ms"] = graph_ms(lambda: morph.solver.solve(rhs), device, args.repeats)
-    table, no_graph = kernel_profile(morph, out, device, args.profile_frames)
-    res["kernels"], res["frame_no_graph_ms"] = table, no_graph
+    if device.is_cuda:
+        table, no_graph = kernel_table(morph, device)
+        res["kernels"] = {name: {"launches": n, "ms": ms} for name, (n, ms) in table.items()}
+        res["frame_no_graph_ms"] = no_graph
+        regraph(morph)
+    else:
+        res["kernels"], res["frame_no_graph_ms"] = {}, float("nan")
     refiner = morph._refiner
     default = (refiner.iterations, refiner.cg_iterations)
     res["schedules"] = {}
@@ -169,7 +142,6 @@ def main():
     parser.add_argument("--meshes", default="horse,bar-200k,tube-200k")
     parser.add_argument("--solver", default="auto")
     parser.add_argument("--repeats", type=int, default=15)
-    parser.add_argument("--profile-frames", type=int, default=5)
     parser.add_argument("--batch", type=int, default=16, help="frames of the batch timed (with its host copy)")
     parser.add_argument("--schedules", default="7-2,5-2,4-2,4-1,3-1,9")
     parser.add_argument("--device", default="cuda:0")
