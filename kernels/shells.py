@@ -96,6 +96,13 @@ def edge_terms_kernel(
         term_grad_out[edge_term[i, 1], frame] = grad
 
 
+@wp.func
+def place_gradient(term_grad_out: wp.array2d(dtype=wp.vec3d), place: int, frame: int, g: wp.vec3d):
+    """A gradient into its place in the rows' order (-1: a fixed vertex's, dropped)."""
+    if place >= 0:
+        term_grad_out[place, frame] = g
+
+
 @wp.kernel(enable_backward=False)
 def hinge_terms_kernel(
     # inputs
@@ -148,10 +155,11 @@ def hinge_terms_kernel(
     grad_out[4 * i + 1, frame] = g1
     grad_out[4 * i + 2, frame] = g2
     grad_out[4 * i + 3, frame] = g3
-    for slot in range(4):
-        place = hinge_term[4 * i + slot]
-        if place >= 0:
-            term_grad_out[place, frame] = grad_out[4 * i + slot, frame]
+    # from the registers, not read back from grad_out
+    place_gradient(term_grad_out, hinge_term[4 * i], frame, g0)
+    place_gradient(term_grad_out, hinge_term[4 * i + 1], frame, g1)
+    place_gradient(term_grad_out, hinge_term[4 * i + 2], frame, g2)
+    place_gradient(term_grad_out, hinge_term[4 * i + 3], frame, g3)
 
 
 @wp.func
