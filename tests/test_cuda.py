@@ -114,6 +114,24 @@ def test_shell_refinement_on_cuda_matches_cpu(bent_bar):
     np.testing.assert_allclose(frame.numpy(), cpu(0.5), rtol=0, atol=1e-9 * scale)
 
 
+def test_shell_refinement_tile_sums_and_heavy_rows_on_cuda_match_cpu():
+    # the reductions as tile sums of 256 threads, two holes' apexes, and rows summed by a block of threads
+    # (ShellRefiner.set_heavy mid-way, so both kinds of rows run) against the CPU's loops
+    V, F = shapes.icosphere(2)
+    F = np.delete(F, [0, 1, 2, 100, 101], axis=0)
+    W = shapes.twist(V, 1.2) * np.array([1.3, 1.0, 0.8])
+    cpu = wm.ARAPMorph(V, W, F, device="cpu", refine="shells", volume_weight=0.5)
+    gpu = wm.ARAPMorph(V, W, F, device="cuda:0", refine="shells", volume_weight=0.5)
+    r = gpu._refiner
+    counts = np.diff(r._term_offsets.numpy()) + np.diff(r._h_offsets.numpy())
+    corners = np.diff(r._corner_offsets.numpy())[r._free_vertex.numpy()]
+    r.set_heavy((counts.min() + counts.max()) // 2, (corners.min() + corners.max()) // 2)
+    assert r.n_loops == 2 and 0 < r._heavy_rows.shape[0] < r.n_rows and 0 < r._heavy_volume_rows.shape[0]
+    ts = [0.3, 0.7]
+    np.testing.assert_allclose(gpu.batch(ts), cpu.batch(ts), rtol=0, atol=1e-9 * np.abs(V).max())
+    np.testing.assert_allclose(gpu(0.4), cpu(0.4), rtol=0, atol=1e-9 * np.abs(V).max())
+
+
 def test_keyframes_on_cuda_match_cpu(bent_bar):
     V, W, F = bent_bar
     poses = [V, W, shapes.bend(V, -0.5 * np.pi)]
