@@ -95,10 +95,11 @@ REFINEMENTS = (None, "shells")
 PARALLEL_TERMS = 20_000
 PARALLEL_ROWS = 10_000
 #: The pass after each solve (``r . z`` and the next direction) runs on one thread below this many rows:
-#: on two, with the helper thread (bench/shells_passes.py, 2-core Xeon, 2026-12-15 15:44 UTC): face scan,
-#: 29k rows, 0.21 ms against 0.19 on one; bar, 49k rows, 0.23 against 0.40 ms; 99k rows, 0.50 against 0.71.
-#: (With a thread made per phase, 12:34 UTC: 0.42, 0.58, 0.69 ms: two threads never paid, this was 200k.)
-PARALLEL_DIRECTION_ROWS = 40_000
+#: on two, with the helper thread (bench/shells_passes.py, 2-core Xeon, 2026-12-15, 15:44 / 16:08 UTC):
+#: face scan, 29k rows, 0.21 / 0.16 ms against 0.19 / 0.15 on one; bar, 49k rows, 0.23 / 0.38 against
+#: 0.40 / 0.28 ms; 99k rows, 0.50 / 0.46 against 0.71 / 0.61. (With a thread made per phase, 12:34 UTC:
+#: 0.42, 0.58, 0.69 ms against 0.20, 0.35, 0.66: two threads never paid, this was 200k.)
+PARALLEL_DIRECTION_ROWS = 80_000
 
 #: In the per-thread kernels (CUDA), a row with more entries to sum than this (a fan's centre: hundreds)
 #: is summed by a block of threads, not one thread (which would keep the whole launch waiting).
