@@ -23,7 +23,7 @@ import warp as wp
 
 #: Rows (or terms, triangles) per partial sum of a reduction: one block of REDUCE_THREADS threads on CUDA
 #: sums them, a thread every REDUCE_THREADS-th (one thread on Warp's CPU backend), then one block a frame
-#: sums the partials (not one thread over every partial).
+#: sums the partials (not one thread over every partial). Not tuned on a GPU yet.
 CHUNK = wp.constant(1024)
 REDUCE_THREADS = 256
 

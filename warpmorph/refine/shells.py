@@ -102,7 +102,8 @@ PARALLEL_ROWS = 10_000
 PARALLEL_DIRECTION_ROWS = 80_000
 
 #: In the per-thread kernels (CUDA), a row with more entries to sum than this (a fan's centre: hundreds)
-#: is summed by a block of threads, not one thread (which would keep the whole launch waiting).
+#: is summed by a block of threads, not one thread (which would keep the whole launch waiting). A row has
+#: 23 entries on a 20k-face bar, a median 25 and at most 57 on the horse; not tuned on a GPU yet.
 HEAVY = 64
 
 #: Warp's CPU backend keeps a tile kernel's shared memory in one static variable and a CPU launch releases
