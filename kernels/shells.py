@@ -68,6 +68,7 @@ def edge_terms_kernel(
     sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
     edge_term: wp.array2d(dtype=wp.int32),  # (e, 2) place of d r_e / d x_a, d x_b in term_grad_out, -1: fixed
     keep: wp.array(dtype=wp.int32),  # (k,) 1: the frame's terms are there already, left alone
+    full: int,  # 0: the residuals only (the last trial's, for its energy)
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (e, k)
     grad_out: wp.array2d(dtype=wp.vec3d),  # (e, k) d r_e / d x_b
@@ -89,6 +90,8 @@ def edge_terms_kernel(
         if length > wp.float64(0.0):
             grad = (s / (length * rest)) * d
     residual_out[i, frame] = residual
+    if full == 0:
+        return
     grad_out[i, frame] = grad
     if edge_term[i, 0] >= 0:
         term_grad_out[edge_term[i, 0], frame] = -grad
@@ -114,6 +117,7 @@ def hinge_terms_kernel(
     sqrt_weight: wp.array(dtype=wp.float64),  # (h,) sqrt(bending weight * hinge weight)
     hinge_term: wp.array(dtype=wp.int32),  # (4 h,) place of d r_h / d x_s in term_grad_out, -1: fixed
     keep: wp.array(dtype=wp.int32),  # (k,) 1: the frame's terms are there already, left alone
+    full: int,  # 0: the residuals only
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (h, k)
     grad_out: wp.array2d(dtype=wp.vec3d),  # (4 h, k) d r_h / d x_s at row 4 h + s
@@ -140,6 +144,8 @@ def hinge_terms_kernel(
     if length > wp.float64(0.0):
         theta = wp.atan2(wp.dot(wp.cross(na, nb), e) / length, wp.dot(na, nb))
     residual_out[i, frame] = s * wrap_angle(theta - rest_angle(times[frame], theta0[i], theta1[i]))
+    if full == 0:
+        return
     g0 = wp.vec3d()
     g1 = wp.vec3d()
     g2 = wp.vec3d()

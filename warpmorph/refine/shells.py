@@ -527,8 +527,9 @@ class ShellRefiner:
             self._pcg(b, self.cg_at(it))
             wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_free],
                       outputs=[b.trial], device=d)
-            # the trial's terms (x's are used up by now): its energy, and x's terms if the step is taken
-            self._terms_at(times, b, b.trial, b.recompute)
+            # the trial's terms (x's are used up by now): its energy, and x's terms if the step is taken;
+            # after the last step its residuals only
+            self._terms_at(times, b, b.trial, b.recompute, int(it + 1 < self.iterations))
             self._energy(b.values, b.trial_energy, b)
             wp.launch(kernels.accept_points_kernel, dim=(k, n), inputs=[b.energy, b.trial_energy, b.trial],
                       outputs=[b.x], device=d)
@@ -539,15 +540,15 @@ class ShellRefiner:
                   inputs=[times, b.x, self._source, self._target, wp.float64(self._scale), wp.vec3d(*self._offset)],
                   outputs=[points_out], device=d)
 
-    def _terms_at(self, times, b, x, keep):
-        """Residuals and gradients of every edge and hinge at ``x`` ((k, n) vec3d),
-        but for the frames where ``keep`` ((k,) int32) is 1."""
+    def _terms_at(self, times, b, x, keep, full=1):
+        """Residuals and gradients of every edge and hinge at ``x`` ((k, n) vec3d) (``full`` 0: the
+        residuals only), but for the frames where ``keep`` ((k,) int32) is 1."""
         k, d = times.shape[0], self.device
         edge_inputs = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._edge_term]
         hinge_inputs = [self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight, self._hinge_term]
-        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k), inputs=[times, x] + edge_inputs + [keep],
+        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k), inputs=[times, x] + edge_inputs + [keep, full],
                   outputs=[b.values[: self.n_edges], b.edge_grad, b.term_grad], device=d)
-        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k), inputs=[times, x] + hinge_inputs + [keep],
+        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k), inputs=[times, x] + hinge_inputs + [keep, full],
                   outputs=[b.values[self.n_edges:self.n_edges + self.n_hinges], b.hinge_grad, b.term_grad], device=d)
         if not self.has_volume:
             return
@@ -559,6 +560,8 @@ class ShellRefiner:
         self._tiled(kernels.volume_residual_kernel, (k,),
                     [times, b.partial[:, :blocks], wp.float64(self.volume_scale), wp.float64(self.v0),
                      wp.float64(self.v1), keep], [b.values[self.n_edges + self.n_hinges], b.volume_scale])
+        if not full:
+            return
         incidence = [self._triangles, self._corner_offsets, self._corners]
         self._tiled(kernels.apex_gradient_kernel, (k, self.n_loops), [x, b.apex] + incidence + [keep], [b.apex_grad])
         gradient = [x, b.apex, b.apex_grad] + incidence + [self._loop_offsets, self._vertex_loop, self._free_vertex,
