@@ -47,7 +47,7 @@ def passes(refined, threads, helper=False):
     def product():
         b.p.assign(p)  # the product's update changes the CG vectors: the same input each time
         wp.launch(shells_cpu.product_kernel, dim=1,
-                  inputs=[r._edges, b.edge_grad, r._hinge, b.hinge_grad, r._vertex_free, b.p, r._h_offsets,
+                  inputs=[r._edges, b.edge_grad, r._hinge_rows, b.hinge_grad, r._vertex_free, b.p, r._h_offsets,
                           r._h_columns, r._h_values, b.damping, b.rz, r._row_of_free, r._free_vertex, b.x,
                           int(r.has_volume), b.volume_grad, 0, threads, threads] + th,
                   outputs=[b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.solver_residual, b.trial], device=d)

@@ -444,7 +444,7 @@ def direction_kernel(
 _PRODUCT = r"""
 #if !defined(__CUDA_ARCH__)
     struct Task {
-        const int* ev; const double* eg; const int* hv; const double* hg; const int* vf; const double* p;
+        const int* ev; const double* eg; const int* hr; const double* hg; const int* vf; const double* p;
         const int* ho; const int* hc; const double* hval; double mu; const int* rof; const int* fv; const double* x;
         double* o0; double* o1; double* q; double* step; double* r; double* buf; double* rs; double* trial;
         int E, H, m, last, part, phase; double alpha, dot; const double* vg; double vdot, vs;
@@ -475,7 +475,7 @@ _PRODUCT = r"""
                 hinge_gradient(hg + 9 * j, gs);
                 double v = 0.0;
                 for (int s = 0; s < 4; ++s) {
-                    rows[s] = vf[hv[4 * j + s]];
+                    rows[s] = hr[4 * j + s];
                     if (rows[s] < 0) continue;
                     const double* ps = p + 3LL * rows[s];
                     v += gs[s][0] * ps[0] + gs[s][1] * ps[1] + gs[s][2] * ps[2];
@@ -533,13 +533,13 @@ _PRODUCT = r"""
         }
         void go() { if (phase == 0) scatter(); else if (phase == 1) combine(); else update(); }
     };
-    Task t0{(const int*)edges.data, edge_grad.data, (const int*)hinge.data,
+    Task t0{(const int*)edges.data, edge_grad.data, (const int*)hinge_rows.data,
             (const double*)hinge_grad.data, vertex_free.data, (const double*)p.data, h_offsets.data, h_columns.data,
             h_values.data, damping.data[0], row_of_free.data, free_vertex.data, (const double*)x.data,
             (double*)half0.data, (double*)half1.data, (double*)q_out.data, (double*)step_out.data,
             (double*)cg_residual_out.data, (double*)rhs_out.data, (double*)solver_residual_out.data,
             (double*)trial_out.data,
-            (int)edges.shape[0], (int)hinge.shape[0], (int)p.shape[0], last, 0, 0, 0.0, 0.0,
+            (int)edges.shape[0], (int)hinge_rows.shape[0], (int)p.shape[0], last, 0, 0, 0.0, 0.0,
             volume ? (const double*)volume_grad.data : nullptr, 0.0, 0.0};
     Task t1 = t0;
     t1.part = 1;
@@ -558,7 +558,7 @@ _PRODUCT = r"""
 def _product(
     edges: wp.array(dtype=wp.vec2i),
     edge_grad: wp.array(dtype=wp.float64),
-    hinge: wp.array(dtype=wp.vec4i),
+    hinge_rows: wp.array(dtype=wp.vec4i),
     hinge_grad: wp.array(dtype=wp.vec3d),
     vertex_free: wp.array(dtype=wp.int32),
     p: wp.array(dtype=wp.vec3d),
@@ -594,7 +594,7 @@ def product_kernel(
     # inputs
     edges: wp.array(dtype=wp.vec2i),  # (e,)
     edge_grad: wp.array(dtype=wp.float64),  # (e,) as terms_kernel writes them
-    hinge: wp.array(dtype=wp.vec4i),  # (h,)
+    hinge_rows: wp.array(dtype=wp.vec4i),  # (h,) the CG row of each hinge slot's vertex (-1: fixed)
     hinge_grad: wp.array(dtype=wp.vec3d),  # (3 h,)
     vertex_free: wp.array(dtype=wp.int32),  # (n,)
     p: wp.array(dtype=wp.vec3d),  # (m,) the direction
@@ -626,7 +626,7 @@ def product_kernel(
     trial_out: wp.array(dtype=wp.vec3d),  # (n,) x + step at the free vertices (on the last only)
 ):
     """One conjugate-gradient iteration but the preconditioner (dim 1, CPU)."""
-    _product(edges, edge_grad, hinge, hinge_grad, vertex_free, p, h_offsets, h_columns, h_values, damping, rz,
+    _product(edges, edge_grad, hinge_rows, hinge_grad, vertex_free, p, h_offsets, h_columns, h_values, damping, rz,
              row_of_free, free_vertex, x, volume, volume_grad, last, threads, row_threads, create, join, worker, half0,
              half1,
              q_out, step_out,

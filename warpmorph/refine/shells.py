@@ -298,6 +298,9 @@ class ShellRefiner:
         self._l1 = wp.array(targets.l1, dtype=wp.float64, device=d)
         self._edge_sqrt_weight = wp.array(np.sqrt(targets.edge_weight), dtype=wp.float64, device=d)
         self._hinge = wp.array(targets.hinge.astype(np.int32), dtype=wp.vec4i, device=d)
+        #: each hinge slot's CG row (-1: a fixed vertex), for the CPU product: one dependent load less a slot,
+        #: the product 0.97-0.98x (face, 49k and 99k bars, interleaved, 2026-12-15 16:12 UTC), bitwise the same
+        self._hinge_rows = wp.array(vertex_free[targets.hinge], dtype=wp.vec4i, device=d)
         self._theta0 = wp.array(targets.theta0, dtype=wp.float64, device=d)
         self._theta1 = wp.array(targets.theta1, dtype=wp.float64, device=d)
         self._hinge_sqrt_weight = wp.array(np.sqrt(self.bending_weight * targets.hinge_weight), dtype=wp.float64,
@@ -480,7 +483,7 @@ class ShellRefiner:
                               b.residual, b.block, b.block_trace, self._h_diagonal, wp.float64(self._h_trace),
                               b.damping, terms, direction_rows] + threads, [b.rz, b.p, b.block_inverse])
                 self._native(b, shells_cpu.product_kernel,
-                             [self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
+                             [self._edges, b.edge_grad, self._hinge_rows, b.hinge_grad, self._vertex_free, b.p,
                               self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz, self._row_of_free,
                               self._free_vertex, b.x, int(self.has_volume), b.volume_grad, int(c + 1 == cg), terms,
                               rows] + threads,
