@@ -233,13 +233,15 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
     (the default CG schedule; the CPU loops on ``ShellRefiner.threads``), the
     scheme before (3 steps of 3 CG iterations, H alone: ``PREVIOUS``), shells
     at the defaults with the loops on one thread, and per frame of a batch
-    of 16 times in (0, 1). Medians of interleaved runs, one process; each
+    of 16 times in (0, 1); and at the defaults with a thread made per phase of
+    the loops (``ShellRefiner.helper`` False) instead of the process's helper
+    thread. Medians of interleaved runs, one process; each
     ratio is the median of the ratios of the rounds (the machine is shared)."""
     lines = ["| mesh | vertices | ARAP frame | " + " | ".join(f"shells K = {k}" for k in iterations)
              + " | before: 3 x 3, H alone"
-             + f" | K = {shells.ITERATIONS}, loops on one thread | batch(16) per frame: ARAP / shells "
-             "| shells set-up (extra) |",
-             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|---:|---:|"]
+             + f" | K = {shells.ITERATIONS}, loops on one thread | K = {shells.ITERATIONS}, a thread made per phase"
+             " | batch(16) per frame: ARAP / shells | shells set-up (extra) |",
+             "|---|---:|---:|" + "---:|" * len(iterations) + "---:|---:|---:|---:|---:|"]
     times = np.linspace(0.05, 0.95, 16)
     for name, load in cases:
         src, tgt, faces = load()
@@ -252,7 +254,7 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
             morph(0.37, out=out)
             morph.batch(times, out=many)
         threads = r.threads
-        runs = {k: [] for k in ("arap", "before", "one", "batch arap", "batch") + tuple(iterations)}
+        runs = {k: [] for k in ("arap", "before", "one", "made", "batch arap", "batch") + tuple(iterations)}
         for _ in range(repeats):
             runs["arap"].append(median_seconds(lambda: arap(0.37, out=out), 3, arap.device))
             for k in iterations:
@@ -263,7 +265,9 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
             r.cg_iterations, r.jacobi = shells.CG_ITERATIONS, shells.JACOBI
             r.iterations, r.threads = shells.ITERATIONS, 1
             runs["one"].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
-            r.threads = threads
+            r.threads, r.helper = threads, False
+            runs["made"].append(median_seconds(lambda: refined(0.37, out=out), 3, arap.device))
+            r.helper = True
             runs["batch arap"].append(median_seconds(lambda: arap.batch(times, out=many), 1, arap.device))
             runs["batch"].append(median_seconds(lambda: refined.batch(times, out=many), 1, arap.device))
         a = np.array(runs["arap"])
@@ -274,7 +278,8 @@ def cost_table(cases, repeats=7, iterations=(1, 2, 3)):
 
         ab, sb = np.array(runs["batch arap"]), np.array(runs["batch"])
         lines.append(f"| {name} | {src.shape[0]} | {1e3 * float(np.median(a)):.1f} ms | "
-                     + " | ".join(cell(k) for k in iterations) + f" | {cell('before')} | {cell('one')} "
+                     + " | ".join(cell(k) for k in iterations)
+                     + f" | {cell('before')} | {cell('one')} | {cell('made')} "
                      f"| {1e3 * float(np.median(ab)) / times.size:.1f} / "
                      f"{1e3 * float(np.median(sb)) / times.size:.0f} ms "
                      f"({float(np.median(sb / ab)):.0f}x) | {refined.setup_times['refine_setup']:.2f} s |")
@@ -302,6 +307,8 @@ def main():
     parser.add_argument("--sweep-bending", action="store_true", help="with --sweep: the bending and volume weights")
     parser.add_argument("--quick", action="store_true", help="five pairs only")
     parser.add_argument("--tuning", action="store_true", help="the seven tuning pairs only (with --sweep)")
+    parser.add_argument("--sweep-few-solves", action="store_true",
+                        help="with --sweep: schedules of 3 to 7 solves (a GPU frame's budget), H alone")
     parser.add_argument("--no-cost", action="store_true", help="skip the timing")
     parser.add_argument("--compare", action="store_true",
                         help="also the targets of the scheme before (3 x 3 CG iterations, H alone)")
@@ -324,6 +331,9 @@ def main():
                 (3, (6, 2), 1.0), (3, (5, 2), 1.0), (3, (5, 2), 0.5), (3, (4, 2), 1.0), (3, (4, 2), 0.5),
                 (3, (4, 1), 1.0), (4, (4, 1), 1.0)]
         configs = [(K, cg, w, floor, vw, jac) for K, cg, jac in grid]
+        if args.sweep_few_solves:  # bench/results/shells_few_solves.md: what a 5 ms GPU frame could afford
+            configs = [(K, cg, w, floor, vw, 0.0) for K, cg in ((1, 3), (2, (2, 1)), (1, 4), (2, (3, 1)),
+                                                                (2, (4, 1)), (2, (3, 2)), (2, (5, 2)))]
         if args.sweep_bending:  # bench/results/shells_sweep_bending.md (before the schedule and the blocks)
             configs = [(3, 3, bw, floor, v, 0.0) for bw in (0.1, 0.15, 0.2) for v in (0.01, 0.02)]
         if default not in configs:

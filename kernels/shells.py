@@ -5,8 +5,8 @@ solved by conjugate gradients.
 Positions ``x`` are (k, n) vec3d in vertex order (normalised coordinates);
 vectors of the linear solve are (m, k) vec3d in the ARAP solver's row order,
 so the ARAP factor applies to them directly. Every sum runs in a fixed
-order (per-row gathers over CSR lists, per-block partial sums): the results
-are bitwise the same from run to run, with no atomics.
+order (per-row gathers over CSR lists, tile sums over fixed chunks of rows):
+the results are bitwise the same from run to run, with no atomics.
 
 Residuals (unitless), for a frame at time t:
 
@@ -21,8 +21,11 @@ Residuals (unitless), for a frame at time t:
 
 import warp as wp
 
-#: Rows (or terms) per partial sum of a reduction.
-BLOCK = wp.constant(256)
+#: Rows (or terms, triangles) per partial sum of a reduction: one block of REDUCE_THREADS threads on CUDA
+#: sums them, a thread every REDUCE_THREADS-th (one thread on Warp's CPU backend), then one block a frame
+#: sums the partials (not one thread over every partial). Not tuned on a GPU yet.
+CHUNK = wp.constant(1024)
+REDUCE_THREADS = 256
 
 _PI = wp.constant(wp.float64(3.14159265358979323846))
 
@@ -65,6 +68,7 @@ def edge_terms_kernel(
     sqrt_weight: wp.array(dtype=wp.float64),  # (e,)
     edge_term: wp.array2d(dtype=wp.int32),  # (e, 2) place of d r_e / d x_a, d x_b in term_grad_out, -1: fixed
     keep: wp.array(dtype=wp.int32),  # (k,) 1: the frame's terms are there already, left alone
+    full: int,  # 0: the residuals only (the last trial's, for its energy)
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (e, k)
     grad_out: wp.array2d(dtype=wp.vec3d),  # (e, k) d r_e / d x_b
@@ -86,11 +90,20 @@ def edge_terms_kernel(
         if length > wp.float64(0.0):
             grad = (s / (length * rest)) * d
     residual_out[i, frame] = residual
+    if full == 0:
+        return
     grad_out[i, frame] = grad
     if edge_term[i, 0] >= 0:
         term_grad_out[edge_term[i, 0], frame] = -grad
     if edge_term[i, 1] >= 0:
         term_grad_out[edge_term[i, 1], frame] = grad
+
+
+@wp.func
+def place_gradient(term_grad_out: wp.array2d(dtype=wp.vec3d), place: int, frame: int, g: wp.vec3d):
+    """A gradient into its place in the rows' order (-1: a fixed vertex's, dropped)."""
+    if place >= 0:
+        term_grad_out[place, frame] = g
 
 
 @wp.kernel(enable_backward=False)
@@ -104,6 +117,7 @@ def hinge_terms_kernel(
     sqrt_weight: wp.array(dtype=wp.float64),  # (h,) sqrt(bending weight * hinge weight)
     hinge_term: wp.array(dtype=wp.int32),  # (4 h,) place of d r_h / d x_s in term_grad_out, -1: fixed
     keep: wp.array(dtype=wp.int32),  # (k,) 1: the frame's terms are there already, left alone
+    full: int,  # 0: the residuals only
     # outputs
     residual_out: wp.array2d(dtype=wp.float64),  # (h, k)
     grad_out: wp.array2d(dtype=wp.vec3d),  # (4 h, k) d r_h / d x_s at row 4 h + s
@@ -130,6 +144,8 @@ def hinge_terms_kernel(
     if length > wp.float64(0.0):
         theta = wp.atan2(wp.dot(wp.cross(na, nb), e) / length, wp.dot(na, nb))
     residual_out[i, frame] = s * wrap_angle(theta - rest_angle(times[frame], theta0[i], theta1[i]))
+    if full == 0:
+        return
     g0 = wp.vec3d()
     g1 = wp.vec3d()
     g2 = wp.vec3d()
@@ -145,10 +161,11 @@ def hinge_terms_kernel(
     grad_out[4 * i + 1, frame] = g1
     grad_out[4 * i + 2, frame] = g2
     grad_out[4 * i + 3, frame] = g3
-    for slot in range(4):
-        place = hinge_term[4 * i + slot]
-        if place >= 0:
-            term_grad_out[place, frame] = grad_out[4 * i + slot, frame]
+    # from the registers, not read back from grad_out
+    place_gradient(term_grad_out, hinge_term[4 * i], frame, g0)
+    place_gradient(term_grad_out, hinge_term[4 * i + 1], frame, g1)
+    place_gradient(term_grad_out, hinge_term[4 * i + 2], frame, g2)
+    place_gradient(term_grad_out, hinge_term[4 * i + 3], frame, g3)
 
 
 @wp.func
@@ -188,6 +205,51 @@ def jacobian_product_kernel(
         jp_out[i, frame] = acc
 
 
+@wp.func
+def row_sums(values: wp.array2d(dtype=wp.float64), term_grad: wp.array2d(dtype=wp.vec3d),
+             term_offsets: wp.array(dtype=wp.int32), term_value: wp.array(dtype=wp.int32),
+             h_offsets: wp.array(dtype=wp.int32), h_columns: wp.array(dtype=wp.int32),
+             h_values: wp.array(dtype=wp.float64), p: wp.array2d(dtype=wp.vec3d), damped: int, row: int, frame: int,
+             first: int, step: int):
+    """A row's ``sum term_grad * value`` and ``(H p)_row`` (0 unless ``damped``), over the entries
+    ``first``, ``first + step``, ... of its lists, in order."""
+    acc = wp.vec3d()
+    q = term_offsets[row] + first
+    while q < term_offsets[row + 1]:
+        acc += term_grad[q, frame] * values[term_value[q], frame]
+        q += step
+    hp = wp.vec3d()
+    if damped != 0:
+        q = h_offsets[row] + first
+        while q < h_offsets[row + 1]:
+            hp += h_values[q] * p[h_columns[q], frame]
+            q += step
+    return acc, hp
+
+
+@wp.func
+def normal_row(acc: wp.vec3d, hp: wp.vec3d, values: wp.array2d(dtype=wp.float64), sign: wp.float64,
+               damping: wp.array(dtype=wp.float64), volume_grad: wp.array2d(dtype=wp.vec3d), row: int,
+               frame: int) -> wp.vec3d:
+    """``sign (J^T v)_row + mu (H p)_row`` from the row's sums, with the volume row's share."""
+    if volume_grad.shape[0] > 0:
+        acc += values[values.shape[0] - 1, frame] * volume_grad[row, frame]
+    acc = sign * acc
+    if damping.shape[0] > 0:
+        acc += damping[frame] * hp
+    return acc
+
+
+@wp.func
+def heavy_row(term_offsets: wp.array(dtype=wp.int32), h_offsets: wp.array(dtype=wp.int32), row: int,
+              heavy: int) -> int:
+    """1 where a row has more than ``heavy`` entries in its lists (``heavy_normal_product_kernel``'s)."""
+    count = term_offsets[row + 1] - term_offsets[row] + h_offsets[row + 1] - h_offsets[row]
+    if count > heavy:
+        return 1
+    return 0
+
+
 @wp.kernel(enable_backward=False)
 def normal_product_kernel(
     # inputs
@@ -202,59 +264,110 @@ def normal_product_kernel(
     h_values: wp.array(dtype=wp.float64),
     p: wp.array2d(dtype=wp.vec3d),  # (m, k) the vector the damping term multiplies
     volume_grad: wp.array2d(dtype=wp.vec3d),  # (m, k) the volume row of J (its value: the last of values), or (0, k)
+    heavy: int,  # rows with more entries than this are left to heavy_normal_product_kernel
     # outputs
     out: wp.array2d(dtype=wp.vec3d),  # (m, k)
 ):
     """``sign J^T v + mu H p`` per row: each row sums its own terms in a
     fixed order (a gather, no atomics). Launched over (m, k)."""
     row, frame = wp.tid()
-    acc = wp.vec3d()
-    for q in range(term_offsets[row], term_offsets[row + 1]):
-        acc += term_grad[q, frame] * values[term_value[q], frame]
-    if volume_grad.shape[0] > 0:
-        acc += values[values.shape[0] - 1, frame] * volume_grad[row, frame]
-    acc = sign * acc
-    if damping.shape[0] > 0:
-        hp = wp.vec3d()
-        for q in range(h_offsets[row], h_offsets[row + 1]):
-            hp += h_values[q] * p[h_columns[q], frame]
-        acc += damping[frame] * hp
-    out[row, frame] = acc
+    if heavy_row(term_offsets, h_offsets, row, heavy) == 1:
+        return
+    acc, hp = row_sums(values, term_grad, term_offsets, term_value, h_offsets, h_columns, h_values, p,
+                       damping.shape[0], row, frame, 0, 1)
+    out[row, frame] = normal_row(acc, hp, values, sign, damping, volume_grad, row, frame)
 
 
 @wp.kernel(enable_backward=False)
-def dot_partial_kernel(
-    # inputs
-    a: wp.array2d(dtype=wp.vec3d),  # (m, k)
-    b: wp.array2d(dtype=wp.vec3d),  # (m, k)
+def heavy_normal_product_kernel(
+    # inputs: as normal_product_kernel's
+    values: wp.array2d(dtype=wp.float64),
+    term_grad: wp.array2d(dtype=wp.vec3d),
+    term_offsets: wp.array(dtype=wp.int32),
+    term_value: wp.array(dtype=wp.int32),
+    sign: wp.float64,
+    damping: wp.array(dtype=wp.float64),
+    h_offsets: wp.array(dtype=wp.int32),
+    h_columns: wp.array(dtype=wp.int32),
+    h_values: wp.array(dtype=wp.float64),
+    p: wp.array2d(dtype=wp.vec3d),
+    volume_grad: wp.array2d(dtype=wp.vec3d),
+    heavy_rows: wp.array(dtype=wp.int32),  # (r,) the rows normal_product_kernel leaves out
     # outputs
-    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks)
+    out: wp.array2d(dtype=wp.vec3d),  # (m, k)
 ):
-    """Per frame and block of BLOCK rows, ``sum a . b``. Launched over (k, blocks)."""
-    frame, block = wp.tid()
-    start = block * BLOCK
-    stop = wp.min(start + BLOCK, a.shape[0])
-    acc = wp.float64(0.0)
-    for row in range(start, stop):
-        acc += wp.dot(a[row, frame], b[row, frame])
-    partial_out[frame, block] = acc
+    """normal_product_kernel's rows of many entries (a fan's centre: hundreds), a block of threads per row
+    (one thread walking them would keep the whole launch waiting). Launched tiled over (r, k)."""
+    i, frame, lane = wp.tid()
+    row = heavy_rows[i]
+    acc, hp = row_sums(values, term_grad, term_offsets, term_value, h_offsets, h_columns, h_values, p,
+                       damping.shape[0], row, frame, lane, wp.block_dim())
+    acc = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+    hp = wp.tile_sum(wp.tile(hp, preserve_type=True))[0]
+    if lane == 0:
+        out[row, frame] = normal_row(acc, hp, values, sign, damping, volume_grad, row, frame)
+
+
+@wp.func
+def block_total(acc: wp.float64) -> wp.float64:
+    """The sum of ``acc`` over the threads of this block (a tile reduction, in a fixed order: deterministic).
+    Every thread of the block must call it."""
+    return wp.tile_sum(wp.tile(acc))[0]
 
 
 @wp.kernel(enable_backward=False)
-def square_partial_kernel(
+def dot_blocks_kernel(
+    # inputs
+    a: wp.array2d(dtype=wp.vec3d),  # (count, k)
+    b: wp.array2d(dtype=wp.vec3d),  # (count, k)
+    # outputs
+    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks) blocks = ceil(count / CHUNK)
+):
+    """Per frame and chunk of CHUNK rows, ``sum a . b``; the block's threads take every block_dim-th row
+    (coalesced). Launched tiled over (k, blocks)."""
+    frame, block, lane = wp.tid()
+    start = block * CHUNK
+    stop = wp.min(start + CHUNK, a.shape[0])
+    acc = wp.float64(0.0)
+    row = start + lane
+    while row < stop:
+        acc += wp.dot(a[row, frame], b[row, frame])
+        row += wp.block_dim()
+    total = block_total(acc)
+    if lane == 0:
+        partial_out[frame, block] = total
+
+
+@wp.kernel(enable_backward=False)
+def square_blocks_kernel(
     # inputs
     r: wp.array2d(dtype=wp.float64),  # (count, k)
     # outputs
-    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks)
+    partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks) blocks = ceil(count / CHUNK)
 ):
-    """Per frame and block of BLOCK rows, ``sum r^2``. Launched over (k, blocks)."""
-    frame, block = wp.tid()
-    start = block * BLOCK
-    stop = wp.min(start + BLOCK, r.shape[0])
+    """Per frame and chunk of CHUNK rows, ``sum r^2``. Launched tiled over (k, blocks)."""
+    frame, block, lane = wp.tid()
+    start = block * CHUNK
+    stop = wp.min(start + CHUNK, r.shape[0])
     acc = wp.float64(0.0)
-    for row in range(start, stop):
+    row = start + lane
+    while row < stop:
         acc += r[row, frame] * r[row, frame]
-    partial_out[frame, block] = acc
+        row += wp.block_dim()
+    total = block_total(acc)
+    if lane == 0:
+        partial_out[frame, block] = total
+
+
+@wp.func
+def partials_total(partial: wp.array2d(dtype=wp.float64), frame: int, lane: int) -> wp.float64:
+    """The sum of row ``frame`` of ``partial`` over this block's threads (every thread must call it)."""
+    acc = wp.float64(0.0)
+    block = lane
+    while block < partial.shape[1]:
+        acc += partial[frame, block]
+        block += wp.block_dim()
+    return block_total(acc)
 
 
 @wp.kernel(enable_backward=False)
@@ -264,12 +377,11 @@ def sum_partials_kernel(
     # outputs
     total_out: wp.array(dtype=wp.float64),  # (k,)
 ):
-    """Launched over k."""
-    frame = wp.tid()
-    acc = wp.float64(0.0)
-    for block in range(partial.shape[1]):
-        acc += partial[frame, block]
-    total_out[frame] = acc
+    """Launched tiled over k (a block per frame)."""
+    frame, lane = wp.tid()
+    total = partials_total(partial, frame, lane)
+    if lane == 0:
+        total_out[frame] = total
 
 
 @wp.func
@@ -490,14 +602,18 @@ def apex_kernel(
     # outputs
     apex_out: wp.array2d(dtype=wp.vec3d),  # (k, L)
 ):
-    """Launched over (k, L)."""
-    frame, loop = wp.tid()
+    """Launched tiled over (k, L): a block per hole, its threads split the hole's vertices."""
+    frame, loop, lane = wp.tid()
     if keep[frame] == 1:
         return
     acc = wp.vec3d()
-    for q in range(loop_offsets[loop], loop_offsets[loop + 1]):
+    q = loop_offsets[loop] + lane
+    while q < loop_offsets[loop + 1]:
         acc += x[frame, loop_vertices[q]]
-    apex_out[frame, loop] = acc / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
+        q += wp.block_dim()
+    total = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+    if lane == 0:
+        apex_out[frame, loop] = total / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
 
 
 @wp.kernel(enable_backward=False)
@@ -510,18 +626,22 @@ def volume_partial_kernel(
     # outputs
     partial_out: wp.array2d(dtype=wp.float64),  # (k, blocks) sums of a . (b x c) (6 times the volume)
 ):
-    """Launched over (k, blocks)."""
-    frame, block = wp.tid()
+    """Per frame and chunk of CHUNK triangles. Launched tiled over (k, blocks)."""
+    frame, block, lane = wp.tid()
     if keep[frame] == 1:
         return
-    start = block * BLOCK
-    stop = wp.min(start + BLOCK, triangles.shape[0])
+    start = block * CHUNK
+    stop = wp.min(start + CHUNK, triangles.shape[0])
     acc = wp.float64(0.0)
-    for i in range(start, stop):
+    i = start + lane
+    while i < stop:
         tri = triangles[i]
         a = extended_point(x, apex, tri[0], frame)
         acc += wp.dot(a, wp.cross(extended_point(x, apex, tri[1], frame), extended_point(x, apex, tri[2], frame)))
-    partial_out[frame, block] = acc
+        i += wp.block_dim()
+    total = block_total(acc)
+    if lane == 0:
+        partial_out[frame, block] = total
 
 
 @wp.kernel(enable_backward=False)
@@ -537,33 +657,36 @@ def volume_residual_kernel(
     residual_out: wp.array(dtype=wp.float64),  # (k,) sqrt(w_v e) (V - V(t)) / V(t) (a row of the values)
     scale_out: wp.array(dtype=wp.float64),  # (k,) sqrt(w_v e) / V(t), 0 unless 0 < t < 1
 ):
-    """Launched over k."""
-    frame = wp.tid()
+    """Launched tiled over k (a block per frame)."""
+    frame, lane = wp.tid()
     if keep[frame] == 1:
         return
-    acc = wp.float64(0.0)
-    for block in range(partial.shape[1]):
-        acc += partial[frame, block]
-    t = times[frame]
-    rest = (wp.float64(1.0) - t) * v0 + t * v1
-    scale = refined(t) * volume_scale / rest
-    residual_out[frame] = scale * (acc / wp.float64(6.0) - rest)
-    scale_out[frame] = scale
+    acc = partials_total(partial, frame, lane)
+    if lane == 0:
+        t = times[frame]
+        rest = (wp.float64(1.0) - t) * v0 + t * v1
+        scale = refined(t) * volume_scale / rest
+        residual_out[frame] = scale * (acc / wp.float64(6.0) - rest)
+        scale_out[frame] = scale
 
 
 @wp.func
 def incident_gradient(x: wp.array2d(dtype=wp.vec3d), apex: wp.array2d(dtype=wp.vec3d),
                       triangles: wp.array(dtype=wp.vec3i), offsets: wp.array(dtype=wp.int32),
-                      incidence: wp.array(dtype=wp.int32), point: int, frame: int) -> wp.vec3d:
+                      incidence: wp.array(dtype=wp.int32), point: int, frame: int, first: int,
+                      step: int) -> wp.vec3d:
     """6 times d volume / d (extended) point: the cross product of the other two
-    corners, in the triangle's order, over the triangles at ``point``."""
+    corners, in the triangle's order, over the triangles at ``point`` (those
+    ``first``, ``first + step``, ... of its list)."""
     acc = wp.vec3d()
-    for q in range(offsets[point], offsets[point + 1]):
+    q = offsets[point] + first
+    while q < offsets[point + 1]:
         tri = triangles[incidence[q] // 3]
         slot = incidence[q] % 3
         b = extended_point(x, apex, tri[(slot + 1) % 3], frame)
         c = extended_point(x, apex, tri[(slot + 2) % 3], frame)
         acc += wp.cross(b, c)
+        q += step
     return acc
 
 
@@ -579,11 +702,26 @@ def apex_gradient_kernel(
     # outputs
     apex_grad_out: wp.array2d(dtype=wp.vec3d),  # (k, L), 6 times d volume / d apex
 ):
-    """Launched over (k, L)."""
-    frame, loop = wp.tid()
+    """Launched tiled over (k, L): a block per hole, its threads split the cap's triangles."""
+    frame, loop, lane = wp.tid()
     if keep[frame] == 1:
         return
-    apex_grad_out[frame, loop] = incident_gradient(x, apex, triangles, offsets, incidence, x.shape[1] + loop, frame)
+    acc = incident_gradient(x, apex, triangles, offsets, incidence, x.shape[1] + loop, frame, lane, wp.block_dim())
+    total = wp.tile_sum(wp.tile(acc, preserve_type=True))[0]
+    if lane == 0:
+        apex_grad_out[frame, loop] = total
+
+
+@wp.func
+def volume_row(g: wp.vec3d, apex_grad: wp.array2d(dtype=wp.vec3d), loop_offsets: wp.array(dtype=wp.int32),
+               vertex_loop: wp.array(dtype=wp.int32), scale: wp.array(dtype=wp.float64), v: int,
+               frame: int) -> wp.vec3d:
+    """The volume residual's gradient at vertex ``v`` from 6 d volume / d x_v (``g``): the apex's share
+    goes to its hole's vertices."""
+    loop = vertex_loop[v]
+    if loop >= 0:
+        g += apex_grad[frame, loop] / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
+    return (scale[frame] / wp.float64(6.0)) * g
 
 
 @wp.kernel(enable_backward=False)
@@ -600,16 +738,46 @@ def volume_gradient_kernel(
     free_vertex: wp.array(dtype=wp.int32),  # (m,)
     scale: wp.array(dtype=wp.float64),  # (k,) from volume_residual_kernel
     keep: wp.array(dtype=wp.int32),  # (k,)
+    heavy: int,  # vertices in more triangles than this are left to heavy_volume_gradient_kernel
     # outputs
     grad_out: wp.array2d(dtype=wp.vec3d),  # (m, k) the volume residual's gradient at the free vertices
 ):
-    """Launched over (m, k); the apex's share goes to its hole's vertices."""
+    """Launched over (m, k)."""
     row, frame = wp.tid()
     if keep[frame] == 1:
         return
     v = free_vertex[row]
-    g = incident_gradient(x, apex, triangles, offsets, incidence, v, frame)
-    loop = vertex_loop[v]
-    if loop >= 0:
-        g += apex_grad[frame, loop] / wp.float64(loop_offsets[loop + 1] - loop_offsets[loop])
-    grad_out[row, frame] = (scale[frame] / wp.float64(6.0)) * g
+    if offsets[v + 1] - offsets[v] > heavy:
+        return
+    g = incident_gradient(x, apex, triangles, offsets, incidence, v, frame, 0, 1)
+    grad_out[row, frame] = volume_row(g, apex_grad, loop_offsets, vertex_loop, scale, v, frame)
+
+
+@wp.kernel(enable_backward=False)
+def heavy_volume_gradient_kernel(
+    # inputs: as volume_gradient_kernel's
+    x: wp.array2d(dtype=wp.vec3d),
+    apex: wp.array2d(dtype=wp.vec3d),
+    apex_grad: wp.array2d(dtype=wp.vec3d),
+    triangles: wp.array(dtype=wp.vec3i),
+    offsets: wp.array(dtype=wp.int32),
+    incidence: wp.array(dtype=wp.int32),
+    loop_offsets: wp.array(dtype=wp.int32),
+    vertex_loop: wp.array(dtype=wp.int32),
+    free_vertex: wp.array(dtype=wp.int32),
+    scale: wp.array(dtype=wp.float64),
+    keep: wp.array(dtype=wp.int32),
+    heavy_rows: wp.array(dtype=wp.int32),  # (r,) the rows volume_gradient_kernel leaves out
+    # outputs
+    grad_out: wp.array2d(dtype=wp.vec3d),  # (m, k)
+):
+    """volume_gradient_kernel's rows in many triangles, a block of threads per row. Launched tiled over (r, k)."""
+    i, frame, lane = wp.tid()
+    if keep[frame] == 1:
+        return
+    row = heavy_rows[i]
+    v = free_vertex[row]
+    g = incident_gradient(x, apex, triangles, offsets, incidence, v, frame, lane, wp.block_dim())
+    g = wp.tile_sum(wp.tile(g, preserve_type=True))[0]
+    if lane == 0:
+        grad_out[row, frame] = volume_row(g, apex_grad, loop_offsets, vertex_loop, scale, v, frame)

@@ -18,6 +18,7 @@ from warpmorph import ARAPMorph, MeshError, shapes
 from warpmorph.quality import edge_error_stats, edge_length_error, enclosed_volume
 from warpmorph.refine import reference, shells
 from warpmorph.refine.targets import ShellTargets, ShellVolume, dihedral_angles, hinges, shell_volume, wrap
+from warpmorph.solve import worker
 
 ITERATIONS = 3
 
@@ -219,6 +220,27 @@ def test_block_jacobi_part_and_schedule_match_reference(sphere_pair, native):
     assert np.abs(frames[0.0] - frames[2.0]).max() > 1e-6
 
 
+def test_rows_of_many_entries_summed_by_a_block_match_reference(sphere_pair):
+    # the per-thread kernels' rows past ShellRefiner.heavy (a fan's centre on CUDA) go to the kernels that sum a
+    # row with a block of threads: with the thresholds mid-way, both kinds of rows, in a batch, with
+    # a hole's apex in the volume term, against the reference
+    source, target, faces = sphere_pair
+    open_faces = np.delete(faces, [0, 1, 2, 100, 101], axis=0)
+    plain = ARAPMorph(source, target, open_faces, device="cpu")
+    refined = ARAPMorph(source, target, open_faces, device="cpu", refine="shells", volume_weight=0.5)
+    r = refined._refiner
+    r.native = False
+    counts = np.diff(r._term_offsets.numpy()) + np.diff(r._h_offsets.numpy())
+    corners = np.diff(r._corner_offsets.numpy())[r._free_vertex.numpy()]
+    r.set_heavy((counts.min() + counts.max()) // 2, (corners.min() + corners.max()) // 2)
+    assert 0 < r._heavy_rows.shape[0] < r.n_rows and 0 < r._heavy_volume_rows.shape[0] < r.n_rows
+    times = np.array([0.3, 0.7])
+    frames = refined.batch(times)
+    for frame, t in zip(frames, times):
+        expected = reference_frame(plain, refined, t)[0]
+        assert np.abs(frame - expected).max() < 1e-9 * np.abs(expected).max()
+
+
 def test_block_jacobi_part_in_a_batch_of_the_per_thread_kernels(sphere_pair):
     # the CUDA path's layout (several frames at once: blocks (m, k), a scale per frame) against the reference
     source, target, faces = sphere_pair
@@ -297,7 +319,8 @@ def test_frames_are_deterministic_and_thread_safe(morphs):
 
 @pytest.mark.parametrize("jacobi", [0.0, 1.0], ids=["H", "H-and-blocks"])
 def test_two_threads_give_one_threads_frames_bitwise(morphs, jacobi):
-    # the CPU loops on two threads (forced on this small mesh) sum in the order of one thread
+    # the CPU loops on two threads (forced on this small mesh) sum in the order of one thread, with the second
+    # half on the process's helper thread and on a thread made per phase
     plain, refined = morphs
     r = refined._refiner
     assert r.native
@@ -308,11 +331,17 @@ def test_two_threads_give_one_threads_frames_bitwise(morphs, jacobi):
         r.threads = 1
         one = refined.batch([0.3, 0.7])
         r.threads = 2
+        jobs = sum(worker.served())
         two = refined.batch([0.3, 0.7])
+        helped = sum(worker.served()) - jobs
+        r.helper = False
+        made = refined.batch([0.3, 0.7])
         expected = reference_frame(plain, refined, 0.7)[0]
     finally:
         r.threads, r.parallel_terms, r.parallel_rows, r.parallel_direction_rows, r.jacobi = saved
-    assert np.array_equal(one, two)
+        r.helper = True
+    assert not worker.supported() or helped > 0
+    assert np.array_equal(one, two) and np.array_equal(one, made)
     assert np.abs(two[1] - expected).max() < 1e-9 * np.abs(expected).max()
 
 

@@ -45,9 +45,9 @@ product, its dot and the CG update in another; ``threads``, from
 (``kernels/shells.py``), launched
 inside the frame's CUDA graph (the buffers are made before the capture).
 The CUDA path compiles (``wp.compile_aot_module``, sm_80 and sm_90) and runs
-on the CPU backend in the tests; on an H100 (2026-12-15, before the volume
-term) its frames matched the CPU's to 7.5e-12; the volume term's kernels
-have not run on a GPU.
+on the CPU backend in the tests; on an H100 (2026-12-15, the defaults) its
+frames matched the CPU's to 8.4e-12 (docs/shells.md); its reductions as tile
+sums and the rows of many entries (``HEAVY``) have not run on a GPU yet.
 
 Anchors and vertices on their linear paths stay where ARAP puts them; t = 0
 and t = 1 return the source and the target exactly; outside [0, 1] (where
@@ -63,6 +63,7 @@ import warp as wp
 from ..kernels import frame as frame_kernels
 from ..kernels import shells as kernels
 from ..kernels import shells_cpu
+from ..solve import worker
 from ..solve.subtrees import cpu_threads, pthread_addresses
 from .limits import MAX_ITERATIONS, MAX_WEIGHT
 from .targets import ShellTargets, ShellVolume
@@ -94,10 +95,20 @@ REFINEMENTS = (None, "shells")
 PARALLEL_TERMS = 20_000
 PARALLEL_ROWS = 10_000
 #: The pass after each solve (``r . z`` and the next direction) runs on one thread below this many rows:
-#: it is too short for a thread made for it (face scan, 29k rows: 0.20 ms on one thread, 0.42 ms on two;
-#: bar, 49k rows: 0.35 against 0.58 ms; 99k rows: 0.66 against 0.69 ms; kernel loops in one process,
-#: 2-core Xeon, 2026-12-15 12:34 UTC).
-PARALLEL_DIRECTION_ROWS = 200_000
+#: on two, with the helper thread (bench/shells_passes.py, 2-core Xeon, 2026-12-15, 15:44 / 16:08 UTC):
+#: face scan, 29k rows, 0.21 / 0.16 ms against 0.19 / 0.15 on one; bar, 49k rows, 0.23 / 0.38 against
+#: 0.40 / 0.28 ms; 99k rows, 0.50 / 0.46 against 0.71 / 0.61. (With a thread made per phase, 12:34 UTC:
+#: 0.42, 0.58, 0.69 ms against 0.20, 0.35, 0.66: two threads never paid, this was 200k.)
+PARALLEL_DIRECTION_ROWS = 80_000
+
+#: In the per-thread kernels (CUDA), a row with more entries to sum than this (a fan's centre: hundreds)
+#: is summed by a block of threads, not one thread (which would keep the whole launch waiting). A row has
+#: 23 entries on a 20k-face bar, a median 25 and at most 57 on the horse; not tuned on a GPU yet.
+HEAVY = 64
+
+#: Warp's CPU backend keeps a tile kernel's shared memory in one static variable and a CPU launch releases
+#: the GIL: the per-thread kernels' reductions (tiled) run for one thread at a time on the CPU.
+_CPU_TILE_LOCK = threading.Lock()
 
 #: The weight of a folded face (``ARAPMorph.folded_faces``) in the edge and
 #: hinge weights (the robust path gave folded faces about this much, 1e-3 on
@@ -176,7 +187,7 @@ class ShellBuffers:
         self.term_grad = vec(n_terms, k)
         self.residual, self.z, self.p, self.q, self.step = (vec(m, k) for _ in range(5))
         self.solve = vec(m, k)  # in the solver's order
-        partial_blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles, n_terms) // int(kernels.BLOCK)))
+        partial_blocks = max(1, -(-max(m, n_edges + n_hinges + 1, triangles, n_terms) // int(kernels.CHUNK)))
         self.partial = real(k, partial_blocks)
         self.apex, self.apex_grad = vec(k, loops), vec(k, loops)
         self.volume_grad = vec(m if volume else 0, k)
@@ -205,6 +216,7 @@ class NativeBuffers:
         (xx yy zz xy xz yz); block_trace : (1,) their traces summed; block_inverse : (6 m,) of the blocks + mu H_ii I
         (the four (0,) without blocks)
     apex : (L,) vec3d; volume_half0, volume_half1 : (n + L,) vec3d, scratch of the volume
+    launches : the loops' recorded launches (``ShellRefiner._native``)
     """
 
     def __init__(self, n, n_edges, n_hinges, m, loops, device, blocks=False):
@@ -229,6 +241,7 @@ class NativeBuffers:
                                                                                for _ in range(4))
         self.block_trace = real(1)
         self.apex, self.volume_half0, self.volume_half1 = vec(loops), vec(n + loops), vec(n + loops)
+        self.launches = {}  # ShellRefiner._native's recorded launches
 
 
 class ShellRefiner:
@@ -285,6 +298,9 @@ class ShellRefiner:
         self._l1 = wp.array(targets.l1, dtype=wp.float64, device=d)
         self._edge_sqrt_weight = wp.array(np.sqrt(targets.edge_weight), dtype=wp.float64, device=d)
         self._hinge = wp.array(targets.hinge.astype(np.int32), dtype=wp.vec4i, device=d)
+        #: each hinge slot's CG row (-1: a fixed vertex), for the CPU product: one dependent load less a slot,
+        #: the product 0.97-0.98x (face, 49k and 99k bars, interleaved, 2026-12-15 16:12 UTC), bitwise the same
+        self._hinge_rows = wp.array(vertex_free[targets.hinge], dtype=wp.vec4i, device=d)
         self._theta0 = wp.array(targets.theta0, dtype=wp.float64, device=d)
         self._theta1 = wp.array(targets.theta1, dtype=wp.float64, device=d)
         self._hinge_sqrt_weight = wp.array(np.sqrt(self.bending_weight * targets.hinge_weight), dtype=wp.float64,
@@ -311,8 +327,12 @@ class ShellRefiner:
         self.threads = cpu_threads() if device.is_cpu else 1
         self.parallel_terms, self.parallel_rows = PARALLEL_TERMS, PARALLEL_ROWS
         self.parallel_direction_rows = PARALLEL_DIRECTION_ROWS
+        #: The CPU loops' second halves on the process's helper thread (``solve/worker.py``); False: a thread
+        #: made per phase (for benchmarks).
+        self.helper = True
         self._free_vertex = wp.array(free.astype(np.int32), dtype=wp.int32, device=d)
         self._set_volume(n)
+        self.set_heavy(HEAVY)
 
     def cg_at(self, step):
         """CG iterations of step ``step`` (0: the first) from ``cg_iterations`` (an int or (first, later))."""
@@ -344,11 +364,25 @@ class ShellRefiner:
                                         device=d)
         self._corners = wp.array(order.astype(np.int32), dtype=wp.int32, device=d)
 
+    def set_heavy(self, entries, triangles=None):
+        """Rows of the per-thread kernels' gathers with more than ``entries`` entries (terms and ``H``'s), or
+        for the volume's gradient more than ``triangles`` triangles (default: ``entries``), are summed by a
+        block of threads each (``HEAVY``; tests set fewer, so the path runs on small meshes)."""
+        self.heavy = int(entries)
+        self.heavy_triangles = self.heavy if triangles is None else int(triangles)
+        terms = np.diff(self._term_offsets.numpy()) + np.diff(self._h_offsets.numpy())
+        corners = np.diff(self._corner_offsets.numpy())[self._free_vertex.numpy()]
+        self._heavy_rows = wp.array(np.flatnonzero(terms > self.heavy).astype(np.int32), dtype=wp.int32,
+                                    device=self.device)
+        self._heavy_volume_rows = wp.array(np.flatnonzero(corners > self.heavy_triangles).astype(np.int32),
+                                           dtype=wp.int32, device=self.device)
+
     def set_volume_weight(self, weight):
         """Another volume weight (for experiments, ``bench/shells_quality.py --sweep``; not while other
         threads refine)."""
         self.volume_weight = float(weight)
         self._set_volume(self.n_vertices)
+        self.set_heavy(self.heavy, self.heavy_triangles)
 
     def set_edge_floor(self, floor):
         """Recompute the edge weights with another floor (for experiments,
@@ -395,6 +429,10 @@ class ShellRefiner:
             for f in range(times.shape[0]):
                 self._refine_native(times[f:f + 1], solution[:, f:f + 1], points_out[f:f + 1])
             return
+        if self.device.is_cpu:  # the per-thread kernels on the CPU backend (tests)
+            with _CPU_TILE_LOCK:
+                self._refine(times, solution, points_out)
+            return
         self._refine(times, solution, points_out)
 
     def _refine_native(self, times, solution, points_out):
@@ -411,7 +449,8 @@ class ShellRefiner:
         wp.copy(b.trial, b.x)  # the fixed vertices' trial positions, for every step
         wp.launch(kernels.start_kernel, dim=1, inputs=[wp.float64(self.damping)], outputs=[b.damping, b.keep],
                   device=d)
-        threads = [wp.uint64(create), wp.uint64(join)]
+        helper = worker.address() if self.helper and max(terms, rows, direction_rows) > 1 else 0
+        threads = [wp.uint64(create), wp.uint64(join), wp.uint64(helper)]
         edge_hinge = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._hinge, self._theta0,
                       self._theta1, self._hinge_sqrt_weight, self._vertex_free, self._row_of_free]
         blocks = int(self.jacobi > 0.0)
@@ -423,15 +462,14 @@ class ShellRefiner:
 
         def terms_at(x, keep, energy, full=1):
             if self.has_volume:
-                wp.launch(shells_cpu.volume_kernel, dim=1,
-                          inputs=[times, x, self._triangles, self._loop_offsets, self._loop_vertices,
-                                  self._vertex_loop, self._free_vertex, wp.float64(self.volume_scale),
-                                  wp.float64(self.v0), wp.float64(self.v1), keep, terms, rows] + threads,
-                          outputs=[b.apex, b.volume_half0, b.volume_half1, b.volume_residual, b.volume_grad],
-                          device=d)
-            wp.launch(shells_cpu.terms_kernel, dim=1,
-                      inputs=[times, x] + edge_hinge + volume + [keep, full, blocks, terms, rows] + threads,
-                      outputs=term_outputs + [energy] + cg_start, device=d)
+                self._native(b, shells_cpu.volume_kernel,
+                             [times, x, self._triangles, self._loop_offsets, self._loop_vertices, self._vertex_loop,
+                              self._free_vertex, wp.float64(self.volume_scale), wp.float64(self.v0),
+                              wp.float64(self.v1), keep, terms, rows] + threads,
+                             [b.apex, b.volume_half0, b.volume_half1, b.volume_residual, b.volume_grad])
+            self._native(b, shells_cpu.terms_kernel,
+                         [times, x] + edge_hinge + volume + [keep, full, blocks, terms, rows] + threads,
+                         term_outputs + [energy] + cg_start)
 
         terms_at(b.x, b.keep, b.energy)
         for it in range(self.iterations):
@@ -440,25 +478,38 @@ class ShellRefiner:
             cg = self.cg_at(it)
             for c in range(cg):
                 self.solver.solve(b.solve)
-                wp.launch(shells_cpu.direction_kernel, dim=1,
-                          inputs=[b.solver_residual, b.rhs, self._row_of_free, int(c == 0), wp.float64(self.jacobi),
-                                  b.residual, b.block, b.block_trace, self._h_diagonal, wp.float64(self._h_trace),
-                                  b.damping, terms, direction_rows] + threads,
-                          outputs=[b.rz, b.p, b.block_inverse], device=d)
-                wp.launch(shells_cpu.product_kernel, dim=1,
-                          inputs=[self._edges, b.edge_grad, self._hinge, b.hinge_grad, self._vertex_free, b.p,
-                                  self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz,
-                                  self._row_of_free, self._free_vertex, b.x, int(self.has_volume), b.volume_grad,
-                                  int(c + 1 == cg), terms, rows] + threads,
-                          outputs=[b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.solver_residual, b.trial],
-                          device=d)
+                self._native(b, shells_cpu.direction_kernel,
+                             [b.solver_residual, b.rhs, self._row_of_free, int(c == 0), wp.float64(self.jacobi),
+                              b.residual, b.block, b.block_trace, self._h_diagonal, wp.float64(self._h_trace),
+                              b.damping, terms, direction_rows] + threads, [b.rz, b.p, b.block_inverse])
+                self._native(b, shells_cpu.product_kernel,
+                             [self._edges, b.edge_grad, self._hinge_rows, b.hinge_grad, self._vertex_free, b.p,
+                              self._h_offsets, self._h_columns, self._h_values, b.damping, b.rz, self._row_of_free,
+                              self._free_vertex, b.x, int(self.has_volume), b.volume_grad, int(c + 1 == cg), terms,
+                              rows] + threads,
+                             [b.half0, b.half1, b.q, b.step, b.residual, b.rhs, b.solver_residual, b.trial])
             # the trial's terms (the next step's if it is taken); after the last step its energy only
             terms_at(b.trial, b.recompute, b.trial_energy, int(it + 1 < self.iterations))
-            wp.launch(shells_cpu.accept_kernel, dim=1, inputs=[b.trial_energy, b.trial],
-                      outputs=[b.x, b.energy, b.damping, b.keep], device=d)
+            self._native(b, shells_cpu.accept_kernel, [b.trial_energy, b.trial], [b.x, b.energy, b.damping, b.keep])
         wp.launch(kernels.write_frames_kernel, dim=(1, n),
                   inputs=[times, b.x2, self._source, self._target, wp.float64(self._scale), wp.vec3d(*self._offset)],
                   outputs=[points_out], device=d)
+
+    def _native(self, b, kernel, inputs, outputs):
+        """``wp.launch(kernel, dim=1, ...)`` of a CPU loop, recorded once per kernel and arguments in ``b``
+        (``NativeBuffers.launches``; a ``times`` first argument, a view per frame, set at each launch): packing
+        the 20-35 arguments took ~57 us a launch, a recorded launch ~10 us (2-core Xeon, 2026-12-15)."""
+        timed = kernel.adj.args[0].label == "times"
+        args = inputs[1:] + outputs if timed else inputs + outputs
+        key = (kernel.key,) + tuple(id(a) if isinstance(a, wp.array) else (a.value if hasattr(a, "value") else a)
+                                    for a in args)
+        entry = b.launches.get(key)
+        if entry is None:
+            launch = wp.launch(kernel, dim=1, inputs=inputs, outputs=outputs, device=self.device, record_cmd=True)
+            entry = b.launches[key] = (launch, args)  # the arrays held: their ids stay theirs
+        if timed:
+            entry[0].set_param_at_index(0, inputs[0])
+        entry[0].launch()
 
     def _refine(self, times, solution, points_out):
         k = times.shape[0]
@@ -479,8 +530,9 @@ class ShellRefiner:
             self._pcg(b, self.cg_at(it))
             wp.launch(kernels.trial_points_kernel, dim=(k, n), inputs=[b.x, b.step, self._vertex_free],
                       outputs=[b.trial], device=d)
-            # the trial's terms (x's are used up by now): its energy, and x's terms if the step is taken
-            self._terms_at(times, b, b.trial, b.recompute)
+            # the trial's terms (x's are used up by now): its energy, and x's terms if the step is taken;
+            # after the last step its residuals only
+            self._terms_at(times, b, b.trial, b.recompute, int(it + 1 < self.iterations))
             self._energy(b.values, b.trial_energy, b)
             wp.launch(kernels.accept_points_kernel, dim=(k, n), inputs=[b.energy, b.trial_energy, b.trial],
                       outputs=[b.x], device=d)
@@ -491,54 +543,66 @@ class ShellRefiner:
                   inputs=[times, b.x, self._source, self._target, wp.float64(self._scale), wp.vec3d(*self._offset)],
                   outputs=[points_out], device=d)
 
-    def _terms_at(self, times, b, x, keep):
-        """Residuals and gradients of every edge and hinge at ``x`` ((k, n) vec3d),
-        but for the frames where ``keep`` ((k,) int32) is 1."""
+    def _terms_at(self, times, b, x, keep, full=1):
+        """Residuals and gradients of every edge and hinge at ``x`` ((k, n) vec3d) (``full`` 0: the
+        residuals only), but for the frames where ``keep`` ((k,) int32) is 1."""
         k, d = times.shape[0], self.device
         edge_inputs = [self._edges, self._l0, self._l1, self._edge_sqrt_weight, self._edge_term]
         hinge_inputs = [self._hinge, self._theta0, self._theta1, self._hinge_sqrt_weight, self._hinge_term]
-        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k), inputs=[times, x] + edge_inputs + [keep],
+        wp.launch(kernels.edge_terms_kernel, dim=(self.n_edges, k), inputs=[times, x] + edge_inputs + [keep, full],
                   outputs=[b.values[: self.n_edges], b.edge_grad, b.term_grad], device=d)
-        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k), inputs=[times, x] + hinge_inputs + [keep],
+        wp.launch(kernels.hinge_terms_kernel, dim=(self.n_hinges, k), inputs=[times, x] + hinge_inputs + [keep, full],
                   outputs=[b.values[self.n_edges:self.n_edges + self.n_hinges], b.hinge_grad, b.term_grad], device=d)
         if not self.has_volume:
             return
-        wp.launch(kernels.apex_kernel, dim=(k, self.n_loops), inputs=[x, self._loop_offsets, self._loop_vertices, keep],
-                  outputs=[b.apex], device=d)
-        blocks = -(-self._triangles.shape[0] // int(kernels.BLOCK))
-        wp.launch(kernels.volume_partial_kernel, dim=(k, blocks), inputs=[x, b.apex, self._triangles, keep],
-                  outputs=[b.partial[:, :blocks]], device=d)
-        wp.launch(kernels.volume_residual_kernel, dim=k,
-                  inputs=[times, b.partial[:, :blocks], wp.float64(self.volume_scale), wp.float64(self.v0),
-                          wp.float64(self.v1), keep], outputs=[b.values[self.n_edges + self.n_hinges], b.volume_scale],
-                  device=d)
+        loops = [self._loop_offsets, self._loop_vertices]
+        self._tiled(kernels.apex_kernel, (k, self.n_loops), [x] + loops + [keep], [b.apex])
+        blocks = _blocks(self._triangles.shape[0])
+        self._tiled(kernels.volume_partial_kernel, (k, blocks), [x, b.apex, self._triangles, keep],
+                    [b.partial[:, :blocks]])
+        self._tiled(kernels.volume_residual_kernel, (k,),
+                    [times, b.partial[:, :blocks], wp.float64(self.volume_scale), wp.float64(self.v0),
+                     wp.float64(self.v1), keep], [b.values[self.n_edges + self.n_hinges], b.volume_scale])
+        if not full:
+            return
         incidence = [self._triangles, self._corner_offsets, self._corners]
-        wp.launch(kernels.apex_gradient_kernel, dim=(k, self.n_loops), inputs=[x, b.apex] + incidence + [keep],
-                  outputs=[b.apex_grad], device=d)
-        wp.launch(kernels.volume_gradient_kernel, dim=(self.n_rows, k),
-                  inputs=[x, b.apex, b.apex_grad] + incidence + [self._loop_offsets, self._vertex_loop,
-                                                                 self._free_vertex, b.volume_scale, keep],
+        self._tiled(kernels.apex_gradient_kernel, (k, self.n_loops), [x, b.apex] + incidence + [keep], [b.apex_grad])
+        gradient = [x, b.apex, b.apex_grad] + incidence + [self._loop_offsets, self._vertex_loop, self._free_vertex,
+                                                           b.volume_scale, keep]
+        wp.launch(kernels.volume_gradient_kernel, dim=(self.n_rows, k), inputs=gradient + [self.heavy_triangles],
                   outputs=[b.volume_grad], device=d)
+        if self._heavy_volume_rows.shape[0]:
+            self._tiled(kernels.heavy_volume_gradient_kernel, (self._heavy_volume_rows.shape[0], k),
+                        gradient + [self._heavy_volume_rows], [b.volume_grad])
+
+    def _tiled(self, kernel, dim, inputs, outputs):
+        wp.launch_tiled(kernel, dim=dim, inputs=inputs, outputs=outputs, block_dim=kernels.REDUCE_THREADS,
+                        device=self.device)
+
+    def _reduce(self, kernel, inputs, count, out, b):
+        """``out`` ((k,)) = the sum over ``count`` rows of what ``kernel`` sums (``*_blocks_kernel``): a
+        partial sum per chunk of rows, then one block a frame over the partials."""
+        blocks = _blocks(count)
+        partial = b.partial[:, :blocks]
+        self._tiled(kernel, (out.shape[0], blocks), inputs, [partial])
+        self._tiled(kernels.sum_partials_kernel, (out.shape[0],), [partial], [out])
 
     def _energy(self, values, out, b):
-        k = out.shape[0]
-        wp.launch(kernels.square_partial_kernel, dim=(k, b.partial.shape[1]), inputs=[values], outputs=[b.partial],
-                  device=self.device)
-        wp.launch(kernels.sum_partials_kernel, dim=k, inputs=[b.partial], outputs=[out], device=self.device)
+        self._reduce(kernels.square_blocks_kernel, [values], values.shape[0], out, b)
 
     def _dot(self, a, c, out, b):
-        k = out.shape[0]
-        wp.launch(kernels.dot_partial_kernel, dim=(k, b.partial.shape[1]), inputs=[a, c], outputs=[b.partial],
-                  device=self.device)
-        wp.launch(kernels.sum_partials_kernel, dim=k, inputs=[b.partial], outputs=[out], device=self.device)
+        self._reduce(kernels.dot_blocks_kernel, [a, c], a.shape[0], out, b)
 
     def _normal(self, b, values, sign, p, out):
         """``sign J^T values``, plus ``mu H p`` when ``p`` is given, into ``out``."""
         damping = self._no_damping if p is None else b.damping
-        wp.launch(kernels.normal_product_kernel, dim=(self.n_rows, out.shape[1]),
-                  inputs=[values, b.term_grad, self._term_offsets, self._term_value, wp.float64(sign),
-                          damping, self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p,
-                          b.volume_grad], outputs=[out], device=self.device)
+        inputs = [values, b.term_grad, self._term_offsets, self._term_value, wp.float64(sign), damping,
+                  self._h_offsets, self._h_columns, self._h_values, b.residual if p is None else p, b.volume_grad]
+        wp.launch(kernels.normal_product_kernel, dim=(self.n_rows, out.shape[1]), inputs=inputs + [self.heavy],
+                  outputs=[out], device=self.device)
+        if self._heavy_rows.shape[0]:
+            self._tiled(kernels.heavy_normal_product_kernel, (self._heavy_rows.shape[0], out.shape[1]),
+                        inputs + [self._heavy_rows], [out])
 
     def _gradient(self, b):
         """``-J^T r`` into ``b.residual``."""
@@ -595,6 +659,11 @@ class ShellRefiner:
             wp.launch(kernels.cg_direction_kernel, dim=(self.n_rows, k), inputs=[b.rz_new, b.rz, b.z],
                       outputs=[b.p], device=d)
             wp.copy(b.rz, b.rz_new)
+
+
+def _blocks(count):
+    """Chunks of a reduction over ``count`` rows (at least one)."""
+    return max(1, -(-int(count) // int(kernels.CHUNK)))
 
 
 def _term_lists(edges, hinge, vertex_row, m):
