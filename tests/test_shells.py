@@ -220,10 +220,33 @@ def test_block_jacobi_part_and_schedule_match_reference(sphere_pair, native):
     assert np.abs(frames[0.0] - frames[2.0]).max() > 1e-6
 
 
-def test_rows_of_many_entries_summed_by_a_block_match_reference(sphere_pair):
+@pytest.mark.parametrize("lanes", [1, 256], ids=["one-lane", "blocks-of-256"])
+def test_rows_of_many_entries_summed_by_a_block_match_reference(sphere_pair, lanes):
     # the per-thread kernels' rows past ShellRefiner.heavy (a fan's centre on CUDA) go to the kernels that sum a
     # row with a block of threads: with the thresholds mid-way, both kinds of rows, in a batch, with
-    # a hole's apex in the volume term, against the reference
+    # a hole's apex in the volume term, against the reference. Warp's CPU backend runs a tiled launch with one
+    # thread a block unless wp.config.enable_cpu_blocks: with it, REDUCE_THREADS lanes a block (cooperative
+    # fibers), so the lanes' strides and the tile sums over many threads run as on CUDA.
+    saved = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = lanes > 1
+    try:
+        _heavy_rows_match_reference(sphere_pair, lanes)
+    finally:
+        wp.config.enable_cpu_blocks = saved
+
+
+@wp.kernel
+def _lanes_kernel(out: wp.array(dtype=wp.int32)):
+    i, lane = wp.tid()
+    total = wp.tile_sum(wp.tile(wp.int32(1)))[0]
+    if lane == 0:
+        out[i] = total
+
+
+def _heavy_rows_match_reference(sphere_pair, lanes):
+    lanes_seen = wp.zeros(1, dtype=wp.int32, device="cpu")
+    wp.launch_tiled(_lanes_kernel, dim=(1,), outputs=[lanes_seen], block_dim=kernels.REDUCE_THREADS, device="cpu")
+    assert lanes_seen.numpy()[0] == lanes
     source, target, faces = sphere_pair
     open_faces = np.delete(faces, [0, 1, 2, 100, 101], axis=0)
     plain = ARAPMorph(source, target, open_faces, device="cpu")
