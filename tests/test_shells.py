@@ -416,3 +416,32 @@ def test_kernels_compile_for_cuda(tmp_path, arch):
             pytest.skip(str(exc))
         raise
     assert paths and all(pathlib.Path(p).exists() for p in paths)
+
+
+@pytest.mark.parametrize("lanes", [1, 256], ids=["one-lane", "blocks-of-256"])
+@pytest.mark.parametrize("count", [1, 1024, 2 * 1024 + 3])
+def test_tile_reductions_over_chunks_match_numpy(lanes, count):
+    # the per-thread path's dot and square reductions (a partial per CHUNK rows, then a block a frame over the
+    # partials) over one, exactly one and several chunks, into a column slice of a wider partial array as
+    # ShellRefiner._reduce does, against numpy; with one lane a block and with REDUCE_THREADS (enable_cpu_blocks)
+    assert int(kernels.CHUNK) == 1024
+    rng = np.random.default_rng(count)
+    k, blocks = 2, -(-count // 1024)
+    a, c = rng.standard_normal((count, k, 3)), rng.standard_normal((count, k, 3))
+    r = rng.standard_normal((count, k))
+    partial = wp.full((k, blocks + 2), 1e300, dtype=wp.float64, device="cpu")[:, :blocks]
+    dot, square = wp.zeros(k, dtype=wp.float64, device="cpu"), wp.zeros(k, dtype=wp.float64, device="cpu")
+    saved = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = lanes > 1
+    try:
+        tiled = dict(block_dim=kernels.REDUCE_THREADS, device="cpu")
+        wp.launch_tiled(kernels.dot_blocks_kernel, dim=(k, blocks), inputs=[wp.array(a, dtype=wp.vec3d, device="cpu"),
+                        wp.array(c, dtype=wp.vec3d, device="cpu")], outputs=[partial], **tiled)
+        wp.launch_tiled(kernels.sum_partials_kernel, dim=(k,), inputs=[partial], outputs=[dot], **tiled)
+        wp.launch_tiled(kernels.square_blocks_kernel, dim=(k, blocks), inputs=[wp.array(r, dtype=wp.float64,
+                        device="cpu")], outputs=[partial], **tiled)
+        wp.launch_tiled(kernels.sum_partials_kernel, dim=(k,), inputs=[partial], outputs=[square], **tiled)
+    finally:
+        wp.config.enable_cpu_blocks = saved
+    np.testing.assert_allclose(dot.numpy(), np.einsum("ikj,ikj->k", a, c), rtol=1e-12, atol=1e-12 * count)
+    np.testing.assert_allclose(square.numpy(), (r * r).sum(axis=0), rtol=1e-12)
