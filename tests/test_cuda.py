@@ -132,6 +132,19 @@ def test_shell_refinement_tile_sums_and_heavy_rows_on_cuda_match_cpu():
     np.testing.assert_allclose(gpu(0.4), cpu(0.4), rtol=0, atol=1e-9 * np.abs(V).max())
 
 
+def test_shell_settings_that_replace_arrays_refuse_after_a_captured_frame(bent_bar):
+    # a frame's CUDA graph holds the refiner's arrays by address: set_heavy / set_volume_weight after it would
+    # leave the graph on freed memory with the old settings; before the first frame they apply
+    V, W, F = bent_bar
+    morph = wm.ARAPMorph(V, W, F, device="cuda:0", refine="shells")
+    morph._refiner.set_heavy(8)
+    morph(0.5)
+    with pytest.raises(RuntimeError, match="set_heavy.*before the morph's first frame"):
+        morph._refiner.set_heavy(16)
+    with pytest.raises(RuntimeError, match="set_volume_weight"):
+        morph._refiner.set_volume_weight(0.5)
+
+
 def test_keyframes_on_cuda_match_cpu(bent_bar):
     V, W, F = bent_bar
     poses = [V, W, shapes.bend(V, -0.5 * np.pi)]

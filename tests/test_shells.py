@@ -445,3 +445,19 @@ def test_tile_reductions_over_chunks_match_numpy(lanes, count):
         wp.config.enable_cpu_blocks = saved
     np.testing.assert_allclose(dot.numpy(), np.einsum("ikj,ikj->k", a, c), rtol=1e-12, atol=1e-12 * count)
     np.testing.assert_allclose(square.numpy(), (r * r).sum(axis=0), rtol=1e-12)
+
+
+def test_settings_that_replace_arrays_apply_after_frames_on_the_cpu(sphere_pair):
+    # on the CPU no graph holds the refiner's arrays (ShellRefiner._check_not_captured is CUDA's): set_heavy and
+    # set_volume_weight after frames, even after prepare, take effect: the volume term then moves the frame
+    source, target, faces = sphere_pair
+    open_faces = np.delete(faces, [0, 1, 2], axis=0)
+    refined = ARAPMorph(source, target, open_faces, device="cpu", refine="shells", volume_weight=0.0)
+    r = refined._refiner
+    r.native = False
+    before = refined(0.5)
+    r.prepare(1)
+    r.set_heavy(8)
+    r.set_volume_weight(0.5)
+    assert r.has_volume and r._heavy_rows.shape[0] > 0
+    assert np.abs(refined(0.5) - before).max() > 1e-6

@@ -367,7 +367,9 @@ class ShellRefiner:
     def set_heavy(self, entries, triangles=None):
         """Rows of the per-thread kernels' gathers with more than ``entries`` entries (terms and ``H``'s), or
         for the volume's gradient more than ``triangles`` triangles (default: ``entries``), are summed by a
-        block of threads each (``HEAVY``; tests set fewer, so the path runs on small meshes)."""
+        block of threads each (``HEAVY``; tests set fewer, so the path runs on small meshes). On CUDA only
+        before the first frame (``prepare``)."""
+        self._check_not_captured("set_heavy")
         self.heavy = int(entries)
         self.heavy_triangles = self.heavy if triangles is None else int(triangles)
         terms = np.diff(self._term_offsets.numpy()) + np.diff(self._h_offsets.numpy())
@@ -379,7 +381,8 @@ class ShellRefiner:
 
     def set_volume_weight(self, weight):
         """Another volume weight (for experiments, ``bench/shells_quality.py --sweep``; not while other
-        threads refine)."""
+        threads refine; on CUDA only before the first frame)."""
+        self._check_not_captured("set_volume_weight")
         self.volume_weight = float(weight)
         self._set_volume(self.n_vertices)
         self.set_heavy(self.heavy, self.heavy_triangles)
@@ -394,7 +397,15 @@ class ShellRefiner:
     def prepare(self, k):
         """Make this thread's buffers for ``k`` frames now (before a CUDA graph
         capture: no allocation inside it)."""
+        self._prepared = True
         self._buffers(k)
+
+    def _check_not_captured(self, name):
+        """A CUDA frame's graph (``ARAPMorph``, captured after ``prepare``) holds the refinement's arrays and
+        buffers by address: replacing them would leave it running on freed memory with the old settings."""
+        if self.device.is_cuda and getattr(self, "_prepared", False):
+            raise RuntimeError(f"ShellRefiner.{name}: on CUDA only before the morph's first frame (its captured "
+                               "frame graphs hold the arrays this replaces); make a new morph instead")
 
     def _buffers(self, k):
         cache = getattr(self._local, "buffers", None)
