@@ -594,6 +594,9 @@ class ShellRefiner:
         """``out`` ((k,)) = the sum over ``count`` rows of what ``kernel`` sums (``*_blocks_kernel``): a
         partial sum per chunk of rows, then one block a frame over the partials."""
         blocks = _blocks(count)
+        if blocks > b.partial.shape[1]:  # ShellBuffers sizes partial for its arrays: a write past it otherwise
+            raise ValueError(f"a reduction over {count} rows needs {blocks} partials, the buffers hold "
+                             f"{b.partial.shape[1]}")
         partial = b.partial[:, :blocks]
         self._tiled(kernel, (out.shape[0], blocks), inputs, [partial])
         self._tiled(kernels.sum_partials_kernel, (out.shape[0],), [partial], [out])
