@@ -461,3 +461,15 @@ def test_settings_that_replace_arrays_apply_after_frames_on_the_cpu(sphere_pair)
     r.set_volume_weight(0.5)
     assert r.has_volume and r._heavy_rows.shape[0] > 0
     assert np.abs(refined(0.5) - before).max() > 1e-6
+
+
+def test_a_reduction_past_the_buffers_partials_is_refused(sphere_pair):
+    # ShellBuffers.partial holds the chunks of the largest array it reduces; a longer one would be written past it
+    source, target, faces = sphere_pair
+    r = ARAPMorph(source, target, faces, device="cpu", refine="shells")._refiner
+    r.native = False
+    b = r._buffers(1)
+    rows = (b.partial.shape[1] + 1) * int(kernels.CHUNK)
+    long = wp.zeros((rows, 1), dtype=wp.vec3d, device="cpu")
+    with pytest.raises(ValueError, match=f"over {rows} rows needs"):
+        r._dot(long, long, wp.zeros(1, dtype=wp.float64, device="cpu"), b)
