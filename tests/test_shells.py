@@ -220,10 +220,33 @@ def test_block_jacobi_part_and_schedule_match_reference(sphere_pair, native):
     assert np.abs(frames[0.0] - frames[2.0]).max() > 1e-6
 
 
-def test_rows_of_many_entries_summed_by_a_block_match_reference(sphere_pair):
+@pytest.mark.parametrize("lanes", [1, 256], ids=["one-lane", "blocks-of-256"])
+def test_rows_of_many_entries_summed_by_a_block_match_reference(sphere_pair, lanes):
     # the per-thread kernels' rows past ShellRefiner.heavy (a fan's centre on CUDA) go to the kernels that sum a
     # row with a block of threads: with the thresholds mid-way, both kinds of rows, in a batch, with
-    # a hole's apex in the volume term, against the reference
+    # a hole's apex in the volume term, against the reference. Warp's CPU backend runs a tiled launch with one
+    # thread a block unless wp.config.enable_cpu_blocks: with it, REDUCE_THREADS lanes a block (cooperative
+    # fibers), so the lanes' strides and the tile sums over many threads run as on CUDA.
+    saved = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = lanes > 1
+    try:
+        _heavy_rows_match_reference(sphere_pair, lanes)
+    finally:
+        wp.config.enable_cpu_blocks = saved
+
+
+@wp.kernel
+def _lanes_kernel(out: wp.array(dtype=wp.int32)):
+    i, lane = wp.tid()
+    total = wp.tile_sum(wp.tile(wp.int32(1)))[0]
+    if lane == 0:
+        out[i] = total
+
+
+def _heavy_rows_match_reference(sphere_pair, lanes):
+    lanes_seen = wp.zeros(1, dtype=wp.int32, device="cpu")
+    wp.launch_tiled(_lanes_kernel, dim=(1,), outputs=[lanes_seen], block_dim=kernels.REDUCE_THREADS, device="cpu")
+    assert lanes_seen.numpy()[0] == lanes
     source, target, faces = sphere_pair
     open_faces = np.delete(faces, [0, 1, 2, 100, 101], axis=0)
     plain = ARAPMorph(source, target, open_faces, device="cpu")
@@ -393,3 +416,60 @@ def test_kernels_compile_for_cuda(tmp_path, arch):
             pytest.skip(str(exc))
         raise
     assert paths and all(pathlib.Path(p).exists() for p in paths)
+
+
+@pytest.mark.parametrize("lanes", [1, 256], ids=["one-lane", "blocks-of-256"])
+@pytest.mark.parametrize("count", [1, 1024, 2 * 1024 + 3])
+def test_tile_reductions_over_chunks_match_numpy(lanes, count):
+    # the per-thread path's dot and square reductions (a partial per CHUNK rows, then a block a frame over the
+    # partials) over one, exactly one and several chunks, into a column slice of a wider partial array as
+    # ShellRefiner._reduce does, against numpy; with one lane a block and with REDUCE_THREADS (enable_cpu_blocks)
+    assert int(kernels.CHUNK) == 1024
+    rng = np.random.default_rng(count)
+    k, blocks = 2, -(-count // 1024)
+    a, c = rng.standard_normal((count, k, 3)), rng.standard_normal((count, k, 3))
+    r = rng.standard_normal((count, k))
+    partial = wp.full((k, blocks + 2), 1e300, dtype=wp.float64, device="cpu")[:, :blocks]
+    dot, square = wp.zeros(k, dtype=wp.float64, device="cpu"), wp.zeros(k, dtype=wp.float64, device="cpu")
+    saved = wp.config.enable_cpu_blocks
+    wp.config.enable_cpu_blocks = lanes > 1
+    try:
+        tiled = dict(block_dim=kernels.REDUCE_THREADS, device="cpu")
+        wp.launch_tiled(kernels.dot_blocks_kernel, dim=(k, blocks), inputs=[wp.array(a, dtype=wp.vec3d, device="cpu"),
+                        wp.array(c, dtype=wp.vec3d, device="cpu")], outputs=[partial], **tiled)
+        wp.launch_tiled(kernels.sum_partials_kernel, dim=(k,), inputs=[partial], outputs=[dot], **tiled)
+        wp.launch_tiled(kernels.square_blocks_kernel, dim=(k, blocks), inputs=[wp.array(r, dtype=wp.float64,
+                        device="cpu")], outputs=[partial], **tiled)
+        wp.launch_tiled(kernels.sum_partials_kernel, dim=(k,), inputs=[partial], outputs=[square], **tiled)
+    finally:
+        wp.config.enable_cpu_blocks = saved
+    np.testing.assert_allclose(dot.numpy(), np.einsum("ikj,ikj->k", a, c), rtol=1e-12, atol=1e-12 * count)
+    np.testing.assert_allclose(square.numpy(), (r * r).sum(axis=0), rtol=1e-12)
+
+
+def test_settings_that_replace_arrays_apply_after_frames_on_the_cpu(sphere_pair):
+    # on the CPU no graph holds the refiner's arrays (ShellRefiner._check_not_captured is CUDA's): set_heavy and
+    # set_volume_weight after frames, even after prepare, take effect: the volume term then moves the frame
+    source, target, faces = sphere_pair
+    open_faces = np.delete(faces, [0, 1, 2], axis=0)
+    refined = ARAPMorph(source, target, open_faces, device="cpu", refine="shells", volume_weight=0.0)
+    r = refined._refiner
+    r.native = False
+    before = refined(0.5)
+    r.prepare(1)
+    r.set_heavy(8)
+    r.set_volume_weight(0.5)
+    assert r.has_volume and r._heavy_rows.shape[0] > 0
+    assert np.abs(refined(0.5) - before).max() > 1e-6
+
+
+def test_a_reduction_past_the_buffers_partials_is_refused(sphere_pair):
+    # ShellBuffers.partial holds the chunks of the largest array it reduces; a longer one would be written past it
+    source, target, faces = sphere_pair
+    r = ARAPMorph(source, target, faces, device="cpu", refine="shells")._refiner
+    r.native = False
+    b = r._buffers(1)
+    rows = (b.partial.shape[1] + 1) * int(kernels.CHUNK)
+    long = wp.zeros((rows, 1), dtype=wp.vec3d, device="cpu")
+    with pytest.raises(ValueError, match=f"over {rows} rows needs"):
+        r._dot(long, long, wp.zeros(1, dtype=wp.float64, device="cpu"), b)
