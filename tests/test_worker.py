@@ -249,10 +249,16 @@ def _seen_on(cpu):
     there): the next caller on ``cpu`` finds it there."""
     words = worker._control.view(np.int32)
     deadline = time.monotonic() + 5.0
-    while words[worker._SLEEPING] != 1 and time.monotonic() < deadline:
-        time.sleep(0.001)
-    assert words[worker._SLEEPING] == 1
-    words[worker._HELPER_CPU] = cpu
+    while time.monotonic() < deadline:
+        # a helper still owed a wake by the last frame (not yet scheduled since) looks asleep, then wakes,
+        # spins and notes its own CPU: mark it only once it stays asleep with the mark for 20 ms
+        while words[worker._SLEEPING] != 1 and time.monotonic() < deadline:
+            time.sleep(0.001)
+        words[worker._HELPER_CPU] = cpu
+        time.sleep(0.02)
+        if words[worker._SLEEPING] == 1 and words[worker._HELPER_CPU] == cpu:
+            return
+    raise AssertionError("the helper did not settle asleep within 5 s")
 
 
 two_cpus = pytest.mark.skipif(not hasattr(os, "sched_setaffinity") or len(os.sched_getaffinity(0)) < 2,
