@@ -383,8 +383,7 @@ class ARAPMorph:
         or two threads for all its stages together, whichever made whole
         frames faster lately (``FrameBuffers.frame_choice``)."""
         d = self.device
-        if (threads is None and d.is_cpu and buffers.k == 1 and buffers.threads == 2 and self._refiner is None
-                and getattr(self.solver, "adaptive", False) and buffers.times_in_unit_range()):
+        if threads is None and self._takes_frame_choice(buffers):
             buffers.frame_choice.timed(lambda threads: self._stages(buffers, points_out, threads))
             return
         frame_stages.face_rhs(self._faces, self._plan, buffers, d, threads=threads)
@@ -398,6 +397,13 @@ class ARAPMorph:
             return
         frame_stages.scatter(self._plan, buffers, self._source_dev, self._target_dev, self._scale,
                              self._offset, points_out, d)
+
+    def _takes_frame_choice(self, buffers):
+        """Whether the frame of ``buffers`` takes one or two threads for all its
+        stages by ``buffers.frame_choice``: one CPU frame, two threads allowed,
+        an adaptive solver, no refiner, its time in [0, 1]."""
+        return (self.device.is_cpu and buffers.k == 1 and buffers.threads == 2 and self._refiner is None
+                and getattr(self.solver, "adaptive", False) and buffers.times_in_unit_range())
 
     def _compute(self, times, points_out=None):
         """The frames of ``times`` ((k,) float64) in this thread's buffers,
@@ -565,11 +571,7 @@ class ARAPMorph:
         self._frames(np.array([t]), out)
         buffers = self._buffers(1)
         points = buffers.points if d.is_cuda else wp.array(out, dtype=wp.vec3d, device="cpu", copy=False)
-        choice, threads = buffers.frame_choice, None
-        if (d.is_cpu and buffers.threads == 2 and self._refiner is None and getattr(self.solver, "adaptive", False)
-                and buffers.times_in_unit_range()):  # a frame that takes its threads by frame_choice (_stages)
-            means = choice.seconds
-            threads = choice.fixed or (None if None in means.values() else (1 if means[1] <= means[2] else 2))
+        threads = buffers.frame_choice.best() if self._takes_frame_choice(buffers) else None
         solve_options = {} if threads is None else {"threads": threads}
         fns = {
             "face_rhs": lambda: frame_stages.face_rhs(self._faces, self._plan, buffers, d, threads=threads),

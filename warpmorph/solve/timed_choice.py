@@ -68,12 +68,22 @@ class TimedChoice:
             return 2
         if one is None:
             return 1 if self._calls >= FIRST_TRY else 2
-        best = 1 if one <= two else 2
+        best = self.best()
         if self._calls < self._next_try:
             return best
         slower = max(one, two) / max(min(one, two), 1e-300)
         self._next_try = self._calls + int(EXPLORE * min(slower, MAX_SPACING))
         return 3 - best
+
+    def best(self):
+        """The side it takes now, without counting a call: ``fixed`` if set,
+        else the faster of the two measured sides (None until both are)."""
+        if self.fixed is not None:
+            return self.fixed
+        one, two = self.seconds[1], self.seconds[2]
+        if one is None or two is None:
+            return None
+        return 1 if one <= two else 2
 
     def record(self, threads, seconds, units=1):
         """Add a run of ``threads`` that took ``seconds`` for ``units`` of work."""
