@@ -332,6 +332,7 @@ class ShellRefiner:
         self.helper = True
         self._free_vertex = wp.array(free.astype(np.int32), dtype=wp.int32, device=d)
         self._set_volume(n)
+        self._prepared = False  # a frame's buffers made (prepare): on CUDA its graph holds the arrays by address
         self.set_heavy(HEAVY)
 
     def cg_at(self, step):
@@ -403,7 +404,7 @@ class ShellRefiner:
     def _check_not_captured(self, name):
         """A CUDA frame's graph (``ARAPMorph``, captured after ``prepare``) holds the refinement's arrays and
         buffers by address: replacing them would leave it running on freed memory with the old settings."""
-        if self.device.is_cuda and getattr(self, "_prepared", False):
+        if self.device.is_cuda and self._prepared:
             raise RuntimeError(f"ShellRefiner.{name}: on CUDA only before the morph's first frame (its captured "
                                "frame graphs hold the arrays this replaces); make a new morph instead")
 
