@@ -8,7 +8,7 @@ exact zeros dropped), then, interleaved so that load on the machine hits all
 alike (each round starting one callable later, so none always follows the same one), the median wall time of a 3-column solve (one frame) and a
 192-column solve (64 frames) of each; a whole frame beside CHOLMOD's solve;
 batch(64) per frame (into a new array each call, as a caller without ``out``
-gets it) beside a frame; and the first batch(64) of a fresh morph, into a
+gets it; interpolated in t by default, and with every frame solved) beside a frame; and the first batch(64) of a fresh morph, into a
 new array and into a caller's array used before (out=). CHOLMOD is timed through cholespy directly on numpy arrays (its
 own copies only). Also: the fill of every order candidate, the stages of a
 frame (``time_stages``) and what a frame costs above their sum.
@@ -172,13 +172,20 @@ def bench(case, repeats):
                                   "frame_1_thread": lambda: one_thread(0.37, out=frame_out),
                                   "cholmod_raw": lambda: cholmod.solve(b_flat, x_flat)}, repeats, rotate=True)
     batches = interleaved_medians({"frame": lambda: default(0.37, out=frame_out),
-                                   "batch64": lambda: default.batch(ts)}, max(3, repeats // 3), rotate=True)
+                                   "batch64": lambda: default.batch(ts),
+                                   "batch64_solved": lambda: default.batch(ts, interpolate=False)},
+                                  max(3, repeats // 3), rotate=True)
     out["frame"] = frames["frame"]
     out["frame_2_threads"] = frames["frame_2_threads"]
     out["frame_1_thread"] = frames["frame_1_thread"]
     out["cholmod_beside_frames"] = frames["cholmod_raw"]
     out["frame_beside_batches"] = batches["frame"]
     out["batch64_per_frame"] = batches["batch64"] / 64
+    out["batch64_solved_per_frame"] = batches["batch64_solved"] / 64
+    nodes = default._interpolation_nodes(ts)
+    out["batch64_nodes"] = 0 if nodes is None else int(nodes.size)
+    interpolated, solved = default.batch(ts), default.batch(ts, interpolate=False)
+    out["batch64_interpolated_miss"] = max(float(default._normal.end_misses(a, b).max()) for a, b in zip(interpolated, solved))
     (out["first_batch64_per_frame"], out["first_batch64_out_per_frame"],
      out["frame_beside_first_batches"]) = first_batch(V, T, F, ts, default)
     out["stages"] = default.time_stages(repeats=repeats)
@@ -203,6 +210,7 @@ def bench(case, repeats):
         "frame_2_threads_vs_cholmod_solve": out["frame_2_threads"] / out["cholmod_beside_frames"],
         "frame_1_thread_vs_cholmod_solve": out["frame_1_thread"] / out["cholmod_beside_frames"],
         "batch64_per_frame_vs_frame": out["batch64_per_frame"] / out["frame_beside_batches"],
+        "batch64_solved_per_frame_vs_frame": out["batch64_solved_per_frame"] / out["frame_beside_batches"],
         "first_batch64_per_frame_vs_frame": out["first_batch64_per_frame"] / out["frame_beside_first_batches"],
         "first_batch64_out_per_frame_vs_frame": out["first_batch64_out_per_frame"] / out["frame_beside_first_batches"],
         "face_rhs_plus_gather_ns_per_face": 1e9 * (out["stages"]["face_rhs"] + out["stages"]["gather"]) / F.shape[0],
@@ -250,6 +258,9 @@ def markdown(results):
         ("frame always 1 thread / CHOLMOD solve", lambda e: f"{e['ratios']['frame_1_thread_vs_cholmod_solve']:.2f}"),
         ("**batch(64) per frame / frame** (target ≤ 0.3)",
          lambda e: f"**{e['ratios']['batch64_per_frame_vs_frame']:.2f}**"),
+        ("batch(64) frames solved at (Chebyshev nodes and a check)", lambda e: f"{e['batch64_nodes'] + 1}"),
+        ("their largest miss of the solved frames (of the bounding box)", lambda e: f"{e['batch64_interpolated_miss']:.1e}"),
+        ("batch(64, interpolate=False) per frame / frame", lambda e: f"{e['ratios']['batch64_solved_per_frame_vs_frame']:.2f}"),
         ("first batch(64) of a morph / frame", lambda e: f"{e['ratios']['first_batch64_per_frame_vs_frame']:.2f}"),
         ("the same into a caller's array (out=) / frame",
          lambda e: f"{e['ratios']['first_batch64_out_per_frame_vs_frame']:.2f}"),

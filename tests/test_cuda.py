@@ -28,6 +28,19 @@ def test_frames_match_cpu(bent_bar):
     np.testing.assert_allclose(gpu.transforms(0.4), cpu.transforms(0.4), rtol=0, atol=1e-12)
 
 
+def test_interpolated_batches_on_cuda_match_cpu(bent_bar):
+    # the solved frames at the Chebyshev nodes come from the GPU, the interpolation runs on the host
+    cpu = wm.ARAPMorph(*bent_bar, device="cpu")
+    gpu = wm.ARAPMorph(*bent_bar, device="cuda:0")
+    ts = np.linspace(0.0, 1.0, 64)
+    assert gpu._interpolation_nodes(ts) is not None
+    scale = np.abs(bent_bar[0]).max()
+    frames = gpu.batch(ts)
+    np.testing.assert_allclose(frames, cpu.batch(ts), rtol=0, atol=1e-9 * scale)
+    np.testing.assert_allclose(frames, gpu.batch(ts, interpolate=False), rtol=0, atol=1e-11 * scale)
+    np.testing.assert_array_equal(frames[-1], gpu(1.0))
+
+
 def test_frame_stays_on_the_device(bent_bar):
     gpu = wm.ARAPMorph(*bent_bar, device="cuda:0")
     frame = gpu.frame_on_device(0.4)

@@ -76,7 +76,7 @@ def test_a_batch_in_two_sets_of_frames_gives_each_frame_bitwise(sphere, threads,
     for count in (2, 3, 2 * morph.BATCH_CHUNK, 2 * morph.BATCH_CHUNK + 5):
         times = np.linspace(0.0, 1.0, count)
         assert stages.pair_pays(morph.faces.shape[0], times, morph._threads, morph.BATCH_CHUNK) == (threads == 2)
-        frames = morph.batch(times)
+        frames = morph.batch(times, interpolate=False)
         for t, frame in zip(times, frames):
             np.testing.assert_array_equal(frame, morph(t))
 

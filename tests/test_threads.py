@@ -112,12 +112,14 @@ def test_arap_morph_with_timed_thread_choices_shared_by_threads(monkeypatch):
     assert morph.solver.adaptive
     expected = [arap_job(morph, i) for i in range(TIMES.size)]
     inside = np.linspace(0.0, 1.0, 40)  # batches of times in [0, 1] run as two sets of frames, one a thread
-    batch = morph.batch(inside)
-    assert all(np.array_equal(morph(t), frame) for t, frame in zip(inside, batch))
+    solved = morph.batch(inside, interpolate=False)
+    assert all(np.array_equal(morph(t), frame) for t, frame in zip(inside, solved))
+    assert morph._interpolation_nodes(inside) is not None
+    interpolated = morph.batch(inside)  # from a few solved frames (frame/interpolation.py)
     assert_bitwise(expected, run_concurrently(arap_job, morph, 4, rounds=3))
     with ThreadPoolExecutor(4) as pool:
-        for got in pool.map(lambda _: morph.batch(inside), range(4)):
-            assert np.array_equal(got, batch)
+        for got, want in pool.map(lambda i: (morph.batch(inside, interpolate=i % 2 == 0), i), range(4)):
+            assert np.array_equal(got, interpolated if want % 2 == 0 else solved)
 
 
 @pytest.mark.skipif(importlib.util.find_spec("cholespy") is None, reason="cholespy is not installed")

@@ -9,6 +9,7 @@ import numpy as np
 import warp as wp
 
 from .errors import InvertedFacesWarning, MeshError
+from .frame import interpolation
 from .frame import stages as frame_stages
 from .frame.gather import build_gather_plan
 from .frame.output import new_frames
@@ -18,6 +19,7 @@ from .kernels import frame as frame_kernels
 from .mesh_checks import (
     check_anchor,
     check_faces,
+    check_flag,
     check_out,
     check_pair,
     check_points,
@@ -260,6 +262,7 @@ class ARAPMorph:
         self._two_sets = True  # a CPU batch as two sets of frames, one a thread, where that pays (_frame_pair)
         self._threads = frame_stages.cpu_threads() if d.is_cpu else 1  # read once: the CPU loops' threads
         self._refiner = None
+        self._largest_angle = float(np.abs(self._faces.angle.numpy()).max(initial=0.0))  # for batch's interpolation
         if short_arcs is not None:
             with self._timed("branch_check"):
                 self._check_branches(*short_arcs)
@@ -311,6 +314,7 @@ class ARAPMorph:
         order = np.argsort(self._face_rank)
         self._faces.axis.assign(np.ascontiguousarray(axes[order]))
         self._faces.angle.assign(np.ascontiguousarray(angles[order]))
+        self._largest_angle = float(np.abs(angles).max(initial=0.0))
 
     def _check_branches(self, short_axis, short_angle, axis, angle):
         """Keep the chosen rotation branches only in the regions whose frame
@@ -475,14 +479,27 @@ class ARAPMorph:
         self._frames(np.array([t]), out[None])
         return out
 
-    def batch(self, ts, out=None):
+    def batch(self, ts, out=None, interpolate=True):
         """Frames for many times: per chunk of frames, one launch over frames x
         faces and one solve that reads the factor once for all of them.
+
+        Many times in [0, 1] (without ``refine``) are interpolated where that
+        saves at least half the solves: frames solved at a few Chebyshev
+        points in t, the rest of the times by the polynomial through them
+        (``warpmorph.frame.interpolation``; K points for a bound of 1e-13 on
+        the series, 12 to 17 on the project's meshes). One requested time is
+        also solved and compared; past 1e-10 of the bounding box every frame
+        is solved instead. Interpolated frames agree with ``morph(t)`` to
+        round-off (within 1e-13 of the bounding box here), not bitwise;
+        times at a point, such as 0 and 1 where they bound the batch, are the
+        solved frames.
 
         Parameters
         ----------
         ts : (k,) array_like of finite floats
         out : (k, n, 3) float64 C-contiguous numpy array or None
+        interpolate : bool, False: every frame solved on its own (each
+            bitwise the frame ``morph(t)`` gives)
 
         Returns
         -------
@@ -490,7 +507,56 @@ class ARAPMorph:
         """
         times = check_times(ts)
         shape = (times.size, self.n_vertices, 3)
+        interpolate = check_flag(interpolate, "interpolate")
         out = new_frames(shape) if out is None else check_out(out, shape)  # fresh pages: small ones touch faster
+        nodes = self._interpolation_nodes(times) if interpolate else None
+        if nodes is None or not self._interpolated(times, nodes, out):
+            self._solved(times, out)
+        return out
+
+    def _interpolation_nodes(self, times):
+        """The Chebyshev nodes ((K,) float64) for a batch of ``times``, or None
+        where it is solved frame by frame: a refinement (not smooth in t), a
+        time outside [0, 1] (the stretch is clamped there), or too few times
+        for the nodes to save half the solves."""
+        if self._refiner is not None or times.size < 4 or not frame_stages.in_unit_range(times):
+            return None
+        start, end = float(times.min()), float(times.max())
+        count = interpolation.node_count(self._largest_angle, end - start)
+        if count is None or times.size < interpolation.TIMES_PER_SOLVED_FRAME * (count + 1):
+            return None
+        return interpolation.chebyshev_nodes(start, end, count)
+
+    def _interpolated(self, times, nodes, out):
+        """The frames of ``times`` into ``out`` by interpolation through
+        ``nodes``; False (``out`` then unspecified) where the check time's
+        solved frame disagrees (see ``batch``)."""
+        check = interpolation.check_index(nodes, times)
+        solve_at = nodes if check is None else np.append(nodes, times[check])
+        solved = self._solved(solve_at, self._node_frames(solve_at.size))
+        count = nodes.size
+        weights = interpolation.interpolation_weights(nodes, times)
+        interpolation.combine(weights, solved[:count], out, self._threads if self.device.is_cpu else None)
+        if check is not None:
+            miss = self._normal.end_misses(out[check], solved[count])
+            if not (miss.max(initial=0.0) <= interpolation.CHECK_TOLERANCE):
+                return False
+            out[times == times[check]] = solved[count]
+        index, node = np.nonzero(times[:, None] == nodes[None, :])
+        out[index] = solved[node]  # the solved frames themselves (1 x + 0 y may turn -0.0 into 0.0)
+        return True
+
+    def _node_frames(self, count):
+        """This thread's (count, n, 3) float64 array for the solved frames of an
+        interpolated batch, kept (at its largest) between batches."""
+        frames = getattr(self._local, "node_frames", None)
+        if frames is None or frames.shape[0] < count:
+            frames = self._local.node_frames = new_frames((count, self.n_vertices, 3))
+        return frames[:count]
+
+    def _solved(self, times, out):
+        """Every frame of ``times`` ((k,) float64) solved, into ``out`` ((k, n, 3)
+        float64 numpy, C-contiguous), which it returns."""
         step = self._chunk_size(times)
         if (self.device.is_cpu and self._refiner is None and self._two_sets
                 and frame_stages.pair_pays(self.faces.shape[0], times, self._threads, step)):

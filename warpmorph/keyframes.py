@@ -5,7 +5,7 @@ import numpy as np
 from .arap import ARAPMorph
 from .errors import MeshError
 from .linear import LinearMorph
-from .mesh_checks import check_faces, check_nondegenerate, check_out, check_points, check_time, check_times
+from .mesh_checks import check_faces, check_flag, check_nondegenerate, check_out, check_points, check_time, check_times
 
 TIMINGS = ("linear", "ease")
 METHODS = ("arap", "linear")
@@ -112,15 +112,16 @@ class KeyframeMorph:
         u = (t - self.times[seg]) / (self.times[seg + 1] - self.times[seg])
         return seg, np.clip(u, 0.0, 1.0)
 
-    def _frames(self, times, out):
+    def _frames(self, times, out, interpolate=True):
         seg, u = self._locate(times)
         s = u * u * u * (u * (6.0 * u - 15.0) + 10.0) if self.timing == "ease" else u
+        options = {"interpolate": interpolate} if self.method == "arap" else {}
         for i in np.unique(seg):
             pick = np.flatnonzero(seg == i)
             if pick.size == times.size:  # one segment: straight into out, no copy
-                self.segments[i].batch(s, out=out)
+                self.segments[i].batch(s, out=out, **options)
             else:
-                out[pick] = self.segments[i].batch(s[pick])
+                out[pick] = self.segments[i].batch(s[pick], **options)
         # the keys themselves, exactly
         at_start, at_end = s == 0.0, s == 1.0
         for where, key in ((at_start, seg), (at_end, seg + 1)):
@@ -136,13 +137,15 @@ class KeyframeMorph:
         self._frames(np.array([t]), out[None])
         return out
 
-    def batch(self, ts, out=None):
+    def batch(self, ts, out=None, interpolate=True):
         """Frames at many times, (k, n, 3) float64; one solve per segment
-        touched; into ``out`` ((k, n, 3) float64) if given."""
+        touched; into ``out`` ((k, n, 3) float64) if given. ``interpolate``:
+        as for ``ARAPMorph.batch``, per segment (False: every frame solved)."""
         times = check_times(ts)
+        interpolate = check_flag(interpolate, "interpolate")
         out = check_out(out, (times.size,) + self.poses[0].shape)
         if times.size:
-            self._frames(times, out)
+            self._frames(times, out, interpolate)
         return out
 
     @property

@@ -174,6 +174,13 @@ def _out_of_range(value):
     )
 
 
+def check_flag(value, name):
+    """``value`` as a bool where it is one (Python's or numpy's); ValueError naming ``name`` otherwise."""
+    if isinstance(value, (bool, np.bool_)):
+        return bool(value)
+    raise ValueError(f"{name} must be True or False, got {value!r}")
+
+
 def check_times(ts):
     """Times as a 1-D float64 array of finite numbers with ``|t| <= MAX_ABS_TIME``
     (ValueError otherwise, naming the first bad position)."""

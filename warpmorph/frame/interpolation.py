@@ -1,0 +1,151 @@
+"""A batch of many frames from a few: exact frames at Chebyshev nodes in t,
+interpolated to every other time.
+
+For times in [0, 1] every entry of an ARAP frame is an entire function of t:
+the right-hand side ``g(t)`` sums each face's ``R_j(t theta_j) ((1 - t) c + t
+S_j c)`` and the anchors' linear paths, and the frame is a fixed linear map
+of ``g(t)`` (one factor, never changed) plus vertices on linear paths. Such a
+function is interpolated by a polynomial through K Chebyshev points with an
+error that falls faster than any power of K. The K-th derivative of a face's
+share is at most ``theta^(K-1) (theta + K)`` times its size (``theta`` the
+largest angle of any face), so through K Chebyshev points of the second kind
+on an interval of length h the error is at most
+
+    h^K theta^(K-1) (theta + K) / (2^(2K-2) K!)
+
+of a share's size (twice the bound for the first kind, whose node polynomial
+is half as large). ``node_count`` takes the smallest K that brings this below
+``SERIES_TOLERANCE``. On the project's meshes the frames' error was about a
+thousandth of the bound, down to the round-off of the frames themselves
+(3e-14 to 8e-14 of the bounding box on the face scan and the horse,
+``bench/batch_interpolation.py``).
+
+The caller (``ARAPMorph.batch``) also solves one requested time exactly, the
+one where the node polynomial is largest (the interpolation error of a smooth
+function follows it), and falls back to solving every frame when the two
+differ by more than ``CHECK_TOLERANCE``.
+
+The frames are host arrays by then, on every device: ``combine`` sums them
+with a native CPU loop on the process's two threads (``kernels/interpolation.py``)
+for a CPU morph, and with numpy's matmul for a GPU morph (whose host has the
+cores for BLAS's threads and no CPU frames for them to slow).
+"""
+
+import math
+
+import numpy as np
+import warp as wp
+
+from ..kernels import interpolation as interpolation_kernels
+from ..solve import worker
+from ..solve.subtrees import pthread_addresses
+
+#: Largest bound on the interpolation error of a face's share, relative to its size.
+SERIES_TOLERANCE = 1e-11
+#: Most nodes worth taking: beyond, solving every frame costs less or about the same.
+MAX_NODES = 32
+#: The interpolated frame at the check time may miss the solved one by at most this fraction of the bounding-box
+#: diagonal of each vertex's piece (the ends' check allows 1e-8; the frames' round-off was 3e-14 to 8e-14 here).
+CHECK_TOLERANCE = 1e-10
+#: A batch is interpolated only when it has at least this many times per solved frame (nodes and check).
+TIMES_PER_SOLVED_FRAME = 2.0
+
+
+def node_count(largest_angle, length, tolerance=SERIES_TOLERANCE, most=MAX_NODES):
+    """The fewest Chebyshev points (of the second kind) that interpolate every
+    face's share within ``tolerance`` of its size (see the module's bound).
+
+    Parameters
+    ----------
+    largest_angle : float >= 0, the largest ``|theta_j|`` of any face (radians)
+    length : float >= 0, the length of the interval of times
+    tolerance : float > 0
+    most : int, the most points to consider
+
+    Returns
+    -------
+    int K with 2 <= K <= most, or None where more than ``most`` would be needed
+    """
+    theta, h = abs(float(largest_angle)), float(length)
+    for k in range(2, most + 1):
+        # in logs: the powers and the factorial overflow long before the bound underflows
+        if theta == 0.0 or h == 0.0:
+            return k
+        log_bound = (k * math.log(h) + (k - 1) * math.log(theta) + math.log(theta + k)
+                     - (2 * k - 2) * math.log(2.0) - math.lgamma(k + 1))
+        if log_bound <= math.log(tolerance):
+            return k
+    return None
+
+
+def chebyshev_nodes(start, end, count):
+    """``count`` >= 2 Chebyshev points of the second kind on [start, end],
+    decreasing from ``end`` to ``start`` (both ends exact), shape (count,)."""
+    j = np.arange(count)
+    nodes = 0.5 * (start + end) + 0.5 * (end - start) * np.cos(j * np.pi / (count - 1))
+    nodes[0], nodes[-1] = end, start
+    return nodes
+
+
+def interpolation_weights(nodes, times):
+    """Barycentric weights: row i gives the polynomial through ``nodes`` at
+    ``times[i]`` as a combination of the values at the nodes (one 1 where a
+    time is a node).
+
+    Parameters
+    ----------
+    nodes : (K,) float64, ``chebyshev_nodes``
+    times : (k,) float64
+
+    Returns
+    -------
+    (k, K) float64, each row summing to 1
+    """
+    sign = (-1.0) ** np.arange(nodes.size)
+    sign[0] *= 0.5
+    sign[-1] *= 0.5
+    gap = times[:, None] - nodes[None, :]
+    at_node = gap == 0.0
+    gap[at_node] = 1.0
+    weights = sign / gap
+    weights /= weights.sum(axis=1, keepdims=True)
+    rows, cols = np.nonzero(at_node)
+    weights[rows] = 0.0
+    weights[rows, cols] = 1.0
+    return weights
+
+
+def check_index(nodes, times):
+    """The index of the time (not a node) where the node polynomial
+    ``prod_j |t - nodes[j]|`` is largest, or None when every time is a node."""
+    gap = np.abs(times[:, None] - nodes[None, :])
+    off_node = (gap > 0.0).all(axis=1)
+    if not off_node.any():
+        return None
+    size = np.where(off_node, np.log(np.where(gap > 0.0, gap, 1.0)).sum(axis=1), -np.inf)
+    return int(np.argmax(size))
+
+
+def combine(weights, solved, out, threads):
+    """``out[i] = sum_j weights[i, j] solved[j]``, each entry summed over j in
+    increasing order.
+
+    Parameters
+    ----------
+    weights : (k, K) float64, ``interpolation_weights``
+    solved : (K, n, 3) float64 C-contiguous, the solved frames
+    out : (k, n, 3) float64 C-contiguous
+    threads : 1 or 2, the native loop's threads; None: numpy's matmul (BLAS's threads)
+    """
+    k, count = weights.shape
+    flat_out, flat_solved = out.reshape(k, -1), solved.reshape(count, -1)
+    if threads is None:
+        np.matmul(weights, flat_solved, out=flat_out)
+        return
+    create, join = pthread_addresses() if threads == 2 else (0, 0)
+    cpu = wp.get_device("cpu")
+    wp.launch(interpolation_kernels.cpu_combine_frames_kernel, dim=1,
+              inputs=[wp.array(np.ascontiguousarray(weights), dtype=wp.float64, device=cpu, copy=False),
+                      wp.array(flat_solved, dtype=wp.float64, device=cpu, copy=False), int(threads),
+                      wp.uint64(create), wp.uint64(join), wp.uint64(worker.address() if threads == 2 else 0)],
+              outputs=[wp.array(flat_out, dtype=wp.float64, device=cpu, copy=False)], device=cpu)
