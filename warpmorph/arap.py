@@ -486,11 +486,11 @@ class ARAPMorph:
         Many times in [0, 1] (without ``refine``) are interpolated where that
         saves at least half the solves: frames solved at a few Chebyshev
         points in t, the rest of the times by the polynomial through them
-        (``warpmorph.frame.interpolation``; K points for a bound of 1e-13 on
-        the series, 12 to 17 on the project's meshes). One requested time is
+        (``warpmorph.frame.interpolation``; K points for a bound of 1e-11 on
+        the series, 12 to 15 on the project's meshes). One requested time is
         also solved and compared; past 1e-10 of the bounding box every frame
         is solved instead. Interpolated frames agree with ``morph(t)`` to
-        round-off (within 1e-13 of the bounding box here), not bitwise;
+        round-off (within 1e-13 of the bounding box on the project's meshes), not bitwise;
         times at a point, such as 0 and 1 where they bound the batch, are the
         solved frames.
 
