@@ -55,6 +55,8 @@ _COMBINE = r"""
                 }
             }
         }
+        // non-temporal stores are weakly ordered: drain them before the join (and the caller) reads the frames
+        __atomic_thread_fence(__ATOMIC_SEQ_CST);
     };
     const long long k = out.shape[0], width = out.shape[1], count = nodes.shape[0];
     Part all{weights.data, nodes.data, out.data, k, count, width, 0, width};
