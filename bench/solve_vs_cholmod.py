@@ -8,7 +8,7 @@ exact zeros dropped), then, interleaved so that load on the machine hits all
 alike (each round starting one callable later, so none always follows the same one), the median wall time of a 3-column solve (one frame) and a
 192-column solve (64 frames) of each; a whole frame beside CHOLMOD's solve;
 batch(64) per frame (into a new array each call, as a caller without ``out``
-gets it; interpolated in t by default, and with every frame solved) beside a frame; and the first batch(64) of a fresh morph, into a
+gets it: dropped before the next call, so from the second call on the morph hands out its memory again; interpolated in t by default, and with every frame solved) beside a frame; and the first batch(64) of a fresh morph, into a
 new array and into a caller's array used before (out=). CHOLMOD is timed through cholespy directly on numpy arrays (its
 own copies only). Also: the fill of every order candidate, the stages of a
 frame (``time_stages``) and what a frame costs above their sum.

@@ -1,5 +1,10 @@
-"""Frames as combinations of solved frames: ``out[i] = sum_j weights[i, j] nodes[j]``
-(``warpmorph/frame/interpolation.py``), on the CPU in native C++ on two threads.
+"""Frames as combinations of solved frames, ``out[i] = nodes[0] + sum_{j >= 1}
+weights[i, j] (nodes[j] - nodes[0])`` (``warpmorph/frame/interpolation.py``),
+on the CPU in native C++ on two threads. The differences keep the sums as
+exact as the frames' motion, wherever the mesh lies: far from the origin the
+coordinates' own digits would swamp a plain ``sum_j weights[i, j] nodes[j]``
+(a bar of diagonal 10 at 1e7). Row ``bare`` gets the sum without ``nodes[0]``
+added, so that its caller can compare it with a solved frame's difference.
 
 Each thread takes half of the columns (a frame's 3 n coordinates) and walks
 them in blocks of ``B`` columns: a block of every solved frame (K x B
@@ -18,7 +23,7 @@ from .native_threads import ON_TWO_THREADS_WORKER
 _COMBINE = r"""
 #if !defined(__CUDA_ARCH__)
 """ + ON_TWO_THREADS_WORKER + r"""
-    struct Part { const double* w; const double* nodes; double* out; long long k, count, width, lo, hi; };
+    struct Part { const double* w; const double* nodes; double* out; long long k, count, width, lo, hi, bare; };
     // two output frames at a time, eight columns at a time, their sums in registers: each solved
     // frame's eight entries are loaded once for both (the sums of a plain loop went through memory)
     auto run = [](const Part* p) {
@@ -31,27 +36,34 @@ _COMBINE = r"""
                 const double* __restrict__ wb = pair ? wa + p->count : wa;
                 double* __restrict__ oa = p->out + i * p->width;
                 double* __restrict__ ob = pair ? oa + p->width : oa;
+                const bool bare_a = i == p->bare, bare_b = i + 1 == p->bare;
                 long long c = c0;
                 for (; c + 8 <= c1; c += 8) {
-                    double sa[8], sb[8];
+                    double sa[8], sb[8], base[8];
                     const double* __restrict__ n0 = p->nodes + c;
-                    for (int u = 0; u < 8; ++u) { sa[u] = wa[0] * n0[u]; sb[u] = wb[0] * n0[u]; }
+                    for (int u = 0; u < 8; ++u) { base[u] = n0[u]; sa[u] = 0.0; sb[u] = 0.0; }
                     for (long long j = 1; j < p->count; ++j) {
                         const double* __restrict__ nj = p->nodes + j * p->width + c;
                         const double a = wa[j], b = wb[j];
-                        for (int u = 0; u < 8; ++u) { sa[u] += a * nj[u]; sb[u] += b * nj[u]; }
+                        for (int u = 0; u < 8; ++u) {
+                            const double d = nj[u] - base[u];
+                            sa[u] += a * d;
+                            sb[u] += b * d;
+                        }
                     }
-                    for (int u = 0; u < 8; ++u) __builtin_nontemporal_store(sa[u], oa + c + u);
-                    if (pair) for (int u = 0; u < 8; ++u) __builtin_nontemporal_store(sb[u], ob + c + u);
+                    for (int u = 0; u < 8; ++u) __builtin_nontemporal_store(bare_a ? sa[u] : base[u] + sa[u], oa + c + u);
+                    if (pair) for (int u = 0; u < 8; ++u) __builtin_nontemporal_store(bare_b ? sb[u] : base[u] + sb[u], ob + c + u);
                 }
                 for (; c < c1; ++c) {  // the last few columns, the same sums one at a time
-                    double sa = wa[0] * p->nodes[c], sb = wb[0] * p->nodes[c];
+                    const double base = p->nodes[c];
+                    double sa = 0.0, sb = 0.0;
                     for (long long j = 1; j < p->count; ++j) {
-                        sa += wa[j] * p->nodes[j * p->width + c];
-                        sb += wb[j] * p->nodes[j * p->width + c];
+                        const double d = p->nodes[j * p->width + c] - base;
+                        sa += wa[j] * d;
+                        sb += wb[j] * d;
                     }
-                    oa[c] = sa;
-                    if (pair) ob[c] = sb;
+                    oa[c] = bare_a ? sa : base + sa;
+                    if (pair) ob[c] = bare_b ? sb : base + sb;
                 }
             }
         }
@@ -59,7 +71,7 @@ _COMBINE = r"""
         __atomic_thread_fence(__ATOMIC_SEQ_CST);
     };
     const long long k = out.shape[0], width = out.shape[1], count = nodes.shape[0];
-    Part all{weights.data, nodes.data, out.data, k, count, width, 0, width};
+    Part all{weights.data, nodes.data, out.data, k, count, width, 0, width, bare};
     if (threads == 2 && width >= 2 * 256 && k > 0 && count > 0) {
         const long long half = (width / 2 + 255) / 256 * 256;  // a block boundary, so each block is one thread's
         Part first = all, second = all;
@@ -84,6 +96,7 @@ def _combine(
     create: wp.uint64,
     join: wp.uint64,
     worker: wp.uint64,
+    bare: int,
     out: wp.array2d(dtype=wp.float64),
 ): ...
 
@@ -97,9 +110,12 @@ def cpu_combine_frames_kernel(
     create: wp.uint64,  # address of pthread_create (0: none)
     join: wp.uint64,  # address of pthread_join
     worker: wp.uint64,  # the helper thread's control block (warpmorph.solve.worker.address(); 0: none)
+    bare: int,  # the row written without nodes[0] added (-1: none)
     # outputs
     out: wp.array2d(dtype=wp.float64),  # (k, 3 n) the frames, flat
 ):
-    """``out = weights @ nodes``, each entry summed over j in increasing
-    order whatever the threads. Launched with dim 1 on the CPU."""
-    _combine(weights, nodes, threads, create, join, worker, out)
+    """``out[i] = nodes[0] + sum_{j >= 1} weights[i, j] (nodes[j] - nodes[0])``
+    (row ``bare`` without ``nodes[0] +``), each entry summed over j in
+    increasing order whatever the threads; ``weights[:, 0]`` is not read.
+    Launched with dim 1 on the CPU."""
+    _combine(weights, nodes, threads, create, join, worker, bare, out)

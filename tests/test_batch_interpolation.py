@@ -79,7 +79,7 @@ def test_node_count_of_no_turn_is_a_line_and_of_huge_turns_none():
     counts = [interpolation.node_count(theta, 1.0) for theta in (0.5, 1.0, 2.0, 3.0)]
     assert counts == sorted(counts) and counts[0] < counts[-1]
     theta, k = 2.0, interpolation.node_count(2.0, 1.0)  # the bound, written out, meets the tolerance at k only
-    bound = [theta ** (j - 1) * (theta + j) / (2 ** (2 * j - 2) * math.factorial(j)) for j in (k - 1, k)]
+    bound = [theta ** (j - 1) * (theta + 2 * j) / (2 ** (2 * j - 2) * math.factorial(j)) for j in (k - 1, k)]
     assert bound[0] > interpolation.SERIES_TOLERANCE >= bound[1]
 
 
@@ -189,3 +189,95 @@ def test_interpolate_must_be_a_bool(morph, bar, value):
     keys = KeyframeMorph([bar[0], bar[1]], bar[2], device="cpu")
     with pytest.raises(ValueError, match="interpolate must be True or False"):
         keys.batch([0.5], interpolate=value)
+
+
+# -- the native combination, against numpy -----------------------------------
+
+
+@pytest.mark.parametrize("width", [3, 8, 515, 1031, 2055, 5001])  # from 512 columns on, two threads split them
+@pytest.mark.parametrize("k, count", [(1, 2), (2, 7), (5, 16), (8, 3)])
+def test_combine_is_the_weighted_sum_on_one_thread_two_and_numpy(width, k, count):
+    rng = np.random.default_rng(width + k)
+    nodes = interpolation.chebyshev_nodes(0.0, 1.0, count)
+    weights = interpolation.interpolation_weights(nodes, rng.uniform(0.0, 1.0, k))
+    solved = rng.standard_normal((count, width, 1)) + 100.0
+    expected = (weights @ solved.reshape(count, -1)).reshape(k, width, 1)  # the plain sum, numpy's
+    bare = k // 2
+    got = {}
+    for threads in (1, 2, None):
+        out = np.full((k, width, 1), np.nan)
+        interpolation.combine(weights, solved, out, threads, bare=bare)
+        assert np.isfinite(out).all()
+        sums = weights[bare, 1:] @ (solved[1:, :, 0] - solved[0, :, 0])
+        np.testing.assert_allclose(out[bare, :, 0], sums, rtol=0, atol=1e-12)  # the bare row: the sum alone
+        out[bare] += solved[0]
+        np.testing.assert_allclose(out, expected, rtol=0, atol=1e-12)
+        got[threads] = out
+    np.testing.assert_array_equal(got[1], got[2])  # the same sums, whatever the threads
+
+
+def test_combine_reproduces_a_constant_frame_exactly_far_from_the_origin():
+    nodes = interpolation.chebyshev_nodes(0.0, 1.0, 9)
+    weights = interpolation.interpolation_weights(nodes, np.linspace(0.01, 0.99, 7))
+    solved = np.broadcast_to(np.array([1e7 + 0.1, -3e7, 12345.678]), (9, 600, 3)).copy()
+    for threads in (1, 2, None):
+        out = np.empty((7, 600, 3))
+        interpolation.combine(weights, solved, out, threads)
+        np.testing.assert_array_equal(out, solved[:7])  # a plain weighted sum would round at 1e7
+
+
+# -- what ARAPMorph.batch solves -----------------------------------------------
+
+
+def _solves(morph, monkeypatch):
+    """The number of times of each ``_solved`` call of ``morph``."""
+    sizes = []
+    solved = morph._solved
+
+    def spy(times, out):
+        sizes.append(times.size)
+        return solved(times, out)
+
+    monkeypatch.setattr(morph, "_solved", spy)
+    return sizes
+
+
+def test_an_interpolated_batch_solves_the_nodes_of_the_bound_and_one_check(morph, monkeypatch):
+    times = np.linspace(0.2, 0.9, 64)
+    count = interpolation.node_count(morph._largest_angle, 0.7)
+    assert count == interpolation.node_count(float(np.abs(morph.rotation_angles).max()), 0.7)
+    sizes = _solves(morph, monkeypatch)
+    morph.batch(times)
+    assert sizes == [count + 1]  # K nodes and the check, no fallback
+
+
+def test_a_mesh_far_from_the_origin_is_interpolated_too(bar, monkeypatch):
+    source, target, faces = bar
+    offset = np.array([1e7, -2e7, 3e6])
+    far = ARAPMorph(source + offset, target + offset, faces, device="cpu")
+    times = np.linspace(0.0, 1.0, 64)
+    sizes = _solves(far, monkeypatch)
+    frames = far.batch(times)
+    assert len(sizes) == 1  # the check passed: no frame solved twice
+    solved = far.batch(times, interpolate=False)
+    ulp = np.spacing(np.abs(solved).max()) / diagonal(source, target)  # the coordinates' last digit, 6e-10 of the box
+    assert max(float(far._normal.end_misses(a, b).max()) for a, b in zip(frames, solved)) <= 4 * ulp
+
+
+def test_a_time_a_hair_from_a_node_is_that_node(morph):
+    times = np.linspace(0.0, 1.0, 64)
+    times[1] = 1e-320  # subnormal: 1 / (t - 0) would overflow
+    frames = morph.batch(times)
+    assert np.isfinite(frames).all()
+    np.testing.assert_array_equal(frames[1], frames[0])
+    np.testing.assert_allclose(frames[1], morph(1e-320), rtol=0, atol=1e-12 * diagonal(*morph_poses(morph)))
+
+
+def morph_poses(morph):
+    return morph.source, morph.target
+
+
+@pytest.mark.parametrize("times", [np.full(64, 0.4), np.tile([0.1, 0.5, 0.9], 30)])
+def test_batches_of_few_distinct_times_are_solved(morph, times):
+    assert morph._interpolation_nodes(times) is None
+    np.testing.assert_array_equal(morph.batch(times), morph.batch(times, interpolate=False))

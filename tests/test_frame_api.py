@@ -416,3 +416,8 @@ def test_set_rotations_turns_faces_as_told(sphere):
         morph.set_rotations(axes[:-1], angles)
     with pytest.raises(ValueError, match="finite"):
         morph.set_rotations(axes, np.full_like(angles, np.nan))
+    turned = int(np.flatnonzero(angles != 0.0)[0])
+    longer = axes.copy()
+    longer[turned] *= 1.5
+    with pytest.raises(ValueError, match=f"unit vectors: face {turned}'s has length 1.5"):
+        morph.set_rotations(longer, angles)

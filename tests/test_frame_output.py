@@ -84,3 +84,140 @@ def test_the_advice_is_in_pages_of_this_machine():
     import mmap
 
     assert output._PAGE == mmap.PAGESIZE  # madvise refuses a start that is not page-aligned (EINVAL)
+
+
+# -- ReusedFrames: a dropped batch output's storage serves the next one -------------------------
+
+
+def _bar_morph():
+    src, faces = shapes.bar(12, 3, 3)
+    return wm.ARAPMorph(src, shapes.bend(src, 1.0), faces, device="cpu"), src
+
+
+@pytest.fixture
+def reuse_all(monkeypatch):
+    monkeypatch.setattr(output.ReusedFrames, "REUSE_FROM", 0)  # every output reused, however small
+
+
+def test_a_dropped_output_is_reused_and_wholly_overwritten(reuse_all):
+    morph, src = _bar_morph()
+    ts = np.linspace(0.0, 1.0, 40)  # interpolated
+    expected = morph.batch(ts, out=np.empty((40, src.shape[0], 3)))
+    first = morph.batch(ts)
+    address = first.ctypes.data
+    first[:] = np.nan  # what a caller may leave in it
+    del first
+    assert morph._outputs._kept.ctypes.data == address  # kept, not freed (malloc alone may give the address again)
+    again = morph.batch(ts)
+    assert again.ctypes.data == address  # the same storage, handed out again
+    np.testing.assert_array_equal(again, expected)
+    solved = morph.batch(ts, interpolate=False, out=np.empty_like(expected))
+    again[:] = np.nan
+    del again
+    np.testing.assert_array_equal(morph.batch(ts, interpolate=False), solved)
+
+
+def test_an_output_is_not_reused_while_a_view_of_it_lives(reuse_all):
+    morph, src = _bar_morph()
+    ts = np.linspace(0.0, 1.0, 40)
+    first = morph.batch(ts)
+    kept = first[3]  # a view: the storage is still the caller's
+    copy = kept.copy()
+    address = first.ctypes.data
+    del first
+    second = morph.batch(ts * 0.5)
+    assert not (second.ctypes.data <= kept.ctypes.data < second.ctypes.data + second.nbytes)
+    np.testing.assert_array_equal(kept, copy)
+    del second
+    del kept  # now the first output is wholly dropped: its storage is the one kept
+    assert morph.batch(ts).ctypes.data == address
+
+
+def test_a_kept_storage_of_another_shape_is_replaced_and_clear_lets_it_go(reuse_all):
+    store = output.ReusedFrames()
+    a = store.new((4, 10, 3))
+    a_base = a.ctypes.data
+    del a
+    assert store._kept is not None and store._kept.ctypes.data == a_base
+    b = store.new((5, 10, 3))  # another shape: a fresh array, the kept one dropped
+    assert b.shape == (5, 10, 3) and store._kept is None
+    del b
+    assert store._kept.shape == (5, 10, 3)
+    store.clear()
+    assert store._kept is None
+
+
+def test_small_outputs_are_plain_owned_arrays():
+    store = output.ReusedFrames()
+    small = store.new((2, 10, 3))
+    assert small.flags.owndata and small.nbytes < output.ReusedFrames.REUSE_FROM
+    del small
+    assert store._kept is None
+
+
+def test_reused_outputs_are_plain_writeable_contiguous_arrays(reuse_all):
+    import pickle
+
+    store = output.ReusedFrames()
+    a = store.new((3, 7, 3))
+    assert type(a) is np.ndarray and a.dtype == np.float64 and a.shape == (3, 7, 3)
+    assert a.flags.c_contiguous and a.flags.writeable
+    a[:] = np.arange(a.size).reshape(a.shape)
+    np.testing.assert_array_equal(pickle.loads(pickle.dumps(a)), a)
+
+
+def test_batches_from_several_threads_never_share_a_live_output(reuse_all):
+    import threading
+
+    morph, src = _bar_morph()
+    ts = np.linspace(0.0, 1.0, 40)
+    expected = morph.batch(ts, out=np.empty((40, src.shape[0], 3)))
+    live, errors = [], []
+    guard = threading.Lock()
+
+    def work():
+        try:
+            for _ in range(6):
+                frames = morph.batch(ts)
+                with guard:
+                    live.append(frames)
+                np.testing.assert_array_equal(frames, expected)
+                frames[:] = np.nan  # scribble before dropping: another thread's live output must not see it
+                if len(live) > 3:
+                    with guard:
+                        live.pop(0)
+        except Exception as exc:  # noqa: BLE001 (reported below)
+            errors.append(exc)
+
+    threads = [threading.Thread(target=work) for _ in range(3)]
+    for thread in threads:
+        thread.start()
+    for thread in threads:
+        thread.join()
+    assert not errors, errors
+
+
+def test_a_batch_that_fails_leaves_the_store_usable(reuse_all, monkeypatch):
+    morph, src = _bar_morph()
+    ts = np.linspace(0.0, 1.0, 40)
+    expected = morph.batch(ts, out=np.empty((40, src.shape[0], 3)))
+
+    def fail(*args, **kwargs):
+        raise RuntimeError("stopped in the middle")
+
+    with monkeypatch.context() as patch:
+        patch.setattr(morph, "_interpolated", fail)
+        with pytest.raises(RuntimeError, match="middle"):
+            morph.batch(ts)
+    np.testing.assert_array_equal(morph.batch(ts), expected)
+
+
+def test_a_morph_that_has_batched_pickles_and_its_copy_batches(reuse_all):
+    import pickle
+
+    morph, src = _bar_morph()
+    ts = np.linspace(0.0, 1.0, 40)
+    frames = morph.batch(ts)
+    del frames  # a kept storage: not part of the pickle
+    copy = pickle.loads(pickle.dumps(morph))
+    np.testing.assert_allclose(copy.batch(ts), morph.batch(ts), atol=1e-12)

@@ -12,7 +12,7 @@ from .errors import InvertedFacesWarning, MeshError
 from .frame import interpolation
 from .frame import stages as frame_stages
 from .frame.gather import build_gather_plan
-from .frame.output import new_frames
+from .frame.output import ReusedFrames, new_frames
 from .frame.stages import FrameBuffers
 from .kernels import face_setup
 from .kernels import frame as frame_kernels
@@ -259,6 +259,7 @@ class ARAPMorph:
         self._rows = rows
         self._n_free = anchored.n_free
         self._local = threading.local()
+        self._outputs = ReusedFrames()  # batch's new outputs: a dropped one's storage serves the next
         self._two_sets = True  # a CPU batch as two sets of frames, one a thread, where that pays (_frame_pair)
         self._threads = frame_stages.cpu_threads() if d.is_cpu else 1  # read once: the CPU loops' threads
         self._refiner = None
@@ -300,7 +301,7 @@ class ARAPMorph:
 
         Parameters
         ----------
-        axes : (f, 3) float, unit axes, in the caller's face order
+        axes : (f, 3) float, unit axes (any where the angle is 0), in the caller's face order
         angles : (f,) float, radians
         """
         f = self.faces.shape[0]
@@ -311,6 +312,11 @@ class ARAPMorph:
                              f"got {axes.shape} and {angles.shape}")
         if not (np.isfinite(axes).all() and np.isfinite(angles).all()):
             raise ValueError("axes and angles must be finite")
+        off_unit = np.flatnonzero((np.abs(np.linalg.norm(axes, axis=1) - 1.0) > 1e-9) & (angles != 0.0))
+        if off_unit.size:
+            j = int(off_unit[0])
+            raise ValueError(f"axes must be unit vectors: face {j}'s has length {np.linalg.norm(axes[j]):.6g} "
+                             f"({off_unit.size} face(s) in all)")
         order = np.argsort(self._face_rank)
         self._faces.axis.assign(np.ascontiguousarray(axes[order]))
         self._faces.angle.assign(np.ascontiguousarray(angles[order]))
@@ -503,12 +509,16 @@ class ARAPMorph:
 
         Returns
         -------
-        (k, n, 3) float64 numpy array: ``out``, or a new array
+        (k, n, 3) float64 numpy array: ``out``, or a new array; from 4 MB on,
+            once you have dropped an earlier one of the same shape (the array
+            and all its views), it is that one's memory handed out again,
+            already paged in (``warpmorph.frame.output.ReusedFrames``; the
+            morph keeps at most one such block)
         """
         times = check_times(ts)
         shape = (times.size, self.n_vertices, 3)
         interpolate = check_flag(interpolate, "interpolate")
-        out = new_frames(shape) if out is None else check_out(out, shape)  # fresh pages: small ones touch faster
+        out = self._outputs.new(shape) if out is None else check_out(out, shape)
         nodes = self._interpolation_nodes(times) if interpolate else None
         if nodes is None or not self._interpolated(times, nodes, out):
             self._solved(times, out)
@@ -519,11 +529,12 @@ class ARAPMorph:
         where it is solved frame by frame: a refinement (not smooth in t), a
         time outside [0, 1] (the stretch is clamped there), or too few times
         for the nodes to save half the solves."""
-        if self._refiner is not None or times.size < 4 or not frame_stages.in_unit_range(times):
+        if self._refiner is not None or times.size == 0 or not frame_stages.in_unit_range(times):
             return None
         start, end = float(times.min()), float(times.max())
         count = interpolation.node_count(self._largest_angle, end - start)
-        if count is None or times.size < interpolation.TIMES_PER_SOLVED_FRAME * (count + 1):
+        if (count is None or end == start
+                or np.unique(times).size < interpolation.TIMES_PER_SOLVED_FRAME * (count + 1)):
             return None
         return interpolation.chebyshev_nodes(start, end, count)
 
@@ -531,19 +542,24 @@ class ARAPMorph:
         """The frames of ``times`` into ``out`` by interpolation through
         ``nodes``; False (``out`` then unspecified) where the check time's
         solved frame disagrees (see ``batch``)."""
+        weights = interpolation.interpolation_weights(nodes, times)
+        if not np.isfinite(weights).all():
+            return False
         check = interpolation.check_index(nodes, times)
         solve_at = nodes if check is None else np.append(nodes, times[check])
         solved = self._solved(solve_at, self._node_frames(solve_at.size))
         count = nodes.size
-        weights = interpolation.interpolation_weights(nodes, times)
-        interpolation.combine(weights, solved[:count], out, self._threads if self.device.is_cpu else None)
+        interpolation.combine(weights, solved[:count], out, self._threads if self.device.is_cpu else None, bare=check)
         if check is not None:
-            miss = self._normal.end_misses(out[check], solved[count])
-            if not (miss.max(initial=0.0) <= interpolation.CHECK_TOLERANCE):
+            # in differences from the first node's frame, as combined; beyond the tolerance, what the solved
+            # frames' coordinates cannot hold far from the origin (their round-off, each node's and the check's)
+            miss = self._normal.end_misses(out[check], solved[count] - solved[0])
+            digits = self._normal.end_misses(solved[count] * interpolation.FRAME_ROUND_OFF, 0.0)
+            if not (miss <= interpolation.CHECK_TOLERANCE + digits).all():
                 return False
             out[times == times[check]] = solved[count]
-        index, node = np.nonzero(times[:, None] == nodes[None, :])
-        out[index] = solved[node]  # the solved frames themselves (1 x + 0 y may turn -0.0 into 0.0)
+        node = interpolation.node_of(nodes, times)
+        out[node >= 0] = solved[node[node >= 0]]  # times at nodes: the solved frames themselves
         return True
 
     def _node_frames(self, count):

@@ -10,14 +10,21 @@ five calls, 0.79-0.89 after; in small pages 0.89-0.92 from the first;
 tube 5.45-5.55 against 2.94-3.13, small pages 3.23-3.45; ``bench/NOTES.md``,
 fourth session). Warm, small pages cost more faults (141 MB freed just
 before: 52 against 18 ms), hence the slower steady state above; a caller
-that batches again and again passes ``out=`` and pays neither. The array
+that batches again and again passes ``out=``, or drops each output before
+the next (``ReusedFrames``), and pays neither. The array
 stays a plain numpy array its caller owns; the advice only changes how the
 kernel backs it. ``SMALL_PAGES_FROM = float("inf")`` keeps numpy's advice.
+
+``ReusedFrames`` goes one step further for a caller that drops each batch
+before the next: it keeps the storage of the last output dropped, already
+touched, and hands it out again for the next output of that shape.
 """
 
 import ctypes
 import mmap
 import sys
+import threading
+import weakref
 
 import numpy as np
 
@@ -55,3 +62,61 @@ def new_frames(shape):
         if end > first:
             _MADVISE(first, end - first, MADV_NOHUGEPAGE)
     return out
+
+
+class _Lease:
+    """The owner of a reused storage while a caller holds arrays of it (their ``base``)."""
+
+    __slots__ = ("__array_interface__", "__weakref__")
+
+
+class ReusedFrames:
+    """New frame arrays for one morph's batches, each from ``REUSE_FROM``
+    bytes on a view of a storage that goes back to this object once the
+    caller has dropped it (the array and every view of it) and is handed out
+    again for the next array of the same shape: its pages are touched
+    already, so a caller that batches again and again does not pay the first
+    touch of fresh ones (a tenth of a frame or more each frame on this
+    project's 2-core VM; ``bench/NOTES.md``, seventh session).
+
+    At most one storage is kept, the last dropped; one of another shape
+    replaces it, and ``clear()`` lets it go. In the usual loop
+    (``frames = morph.batch(ts)`` again and again) this holds no more memory
+    than plain arrays would at their peak: the old output is dropped only
+    after the new one is made. Thread-safe. The arrays are plain numpy
+    arrays (``owndata`` False: their ``base`` owns the storage)."""
+
+    #: Arrays below this many bytes are plain ``new_frames`` arrays (malloc's heap reuses small blocks itself).
+    REUSE_FROM = SMALL_PAGES_FROM
+
+    def __init__(self):
+        self._lock = threading.RLock()  # a finalizer may run (in the GC) inside new() on the same thread
+        self._kept = None
+
+    def new(self, shape):
+        """An uninitialised float64 C-contiguous array of ``shape`` ((k, n, 3));
+        its values may be those of an earlier output."""
+        size = 8
+        for extent in shape:
+            size *= extent
+        if size < self.REUSE_FROM:
+            return new_frames(shape)
+        with self._lock:
+            storage, self._kept = self._kept, None
+        if storage is None or storage.shape != tuple(shape):
+            storage = None  # dropped before the new one is made
+            storage = new_frames(shape)
+        lease = _Lease()
+        lease.__array_interface__ = storage.__array_interface__
+        frames = np.asarray(lease)
+        weakref.finalize(lease, self._keep, storage).atexit = False
+        return frames
+
+    def _keep(self, storage):
+        with self._lock:
+            self._kept = storage
+
+    def clear(self):
+        """Let the kept storage go (the memory of arrays still held is theirs)."""
+        with self._lock:
+            self._kept = None
