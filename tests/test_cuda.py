@@ -41,6 +41,30 @@ def test_interpolated_batches_on_cuda_match_cpu(bent_bar):
     np.testing.assert_array_equal(frames[-1], gpu(1.0))
 
 
+def test_interpolated_cuda_batches_far_from_the_origin_reuse_their_output(bent_bar, monkeypatch):
+    from warpmorph.frame import output
+
+    monkeypatch.setattr(output.ReusedFrames, "REUSE_FROM", 0)  # this small bar's outputs reused too
+    source, target, faces = bent_bar
+    offset = np.array([1e7, -2e7, 3e6])
+    gpu = wm.ARAPMorph(source + offset, target + offset, faces, device="cuda:0")
+    ts = np.linspace(0.0, 1.0, 64)
+    sizes = []
+    solve = gpu._solved
+    monkeypatch.setattr(gpu, "_solved", lambda times, out: sizes.append(times.size) or solve(times, out))
+    first = gpu.batch(ts)
+    assert len(sizes) == 1  # the nodes and the check only: the check passed this far out
+    address, expected = first.ctypes.data, first.copy()
+    first[:] = np.nan
+    del first
+    again = gpu.batch(ts)
+    assert again.ctypes.data == address  # the dropped output's memory, handed out again and wholly written
+    np.testing.assert_array_equal(again, expected)
+    solved = gpu.batch(ts, interpolate=False)
+    ulp = np.spacing(np.abs(solved).max())
+    assert np.abs(again - solved).max() <= 8 * ulp
+
+
 def test_frame_stays_on_the_device(bent_bar):
     gpu = wm.ARAPMorph(*bent_bar, device="cuda:0")
     frame = gpu.frame_on_device(0.4)

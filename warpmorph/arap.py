@@ -493,10 +493,11 @@ class ARAPMorph:
         saves at least half the solves: frames solved at a few Chebyshev
         points in t, the rest of the times by the polynomial through them
         (``warpmorph.frame.interpolation``; K points for a bound of 1e-11 on
-        the series, 12 to 15 on the project's meshes). One requested time is
+        each face's share, 12 to 15 on the project's meshes). One requested time is
         also solved and compared; past 1e-10 of the bounding box every frame
-        is solved instead. Interpolated frames agree with ``morph(t)`` to
-        round-off (within 1e-13 of the bounding box on the project's meshes), not bitwise;
+        is solved instead (beyond 1e-10: what the coordinates cannot hold far
+        from the origin). Interpolated frames agree with ``morph(t)`` to
+        round-off (5e-15 to 1.1e-13 of the bounding box on the project's meshes), not bitwise;
         times at a point, such as 0 and 1 where they bound the batch, are the
         solved frames.
 
