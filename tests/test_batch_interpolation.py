@@ -260,14 +260,17 @@ def test_a_mesh_far_from_the_origin_is_interpolated_too(bar, monkeypatch):
     frames = far.batch(times)
     assert len(sizes) == 1  # the check passed: no frame solved twice
     solved = far.batch(times, interpolate=False)
-    ulp = np.spacing(np.abs(solved).max()) / diagonal(source, target)  # the coordinates' last digit, 6e-10 of the box
+    ulp = np.spacing(np.abs(solved).max()) / diagonal(source, target)  # the coordinates' last digit, 2.9e-10 of the box
     assert max(float(far._normal.end_misses(a, b).max()) for a, b in zip(frames, solved)) <= 4 * ulp
 
 
-def test_a_time_a_hair_from_a_node_is_that_node(morph):
+@pytest.mark.filterwarnings("error::RuntimeWarning")
+def test_a_time_a_hair_from_a_node_is_that_node(morph, monkeypatch):
     times = np.linspace(0.0, 1.0, 64)
     times[1] = 1e-320  # subnormal: 1 / (t - 0) would overflow
+    sizes = _solves(morph, monkeypatch)
     frames = morph.batch(times)
+    assert sizes == [morph._interpolation_nodes(times).size + 1]  # interpolated: no fallback hid a bad row
     assert np.isfinite(frames).all()
     np.testing.assert_array_equal(frames[1], frames[0])
     np.testing.assert_allclose(frames[1], morph(1e-320), rtol=0, atol=1e-12 * diagonal(*morph_poses(morph)))

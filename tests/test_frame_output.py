@@ -107,7 +107,7 @@ def test_a_dropped_output_is_reused_and_wholly_overwritten(reuse_all):
     address = first.ctypes.data
     first[:] = np.nan  # what a caller may leave in it
     del first
-    assert morph._outputs._kept.ctypes.data == address  # kept, not freed (malloc alone may give the address again)
+    assert morph._outputs.kept.ctypes.data == address  # kept, not freed (malloc alone may give the address again)
     again = morph.batch(ts)
     assert again.ctypes.data == address  # the same storage, handed out again
     np.testing.assert_array_equal(again, expected)
@@ -138,13 +138,13 @@ def test_a_kept_storage_of_another_shape_is_replaced_and_clear_lets_it_go(reuse_
     a = store.new((4, 10, 3))
     a_base = a.ctypes.data
     del a
-    assert store._kept is not None and store._kept.ctypes.data == a_base
+    assert store.kept is not None and store.kept.ctypes.data == a_base
     b = store.new((5, 10, 3))  # another shape: a fresh array, the kept one dropped
-    assert b.shape == (5, 10, 3) and store._kept is None
+    assert b.shape == (5, 10, 3) and store.kept is None
     del b
-    assert store._kept.shape == (5, 10, 3)
+    assert store.kept.shape == (5, 10, 3)
     store.clear()
-    assert store._kept is None
+    assert store.kept is None
 
 
 def test_small_outputs_are_plain_owned_arrays():
@@ -152,7 +152,7 @@ def test_small_outputs_are_plain_owned_arrays():
     small = store.new((2, 10, 3))
     assert small.flags.owndata and small.nbytes < output.ReusedFrames.REUSE_FROM
     del small
-    assert store._kept is None
+    assert store.kept is None
 
 
 def test_reused_outputs_are_plain_writeable_contiguous_arrays(reuse_all):
@@ -221,3 +221,55 @@ def test_a_morph_that_has_batched_pickles_and_its_copy_batches(reuse_all):
     del frames  # a kept storage: not part of the pickle
     copy = pickle.loads(pickle.dumps(morph))
     np.testing.assert_allclose(copy.batch(ts), morph.batch(ts), atol=1e-12)
+
+
+def test_holding_only_the_base_keeps_the_storage_from_reuse(reuse_all):
+    morph, src = _bar_morph()
+    ts = np.linspace(0.0, 1.0, 40)
+    first = morph.batch(ts)
+    owner = first.base  # what owns the storage while arrays of it live
+    copy = first.copy()
+    del first
+    assert morph._outputs.kept is None
+    second = morph.batch(ts * 0.5)
+    np.testing.assert_array_equal(np.asarray(owner), copy)  # not written over by the second batch
+    assert not np.shares_memory(np.asarray(owner), second)
+
+
+def test_outputs_past_the_upper_size_are_plain(monkeypatch):
+    monkeypatch.setattr(output.ReusedFrames, "REUSE_FROM", 0)
+    monkeypatch.setattr(output.ReusedFrames, "REUSE_UP_TO", 1000)
+    store = output.ReusedFrames()
+    large = store.new((2, 100, 3))  # 4800 bytes
+    assert large.flags.owndata
+    del large
+    assert store.kept is None
+
+
+def test_release_outputs_lets_the_kept_memory_go(reuse_all):
+    morph, src = _bar_morph()
+    del_me = morph.batch(np.linspace(0.0, 1.0, 40))
+    del del_me
+    assert morph._outputs.kept is not None
+    morph.release_outputs()
+    assert morph._outputs.kept is None
+
+
+def test_the_ends_check_at_construction_keeps_no_output(reuse_all):
+    morph, src = _bar_morph()
+    assert morph._outputs.kept is None
+
+
+@pytest.mark.parametrize("shuffle", [False, True])
+def test_keyframe_batches_leave_no_memory_kept_in_their_segments(reuse_all, shuffle):
+    src, faces = shapes.bar(12, 3, 3)
+    keys = wm.KeyframeMorph([src, shapes.bend(src, 0.5), shapes.bend(src, 1.0)], faces, device="cpu")
+    ts = np.linspace(0.0, 2.0, 81)
+    if shuffle:
+        ts = np.random.default_rng(0).permutation(ts)
+    frames = keys.batch(ts)
+    assert all(segment._outputs.kept is None for segment in keys.segments)
+    for i in (0, 17, 40, 80):
+        np.testing.assert_allclose(frames[i], keys(ts[i]), rtol=0, atol=1e-11 * np.ptp(src, axis=0).max())
+    keys.release_outputs()  # and on a linear keyframe morph too
+    wm.KeyframeMorph([src, shapes.bend(src, 0.5)], faces, method="linear").release_outputs()

@@ -312,10 +312,10 @@ class ARAPMorph:
                              f"got {axes.shape} and {angles.shape}")
         if not (np.isfinite(axes).all() and np.isfinite(angles).all()):
             raise ValueError("axes and angles must be finite")
-        off_unit = np.flatnonzero((np.abs(np.linalg.norm(axes, axis=1) - 1.0) > 1e-9) & (angles != 0.0))
-        if off_unit.size:
+        off_unit = np.flatnonzero((np.abs(np.linalg.norm(axes, axis=1) - 1.0) > 1e-6) & (angles != 0.0))
+        if off_unit.size:  # 1e-6: axes normalised in float32 pass
             j = int(off_unit[0])
-            raise ValueError(f"axes must be unit vectors: face {j}'s has length {np.linalg.norm(axes[j]):.6g} "
+            raise ValueError(f"axes must be unit vectors: face {j}'s has length {np.linalg.norm(axes[j]):.9g} "
                              f"({off_unit.size} face(s) in all)")
         order = np.argsort(self._face_rank)
         self._faces.axis.assign(np.ascontiguousarray(axes[order]))
@@ -337,7 +337,7 @@ class ARAPMorph:
     def _check_ends(self):
         """The frames at t = 0 and 1 must be the source and the target: a solve
         that misses them is ill-conditioned, and every frame would be wrong."""
-        ends = self.batch([0.0, 1.0])
+        ends = self.batch([0.0, 1.0], out=np.empty((2, self.n_vertices, 3)))  # not one for _outputs to keep
         for frame, pose, name in ((ends[0], self.source, "source"), (ends[1], self.target, "target")):
             miss = self._normal.end_misses(frame, pose)  # relative to each piece's own diagonal
             worst = np.argsort(miss)[::-1][:5]
@@ -348,6 +348,11 @@ class ARAPMorph:
                     f"{worst[1:].tolist()}): the least-squares system is too ill-conditioned, usually "
                     "because of nearly flat faces; area_weighted=True may help"
                 )
+
+    def release_outputs(self):
+        """Let go of the memory this morph keeps from the last batch output
+        you dropped (see ``batch``); arrays you still hold are not touched."""
+        self._outputs.clear()
 
     # -- pickling: rebuilt from the inputs, so the copy repeats the setup -------
 
@@ -510,11 +515,12 @@ class ARAPMorph:
 
         Returns
         -------
-        (k, n, 3) float64 numpy array: ``out``, or a new array; from 4 MB on,
-            once you have dropped an earlier one of the same shape (the array
-            and all its views), it is that one's memory handed out again,
-            already paged in (``warpmorph.frame.output.ReusedFrames``; the
-            morph keeps at most one such block)
+        (k, n, 3) float64 numpy array: ``out``, or a new array; from 4 MB to
+            512 MB, once you have dropped an earlier one of the same shape
+            (the array and all its views), it is that one's memory handed out
+            again, already paged in (``warpmorph.frame.output.ReusedFrames``;
+            the morph keeps at most one such block, until
+            ``release_outputs()`` or the morph goes)
         """
         times = check_times(ts)
         shape = (times.size, self.n_vertices, 3)

@@ -118,10 +118,10 @@ class KeyframeMorph:
         options = {"interpolate": interpolate} if self.method == "arap" else {}
         for i in np.unique(seg):
             pick = np.flatnonzero(seg == i)
-            if pick.size == times.size:  # one segment: straight into out, no copy
-                self.segments[i].batch(s, out=out, **options)
-            else:
-                out[pick] = self.segments[i].batch(s[pick], **options)
+            if pick[-1] - pick[0] + 1 == pick.size:  # a run of times (all, or sorted ones): straight into out
+                self.segments[i].batch(s[pick], out=out[pick[0]:pick[-1] + 1], **options)
+            else:  # scattered times: through a scratch array, not one for the segment to keep
+                out[pick] = self.segments[i].batch(s[pick], out=np.empty((pick.size,) + out.shape[1:]), **options)
         # the keys themselves, exactly
         at_start, at_end = s == 0.0, s == 1.0
         for where, key in ((at_start, seg), (at_end, seg + 1)):
@@ -147,6 +147,14 @@ class KeyframeMorph:
         if times.size:
             self._frames(times, out, interpolate)
         return out
+
+    def release_outputs(self):
+        """Let go of any memory the segments keep from dropped batch outputs
+        (``ARAPMorph.release_outputs``; nothing for linear segments)."""
+        for segment in self.segments:
+            release = getattr(segment, "release_outputs", None)
+            if release is not None:
+                release()
 
     @property
     def n_keys(self):

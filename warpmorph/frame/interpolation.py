@@ -21,8 +21,8 @@ large). ``node_count`` takes the smallest K that brings this below
 ``SERIES_TOLERANCE``. That bounds the shares, not the frame, which is a
 fixed linear map of them: the check below is what guards the frame. On the
 project's meshes the frames' error was about a thousandth of the bound, down
-to the round-off of the frames themselves (3e-14 to 1.1e-13 of the bounding
-box, ``bench/batch_interpolation.py``).
+to the round-off of the frames themselves (5e-15 to 1.1e-13 of the bounding
+box, ``bench/batch_interpolation.py``, sixth and seventh sessions).
 
 The caller (``ARAPMorph.batch``) also solves one requested time exactly, the
 one where the node polynomial is largest (the interpolation error of a smooth
@@ -51,9 +51,10 @@ MAX_NODES = 32
 #: The interpolated frame at the check time may miss the solved one by at most this fraction of the bounding-box
 #: diagonal of each vertex's piece (the ends' check allows 1e-8; the frames' round-off was 3e-14 to 8e-14 here).
 CHECK_TOLERANCE = 1e-10
-#: The check also allows this many times each coordinate's magnitude (``8 eps |x|``): what the solved frames,
-#: whose coordinates are rounded there, may already miss by far from the origin (a bar of diagonal 8 at 1e7).
-FRAME_ROUND_OFF = 8.0 * np.finfo(np.float64).eps
+#: The check also allows this many times each coordinate's magnitude (``4 eps |x|``, two units in the last
+#: place): what the solved frames, rounded there, may already miss by far from the origin (a bar of diagonal
+#: 12.7 at 2e7: 2.9e-10 of its box a unit; the misses seen were at most 0.07 of the allowance, review11).
+FRAME_ROUND_OFF = 4.0 * np.finfo(np.float64).eps
 #: A batch is interpolated only when it has at least this many distinct times per solved frame (nodes and check).
 TIMES_PER_SOLVED_FRAME = 2.0
 #: A time within this fraction of the nodes' span of a node is that node (its frame differs by less than round-off).

@@ -23,7 +23,6 @@ touched, and hands it out again for the next output of that shape.
 import ctypes
 import mmap
 import sys
-import threading
 import weakref
 
 import numpy as np
@@ -71,27 +70,33 @@ class _Lease:
 
 
 class ReusedFrames:
-    """New frame arrays for one morph's batches, each from ``REUSE_FROM``
-    bytes on a view of a storage that goes back to this object once the
-    caller has dropped it (the array and every view of it) and is handed out
-    again for the next array of the same shape: its pages are touched
-    already, so a caller that batches again and again does not pay the first
-    touch of fresh ones (a tenth of a frame or more each frame on this
-    project's 2-core VM; ``bench/NOTES.md``, seventh session).
+    """New frame arrays for one morph's batches, each from ``REUSE_FROM`` to
+    ``REUSE_UP_TO`` bytes a view of a storage that goes back to this object
+    once the caller has dropped it (the array and every view of it) and is
+    handed out again for the next array of the same shape: its pages are
+    touched already, so a caller that batches again and again does not pay
+    the first touch of fresh ones (a tenth of a frame or more each frame on
+    this project's 2-core VM; ``bench/NOTES.md``, seventh session).
 
     At most one storage is kept, the last dropped; one of another shape
-    replaces it, and ``clear()`` lets it go. In the usual loop
-    (``frames = morph.batch(ts)`` again and again) this holds no more memory
-    than plain arrays would at their peak: the old output is dropped only
-    after the new one is made. Thread-safe. The arrays are plain numpy
-    arrays (``owndata`` False: their ``base`` owns the storage)."""
+    replaces it, and ``clear()`` lets it go. In the usual loop (``frames =
+    morph.batch(ts)`` again and again) the peak is what plain arrays need
+    (the old output and the new one), but between calls the dropped output
+    stays kept: one output more than plain arrays hold then, and after the
+    last batch until ``clear()`` or the morph goes. Thread-safe without a
+    lock (one dict operation each way, atomic in CPython, with or without
+    the GIL), so a finalizer running inside ``new`` or a fork cannot
+    deadlock it. The arrays are plain numpy arrays (``owndata`` False: their
+    ``base`` owns the storage, so ``resize`` refuses them)."""
 
-    #: Arrays below this many bytes are plain ``new_frames`` arrays (malloc's heap reuses small blocks itself).
+    #: Smaller arrays are plain ``new_frames`` arrays: glibc's heap hands freed blocks below its mmap
+    #: threshold (which rises up to 32 MiB) out again anyway, already paged in.
     REUSE_FROM = SMALL_PAGES_FROM
+    #: Larger arrays are plain too: keeping one more of them costs more memory than its first touch costs time.
+    REUSE_UP_TO = 512 * 2**20
 
     def __init__(self):
-        self._lock = threading.RLock()  # a finalizer may run (in the GC) inside new() on the same thread
-        self._kept = None
+        self._slot = {}  # "kept": the storage of the last output dropped
 
     def new(self, shape):
         """An uninitialised float64 C-contiguous array of ``shape`` ((k, n, 3));
@@ -99,24 +104,23 @@ class ReusedFrames:
         size = 8
         for extent in shape:
             size *= extent
-        if size < self.REUSE_FROM:
+        if not self.REUSE_FROM <= size <= self.REUSE_UP_TO:
             return new_frames(shape)
-        with self._lock:
-            storage, self._kept = self._kept, None
+        storage = self._slot.pop("kept", None)
         if storage is None or storage.shape != tuple(shape):
             storage = None  # dropped before the new one is made
             storage = new_frames(shape)
         lease = _Lease()
         lease.__array_interface__ = storage.__array_interface__
         frames = np.asarray(lease)
-        weakref.finalize(lease, self._keep, storage).atexit = False
+        weakref.finalize(lease, self._slot.__setitem__, "kept", storage).atexit = False
         return frames
-
-    def _keep(self, storage):
-        with self._lock:
-            self._kept = storage
 
     def clear(self):
         """Let the kept storage go (the memory of arrays still held is theirs)."""
-        with self._lock:
-            self._kept = None
+        self._slot.pop("kept", None)
+
+    @property
+    def kept(self):
+        """The kept storage ((k, n, 3) float64) or None."""
+        return self._slot.get("kept")
